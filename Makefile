@@ -1,0 +1,35 @@
+# The two commands a new user types: `make run` and `make test`. Both create .venv when it is
+# missing. torch==2.13.0 is installed first because it resolves to the CPU wheel on disk; asking
+# for an open range first pulls a multi-GB CUDA build.
+PY      := .venv/bin/python
+STAMP   := .venv/.installed
+TORCH   := torch==2.13.0
+AKIT    ?= ../shared/data/A-KIT
+DVLPROB_DATA ?= $(AKIT)
+export DVLPROB_DATA
+# The main job runs on A-KIT when the data is there, on the built-in simulator otherwise.
+DATA    ?= $(if $(wildcard $(DVLPROB_DATA)/Trajectory1),akit,sim)
+ARGS    ?=
+
+.PHONY: install run test ui clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(TORCH)
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(PY) -m dvlprob data=$(DATA) $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(ARGS)
+
+ui: $(STAMP)
+	.venv/bin/mlflow ui --backend-store-uri sqlite:///runs/mlflow.db --default-artifact-root runs/mlartifacts --host 127.0.0.1 --port 5000
+
+clean:
+	rm -rf runs/outputs runs/multirun runs/sim

@@ -1,0 +1,20 @@
+# Root config. Schema: dvlprob.config.Config. One conf group per swappable part.
+defaults:
+  - schema
+  - data: sim
+  - dvl: janus
+  - estimator: ls
+  - tracking: mlflow
+  - _self_
+
+seed: 0
+progress: true
+
+hydra:
+  run:
+    dir: runs/outputs/${now:%Y-%m-%d_%H-%M-%S}_${estimator.name}
+  sweep:
+    dir: runs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,25 @@
+# Built-in mission simulator: writes 13 Snapir-like missions in the A-KIT layout under
+# root/sim-<config key>/ on first use, then reads them like A-KIT. Schema: dvlprob.config.SimConfig.
+name: sim
+root: runs/sim
+train: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
+test: [12, 13]
+truth: dvl
+imu_rate_hz: 100.0
+dvl_rate_hz: 1.0
+sim:
+  n_trajectories: 13
+  duration_s: 400.0
+  imu_rate_hz: 100.0
+  gt_samples: 400
+  speed_min: 1.0
+  speed_max: 2.5
+  dvl_noise_std: 0.0
+  seed: 0
+  imu_errors:
+    enabled: true
+    gyro_bias_dph: 0.01
+    gyro_arw_dpsh: 0.002
+    accel_bias_ug: 50.0
+    accel_vrw_ug_rthz: 30.0
+    quantization: 0.0

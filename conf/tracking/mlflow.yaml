@@ -1,0 +1,6 @@
+# MLflow store: SQLite under runs/ by default; point uri at a team server to share runs.
+enabled: true
+uri: sqlite:///runs/mlflow.db
+artifact_root: runs/mlartifacts
+experiment: dvlprob
+run_name: null

@@ -1,0 +1,3 @@
+from dvlprob.app import main
+
+main()

@@ -1,0 +1,126 @@
+"""Structured configs (dataclasses) for the Hydra app: one per conf group, so a typo or a wrong
+type in a YAML file or an override is an error before any work starts.
+
+The YAML files under ``conf/`` hold the values; these classes hold the schema and defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+#: A-KIT split used by the paper: train on trajectories 1-11, test on 12 and 13.
+PAPER_TRAIN = list(range(1, 12))
+PAPER_TEST = [12, 13]
+#: Teledyne RDI Workhorse Navigator velocity noise std [m/s], the manufacturer figure the paper
+#: uses for LS's constant R (Fig. mes_cov).
+DVL_MANUFACTURER_STD = 0.02
+
+
+class VelocityTruth(str, Enum):
+    """Which velocity is the regression target and the reference for velocity RMSE."""
+
+    dvl = "dvl"  # the recorded DVL velocity (the paper's training pairs (beams, v^DVL))
+    gt = "gt"  # GT velocity rotated into the body frame, C_n^b v^n
+
+
+@dataclass
+class IMUErrorConfig:
+    """Navigation-grade IMU errors of the simulator; 1-sigma values of the navigation-grade class
+    in Groves 2013, Tables 4.1-4.3 (bias 0.01 deg/h and 50 ug; ARW 0.002 deg/sqrt(h); VRW
+    30 ug/sqrt(Hz))."""
+
+    enabled: bool = True
+    gyro_bias_dph: float = 0.01
+    gyro_arw_dpsh: float = 0.002
+    accel_bias_ug: float = 50.0
+    accel_vrw_ug_rthz: float = 30.0
+    #: Output resolution (A-KIT logs 4 decimals: 1e-4); 0 disables quantisation.
+    quantization: float = 0.0
+
+
+@dataclass
+class SimConfig:
+    """Snapir-like mission simulator (``dvlprob.data.sim``)."""
+
+    n_trajectories: int = 13
+    duration_s: float = 400.0
+    imu_rate_hz: float = 100.0
+    #: GT/DVL samples per trajectory; A-KIT has 400 over 400 s (dt = 400/399 s).
+    gt_samples: int = 400
+    speed_min: float = 1.0
+    speed_max: float = 2.5
+    #: Recorded-DVL white noise std [m/s] on top of the true body velocity (0: DVL file = truth).
+    dvl_noise_std: float = 0.0
+    seed: int = 0
+    imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
+
+
+@dataclass
+class DataConfig:
+    """Where trajectories come from and how they are split (``dvlprob.data``)."""
+
+    name: str = MISSING
+    #: A-KIT root (upstream layout); for the simulator, the cache folder it writes into.
+    root: str = MISSING
+    train: List[int] = field(default_factory=lambda: list(PAPER_TRAIN))
+    test: List[int] = field(default_factory=lambda: list(PAPER_TEST))
+    truth: VelocityTruth = VelocityTruth.dvl
+    imu_rate_hz: float = 100.0
+    dvl_rate_hz: float = 1.0
+    #: When set, missions are simulated into ``root/<config key>`` and read from there.
+    sim: Optional[SimConfig] = None
+
+
+@dataclass
+class DVLConfig:
+    """Beam geometry and the beam error model of eq. (eqn:7) (``dvlprob.dvl``)."""
+
+    beam_pitch_deg: float = 20.0
+    #: Bias added to every beam [m/s].
+    bias: float = 0.011
+    #: Scale factor on every velocity axis [-].
+    scale_factor: float = 0.0
+    #: Beam white-noise std [m/s].
+    noise_std: float = 0.02
+
+
+@dataclass
+class LSConfig:
+    """Least squares, eq. (eqn:99), with the manufacturer's constant R."""
+
+    name: str = "ls"
+    r_std: float = DVL_MANUFACTURER_STD
+
+
+@dataclass
+class TrackingConfig:
+    """MLflow tracking (``dvlprob.tracking``)."""
+
+    enabled: bool = True
+    uri: str = "sqlite:///runs/mlflow.db"
+    artifact_root: str = "runs/mlartifacts"
+    experiment: str = "dvlprob"
+    run_name: Optional[str] = None
+
+
+@dataclass
+class Config:
+    data: DataConfig = MISSING
+    dvl: DVLConfig = field(default_factory=DVLConfig)
+    estimator: Any = MISSING
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    seed: int = 0
+    #: Print progress bars (tqdm); off when the CI environment variable is set.
+    progress: bool = True
+
+
+def register_configs() -> None:
+    """Register the schemas: ``schema`` for the root, ``schema_<name>`` in the estimator group."""
+    cs = ConfigStore.instance()
+    cs.store(name="schema", node=Config)
+    cs.store(group="estimator", name="schema_ls", node=LSConfig)

@@ -1,0 +1,117 @@
+"""Reader for the upstream A-KIT layout: ``TrajectoryN/{DVL,GT,IMU}_trajectoryN.csv``.
+
+Every file is checked (columns, values, NaNs, time order, sampling rate); each problem raises
+one ``DataError`` naming the file and the line (1-based, the header is line 1).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
+
+IMU_COLUMNS = ["Time [s]", "ACC X [m/s^2]", "ACC Y [m/s^2]", "ACC Z [m/s^2]",
+               "GYRO X [rad/s]", "GYRO Y [rad/s]", "GYRO Z [rad/s]"]
+GT_COLUMNS = ["Time [s]", "Longitude [rad]", "Latitude [rad]", "Altitude [m]",
+              "V North [m/s]", "V East [m/s]", "V Down [m/s]",
+              "Roll [rad]", "Pitch [rad]", "Yaw [rad]"]
+DVL_COLUMNS = ["Time [s]", "DVL X [m/s]", "DVL Y [m/s]", "DVL Z [m/s]"]
+#: Accepted deviation of the median sampling interval from the nominal one.
+RATE_TOLERANCE = 0.05
+#: An interval longer than this many nominal intervals is a gap.
+GAP_FACTOR = 1.5
+#: GT and DVL are logged on the same clock; their timestamps may differ by at most this [s].
+EPOCH_TOLERANCE_S = 1e-6
+HEADER_LINES = 1
+
+
+class DataError(ValueError):
+    """A data file that cannot be used as it is; the message names the file and line."""
+
+
+def trajectory_files(root: Path, n: int) -> dict[str, Path]:
+    folder = Path(root) / f"Trajectory{n}"
+    return {kind: folder / f"{kind}_trajectory{n}.csv" for kind in ("IMU", "GT", "DVL")}
+
+
+def read_table(path: Path, columns: list[str], rate_hz: float) -> np.ndarray:
+    """Read one CSV into a float array (rows, len(columns)) after checking it.
+
+    Raises:
+        DataError: missing file or column, non-numeric or missing value (truncated row), time
+            not increasing, median sampling rate off by more than ``RATE_TOLERANCE``, or a gap.
+    """
+    if not path.is_file():
+        raise DataError(f"{path}: file not found")
+    try:
+        df = pd.read_csv(path, skipinitialspace=True, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: cannot parse CSV: {e}") from e
+    df.columns = [str(c).strip() for c in df.columns]
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise DataError(f"{path}: missing column(s) {missing}; found {list(df.columns)}")
+    if len(df) < 2:
+        raise DataError(f"{path}: {len(df)} data rows, need at least 2")
+    values = np.empty((len(df), len(columns)))
+    for j, c in enumerate(columns):
+        raw = df[c].str.strip()
+        num = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+        bad = np.flatnonzero(~np.isfinite(num))
+        if bad.size:
+            i = bad[0]
+            cell = raw.iloc[i]
+            what = ("missing value (truncated row?)" if pd.isna(cell) or cell == ""
+                    else "NaN" if cell.lower() == "nan" else f"non-numeric value {cell!r}")
+            raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: {what} in column {c!r} ({bad.size} such rows)")
+        values[:, j] = num
+    t = values[:, 0]
+    dt = np.diff(t)
+    back = np.flatnonzero(dt <= 0)
+    if back.size:
+        i = back[0] + 1
+        raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: time {t[i]} s does not increase (previous {t[i - 1]} s)")
+    nominal = 1.0 / rate_hz
+    median = float(np.median(dt))
+    if abs(median - nominal) > RATE_TOLERANCE * nominal:
+        raise DataError(f"{path}: median sampling interval {median:.4g} s, expected {nominal:.4g} s ({rate_hz} Hz)")
+    gaps = np.flatnonzero(dt > GAP_FACTOR * nominal)
+    if gaps.size:
+        i = gaps[0] + 1
+        raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: gap of {dt[i - 1]:.4g} s before t = {t[i]} s "
+                        f"({gaps.size} gaps longer than {GAP_FACTOR} sampling intervals)")
+    return values
+
+
+def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0) -> Trajectory:
+    """Load and check trajectory ``n`` from an A-KIT root."""
+    files = trajectory_files(Path(root), n)
+    imu = read_table(files["IMU"], IMU_COLUMNS, imu_rate_hz)
+    gt = read_table(files["GT"], GT_COLUMNS, dvl_rate_hz)
+    dvl = read_table(files["DVL"], DVL_COLUMNS, dvl_rate_hz)
+    if gt.shape[0] != dvl.shape[0] or np.max(np.abs(gt[:, 0] - dvl[:, 0])) > EPOCH_TOLERANCE_S:
+        raise DataError(f"{files['DVL']}: timestamps differ from {files['GT'].name} "
+                        f"({dvl.shape[0]} vs {gt.shape[0]} rows); GT and DVL must share epochs")
+    return Trajectory(
+        number=n,
+        imu=IMUData(t=imu[:, 0], acc=imu[:, 1:4], gyro=imu[:, 4:7]),
+        gt=GroundTruth(t=gt[:, 0], lon=gt[:, 1], lat=gt[:, 2], alt=gt[:, 3], v_ned=gt[:, 4:7], euler=gt[:, 7:10]),
+        dvl=DVLData(t=dvl[:, 0], v=dvl[:, 1:4]),
+        folder=files["IMU"].parent,
+    )
+
+
+def write_trajectory(root: Path, traj: Trajectory) -> None:
+    """Write a trajectory in the A-KIT layout (what the simulator produces)."""
+    files = trajectory_files(root, traj.number)
+    files["IMU"].parent.mkdir(parents=True, exist_ok=True)
+    tables = {
+        "IMU": (IMU_COLUMNS, np.column_stack([traj.imu.t, traj.imu.acc, traj.imu.gyro])),
+        "GT": (GT_COLUMNS, np.column_stack([traj.gt.t, traj.gt.lon, traj.gt.lat, traj.gt.alt, traj.gt.v_ned, traj.gt.euler])),
+        "DVL": (DVL_COLUMNS, np.column_stack([traj.dvl.t, traj.dvl.v])),
+    }
+    for kind, (columns, values) in tables.items():
+        pd.DataFrame(values, columns=columns).to_csv(files[kind], index=False, float_format="%.12g")

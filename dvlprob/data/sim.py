@@ -1,0 +1,232 @@
+"""Snapir-like AUV mission simulator, written in the A-KIT layout so the same loader reads it.
+
+Motion is analytic: body speed, heading, pitch, roll, sway and heave are sums of smooth steps
+(``S(x) = x - sin(2 pi x) / (2 pi)``, continuous up to the second derivative), so the true
+specific force and angular rate follow exactly from the motion (Groves 2013, eqs. 5.31, 5.54):
+
+    w_ib^b = w_nb^b + C_n^b (w_ie^n + w_en^n)
+    f_ib^b = C_n^b (dv^n/dt + (2 w_ie^n + w_en^n) x v^n - g^n)
+
+Each IMU sample k is the mean of these over (t[k-1], t[k]] (Simpson's rule on a half-step grid),
+the convention the INS (``dvlprob.nav.ins``) assumes. Navigation-grade errors are optional.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dvlprob import earth
+from dvlprob.config import SimConfig
+from dvlprob.data.akit import write_trajectory
+from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
+from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
+
+#: Mission start area: off Haifa, where the Snapir trials took place (A-KIT GT).
+START_LAT_DEG, START_LON_DEG = 32.86, 34.92
+#: Mission envelope of the A-KIT trajectories (GT depth 0-35 m).
+DEPTH_RANGE_M = (5.0, 30.0)
+#: Straight and level lead-in before the first manoeuvre [s].
+LEAD_IN_S = 10.0
+#: Mean turn rate range [deg/s], pitch during a depth change [deg], its ramp time [s].
+TURN_RATE_DPS = (2.0, 5.0)
+DIVE_PITCH_DEG = (4.0, 10.0)
+PITCH_RAMP_S = 6.0
+#: Longitudinal acceleration range for speed changes [m/s^2].
+SPEED_ACCEL = (0.02, 0.06)
+#: Bank per unit turn rate [rad per rad/s] and sway per unit turn rate [m/s per rad/s].
+ROLL_PER_TURN_RATE = 0.5
+SWAY_PER_TURN_RATE = -2.0
+#: Slow crab (sway) and heave oscillations: amplitude [m/s] and period [s].
+SWAY_AMPLITUDE, HEAVE_AMPLITUDE, OSCILLATION_PERIOD_S = 0.05, 0.02, 80.0
+#: Straight-leg duration between manoeuvres [s].
+LEG_S = (8.0, 30.0)
+G0 = 9.80665  # standard gravity [m/s^2], for micro-g conversions
+
+
+@dataclass
+class Step:
+    """One smooth step of ``delta`` over [t0, t0 + duration]."""
+
+    t0: float
+    duration: float
+    delta: float
+
+
+def smooth_steps(t: np.ndarray, base: float, steps: list[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value, first and second time derivative of ``base + sum_j delta_j S((t - t0_j) / T_j)``."""
+    x0, x1, x2 = np.full_like(t, base), np.zeros_like(t), np.zeros_like(t)
+    for s in steps:
+        x = np.clip((t - s.t0) / s.duration, 0.0, 1.0)
+        inside = (x > 0.0) & (x < 1.0)
+        x0 += s.delta * (x - np.sin(2 * np.pi * x) / (2 * np.pi))
+        x1 += np.where(inside, s.delta / s.duration * (1.0 - np.cos(2 * np.pi * x)), 0.0)
+        x2 += np.where(inside, s.delta / s.duration**2 * 2 * np.pi * np.sin(2 * np.pi * x), 0.0)
+    return x0, x1, x2
+
+
+@dataclass
+class Mission:
+    """The manoeuvre plan of one trajectory."""
+
+    lat0: float
+    lon0: float
+    h0: float
+    yaw0: float
+    speed0: float
+    yaw: list[Step]  # heading changes (turns)
+    pitch: list[Step]  # pitch bumps (depth changes)
+    speed: list[Step]
+    phase: tuple[float, float]
+
+    def kinematics(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """Euler angles and rates, body velocity and its derivative at times t, (len(t), 3) each."""
+        psi, dpsi, ddpsi = smooth_steps(t, self.yaw0, self.yaw)
+        th, dth, _ = smooth_steps(t, 0.0, self.pitch)
+        u, du, _ = smooth_steps(t, self.speed0, self.speed)
+        phi, dphi = ROLL_PER_TURN_RATE * dpsi, ROLL_PER_TURN_RATE * ddpsi
+        w = 2 * np.pi / OSCILLATION_PERIOD_S
+        sway = SWAY_PER_TURN_RATE * dpsi + SWAY_AMPLITUDE * np.sin(w * t + self.phase[0])
+        dsway = SWAY_PER_TURN_RATE * ddpsi + SWAY_AMPLITUDE * w * np.cos(w * t + self.phase[0])
+        heave = HEAVE_AMPLITUDE * np.sin(w * t + self.phase[1])
+        dheave = HEAVE_AMPLITUDE * w * np.cos(w * t + self.phase[1])
+        return {
+            "euler": np.stack([phi, th, psi], -1),
+            "euler_rate": np.stack([dphi, dth, dpsi], -1),
+            "v_body": np.stack([u, sway, heave], -1),
+            "a_body": np.stack([du, dsway, dheave], -1),
+        }
+
+
+def plan_mission(cfg: SimConfig, rng: np.random.Generator) -> Mission:
+    """Draw turns, speed and depth changes between straight legs until the mission time is used up."""
+    u = rng.uniform(cfg.speed_min, cfg.speed_max)
+    depth = rng.uniform(*DEPTH_RANGE_M)
+    mission = Mission(np.deg2rad(START_LAT_DEG + rng.uniform(-0.01, 0.01)),
+                      np.deg2rad(START_LON_DEG + rng.uniform(-0.01, 0.01)),
+                      -depth, rng.uniform(-np.pi, np.pi), u, [], [], [],
+                      (rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)))
+    t = LEAD_IN_S
+    while True:
+        kind = rng.choice(["turn", "speed", "depth"], p=[0.5, 0.25, 0.25])
+        if kind == "turn":
+            delta = np.deg2rad(rng.uniform(30.0, 180.0)) * rng.choice([-1.0, 1.0])
+            duration = abs(delta) / np.deg2rad(rng.uniform(*TURN_RATE_DPS))
+            steps, new_u, new_depth = {"yaw": [Step(t, duration, delta)]}, u, depth
+        elif kind == "speed":
+            new_u, new_depth = rng.uniform(cfg.speed_min, cfg.speed_max), depth
+            duration = max(5.0, abs(new_u - u) / rng.uniform(*SPEED_ACCEL))
+            steps = {"speed": [Step(t, duration, new_u - u)]}
+        else:
+            new_u, new_depth = u, rng.uniform(*DEPTH_RANGE_M)
+            theta = np.deg2rad(rng.uniform(*DIVE_PITCH_DEG)) * np.sign(depth - new_depth)  # nose up climbs
+            hold = max(0.0, abs(new_depth - depth) / (u * np.sin(abs(theta))) - PITCH_RAMP_S)
+            duration = 2 * PITCH_RAMP_S + hold
+            steps = {"pitch": [Step(t, PITCH_RAMP_S, theta), Step(t + PITCH_RAMP_S + hold, PITCH_RAMP_S, -theta)]}
+        if t + duration >= cfg.duration_s:
+            return mission
+        for channel, new in steps.items():
+            getattr(mission, channel).extend(new)
+        u, depth = new_u, new_depth
+        t += duration + rng.uniform(*LEG_S)
+
+
+def navigation_truth(mission: Mission, t: np.ndarray) -> dict[str, np.ndarray]:
+    """True attitude, NED velocity, position, specific force and angular rate at times t.
+
+    Position is integrated from v^n by the trapezoidal rule on ``t`` (two passes, so that the
+    radii of curvature follow the position).
+    """
+    k = mission.kinematics(t)
+    C = euler_to_dcm(k["euler"])
+    v_n = np.einsum("tij,tj->ti", C, k["v_body"])
+    w_nb = euler_rates_to_body_rate(k["euler"], k["euler_rate"])
+    dv_n = np.einsum("tij,tj->ti", C, k["a_body"] + np.cross(w_nb, k["v_body"]))
+    lat, h = np.full_like(t, mission.lat0), np.full_like(t, mission.h0)
+    for _ in range(2):
+        rate = earth.position_rate(lat, h, v_n)
+        pos = np.array([mission.lat0, mission.lon0, mission.h0]) + np.concatenate(
+            [np.zeros((1, 3)), np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t)[:, None], 0)])
+        lat, h = pos[:, 0], pos[:, 2]
+    w_ie = earth.earth_rate_ned(lat)
+    w_en = earth.transport_rate_ned(lat, h, v_n)
+    w_ib = w_nb + np.einsum("tji,tj->ti", C, w_ie + w_en)
+    f_ib = np.einsum("tji,tj->ti", C, dv_n + np.cross(2 * w_ie + w_en, v_n) - earth.gravity_ned(lat, h))
+    return {"euler": k["euler"], "v_ned": v_n, "v_body": k["v_body"], "pos": pos, "f_ib": f_ib, "w_ib": w_ib}
+
+
+def interval_mean(y: np.ndarray) -> np.ndarray:
+    """Simpson's rule mean of y over each interval of a half-step grid: (2n + 1, 3) -> (n, 3)."""
+    return (y[0:-1:2] + 4 * y[1::2] + y[2::2]) / 6.0
+
+
+def imu_errors(n: int, cfg: SimConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Additive accelerometer and gyro errors (constant bias + white noise), (n, 3) each."""
+    e = cfg.imu_errors
+    rate = cfg.imu_rate_hz
+    acc = e.accel_bias_ug * 1e-6 * G0 * rng.standard_normal(3) + \
+        e.accel_vrw_ug_rthz * 1e-6 * G0 * np.sqrt(rate) * rng.standard_normal((n, 3))
+    gyro = np.deg2rad(e.gyro_bias_dph / 3600.0) * rng.standard_normal(3) + \
+        np.deg2rad(e.gyro_arw_dpsh / 60.0) * np.sqrt(rate) * rng.standard_normal((n, 3))
+    return acc, gyro
+
+
+def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
+    """Simulate trajectory ``number``; seeded by ``(cfg.seed, number)``."""
+    rng = np.random.default_rng([cfg.seed, number])
+    mission = plan_mission(cfg, rng)
+    n = int(round(cfg.duration_s * cfg.imu_rate_hz))
+    t_half = np.arange(2 * n + 1) * (0.5 / cfg.imu_rate_hz)
+    truth = navigation_truth(mission, t_half)
+    acc, gyro = interval_mean(truth["f_ib"]), interval_mean(truth["w_ib"])
+    if cfg.imu_errors.enabled:
+        d_acc, d_gyro = imu_errors(n, cfg, rng)
+        acc, gyro = acc + d_acc, gyro + d_gyro
+    if cfg.imu_errors.quantization > 0:
+        q = cfg.imu_errors.quantization
+        acc, gyro = np.round(acc / q) * q, np.round(gyro / q) * q
+    t_gt = np.linspace(0.0, cfg.duration_s, cfg.gt_samples)
+    pos = np.stack([np.interp(t_gt, t_half, truth["pos"][:, i]) for i in range(3)], -1)
+    exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
+    euler = exact["euler"].copy()
+    euler[:, 2] = wrap_angle(euler[:, 2])
+    v_dvl = exact["v_body"] + cfg.dvl_noise_std * rng.standard_normal((cfg.gt_samples, 3))
+    return Trajectory(
+        number=number,
+        imu=IMUData(t=t_half[2::2], acc=acc, gyro=gyro),
+        gt=GroundTruth(t=t_gt, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2],
+                       v_ned=exact["v_ned"], euler=euler),
+        dvl=DVLData(t=t_gt, v=v_dvl),
+        folder=Path("."),
+    )
+
+
+def config_key(cfg: SimConfig) -> str:
+    """Short hash of the simulator config: the cache folder name of its missions."""
+    return hashlib.sha1(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:
+    """Write ``cfg.n_trajectories`` missions under ``base/sim-<key>`` unless already there.
+
+    Written to a temporary folder first and renamed, so an interrupted run leaves no half set.
+    """
+    root = Path(base) / f"sim-{config_key(cfg)}"
+    if root.is_dir():
+        return root
+    Path(base).mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=base, prefix=".sim-"))
+    try:
+        for n in range(1, cfg.n_trajectories + 1):
+            write_trajectory(tmp, simulate_trajectory(n, cfg))
+        (tmp / "sim_config.json").write_text(json.dumps(asdict(cfg), indent=2))
+        tmp.rename(root)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return root

@@ -1,0 +1,99 @@
+"""Janus DVL beam geometry, beam error model and least-squares velocity (paper eqs. (eqn:4)-(eqn:99)).
+
+Shapes: N pings, 4 beams, 3 velocity axes (DVL frame = body frame here).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: Beam pitch of the Snapir's DVL [deg]: the value the same authors' BeamsNet code uses.
+DEFAULT_BEAM_PITCH_DEG = 20.0
+#: Fewest valid beams that determine a 3-D velocity.
+MIN_BEAMS = 3
+
+
+def janus_matrix(theta_deg: float = DEFAULT_BEAM_PITCH_DEG) -> np.ndarray:
+    """Beam transformation matrix T, eqs. (eqn:4)-(eqn:6): ``v_beam = T v_dvl``.
+
+    Row i is ``b_i = [cos psi_i sin theta, sin psi_i sin theta, cos theta]`` with beam yaw
+    ``psi_i = (i - 1) 90 deg + 45 deg`` (eq. (eqn:5)). Returns T of shape (4, 3).
+    """
+    if not 0.0 < theta_deg < 90.0:
+        raise ValueError(f"dvl.beam_pitch_deg must lie in (0, 90), got {theta_deg}")
+    psi = np.deg2rad(45.0 + 90.0 * np.arange(4))
+    th = np.deg2rad(theta_deg)
+    return np.stack([np.cos(psi) * np.sin(th), np.sin(psi) * np.sin(th), np.full(4, np.cos(th))], 1)
+
+
+def simulate_beams(
+    v: np.ndarray,
+    bias: float | np.ndarray,
+    scale: float | np.ndarray,
+    noise_std: float,
+    rng: np.random.Generator,
+    T: np.ndarray | None = None,
+) -> np.ndarray:
+    """Beam measurements with errors, eq. (eqn:7): ``T [v (1 + s)] + b + n``.
+
+    Args:
+        v: DVL-frame velocity, (N, 3) [m/s].
+        bias: beam bias b, scalar (all four beams) or (4,) [m/s].
+        scale: scale factor s, scalar (all axes) or (3,) [-].
+        noise_std: white-noise std of n per beam [m/s].
+        rng: seeded generator for n.
+        T: beam matrix (4, 3); default ``janus_matrix()``.
+
+    Returns:
+        Beam velocities, (N, 4) [m/s].
+    """
+    v = np.asarray(v, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"velocity must have shape (N, 3), got {v.shape}")
+    if noise_std < 0:
+        raise ValueError(f"dvl.noise_std must be >= 0, got {noise_std}")
+    T = janus_matrix() if T is None else T
+    b = np.broadcast_to(np.asarray(bias, dtype=float), (4,))
+    s = np.broadcast_to(np.asarray(scale, dtype=float), (3,))
+    return (v * (1.0 + s)) @ T.T + b + noise_std * rng.standard_normal((v.shape[0], 4))
+
+
+class LSSolution(NamedTuple):
+    """Least-squares DVL velocity: ``velocity`` (N, 3), NaN where fewer than 3 beams were valid,
+    and ``n_insufficient``, how many such pings there were."""
+
+    velocity: np.ndarray
+    n_insufficient: int
+
+
+def least_squares(beams: np.ndarray, T: np.ndarray, mask: np.ndarray | None = None) -> LSSolution:
+    """LS velocity, eqs. (eqn:8)-(eqn:99): ``v = (T^T T)^-1 T^T v_beam`` over the valid beams.
+
+    Args:
+        beams: beam velocities, (N, 4) [m/s]; a NaN beam counts as invalid.
+        T: beam matrix, (4, 3).
+        mask: valid beams, (N, 4) bool; default all (non-NaN) beams.
+
+    Returns:
+        ``LSSolution``; each distinct validity pattern is solved with the pseudo-inverse of the
+        rows of T it keeps, so any 3 of 4 beams determine the velocity.
+    """
+    beams = np.asarray(beams, dtype=float)
+    if beams.ndim != 2 or beams.shape[1] != T.shape[0]:
+        raise ValueError(f"beams must have shape (N, {T.shape[0]}), got {beams.shape}")
+    valid = ~np.isnan(beams)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != beams.shape:
+            raise ValueError(f"mask must have the shape of beams {beams.shape}, got {mask.shape}")
+        valid &= mask
+    velocity = np.full((beams.shape[0], T.shape[1]), np.nan)
+    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        if pattern.sum() < MIN_BEAMS:
+            continue
+        rows = inverse.ravel() == p
+        velocity[rows] = beams[rows][:, pattern] @ np.linalg.pinv(T[pattern]).T
+    return LSSolution(velocity, int(np.isnan(velocity[:, 0]).sum()))

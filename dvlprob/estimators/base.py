@@ -1,0 +1,43 @@
+"""The estimator interface."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+
+class Estimator(ABC):
+    """Maps beam velocities (N, 4) to a DVL-frame velocity (N, 3) and its covariance (N, 3, 3).
+
+    ``context`` carries what the data layer builds for models that need more than the current
+    ping (past beam windows, IMU windows), in time order per trajectory; models that use only
+    the current ping ignore it.
+    """
+
+    name: str
+
+    @abstractmethod
+    def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":
+        """Train on pairs (beams (N, 4), velocity (N, 3)); returns self."""
+
+    @abstractmethod
+    def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity (M, 3) and covariance (M, 3, 3) for beams (M, 4)."""
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything needed to predict, as tensors (loadable with ``weights_only=True``)."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None: ...
+
+    def save(self, path: Path | str) -> None:
+        torch.save(self.state_dict(), path)
+
+    def load(self, path: Path | str) -> "Estimator":
+        self.load_state_dict(torch.load(path, weights_only=True))
+        return self

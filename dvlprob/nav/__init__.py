@@ -1,0 +1,1 @@
+"""Strapdown INS mechanization and the INS/DVL error-state EKF."""

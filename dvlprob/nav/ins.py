@@ -1,0 +1,146 @@
+"""NED strapdown mechanization at the IMU rate (Groves 2013, sec. 5.4), vectorised per window.
+
+IMU sample k is the mean rate over (t[k-1], t[k]]. Between two epochs (DVL/GT times) earth
+rate, gravity and the radii of curvature are held at their window-start values (over 1 s an AUV
+moves ~1e-7 rad in latitude), and the slowly varying navigation-frame rotation
+``w_in^n = w_ie^n + w_en^n`` is accumulated as one rotation vector, which makes every update
+in the window a closed form or a cumulative sum/product:
+
+    C_b^n(t_k) = Exp(-sum_j w_in^n_j dt_j) C_b^n(t_0) prod_{j<=k} Exp(w_ib^b_j dt_j)  (attitude)
+    dv^n/dt    = C_b^n f_ib^b + g^n - (2 w_ie^n + w_en^n) x v^n                   (velocity)
+    d(lat, lon, h)/dt from v^n (Groves 2013, eq. 5.45), trapezoidal rule            (position)
+
+The velocity ODE is integrated exactly for a piecewise-constant forcing (its homogeneous part is
+a rotation), with the specific force resolved at each sample's mid-interval attitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dvlprob import earth
+from dvlprob.data.trajectory import GroundTruth, IMUData
+from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
+
+
+@dataclass
+class NavState:
+    """INS solution at one instant: time [s], (lat, lon, h), v^n [m/s], C_b^n."""
+
+    t: float
+    pos: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+
+    @classmethod
+    def from_ground_truth(cls, gt: GroundTruth, i: int) -> "NavState":
+        return cls(float(gt.t[i]), np.array([gt.lat[i], gt.lon[i], gt.alt[i]]), gt.v_ned[i].copy(),
+                   euler_to_dcm(gt.euler[i]))
+
+
+@dataclass
+class Window:
+    """INS output at the K step ends of one window: t (K,), pos (K, 3), v (K, 3), C (K, 3, 3),
+    and the mean specific force in NED over each step, f_n (K, 3), which the EKF's F uses."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+    f_n: np.ndarray
+
+    def state(self, k: int = -1) -> NavState:
+        return NavState(float(self.t[k]), self.pos[k].copy(), self.v[k].copy(), self.C[k].copy())
+
+
+def cumulative_matmul(M: np.ndarray) -> np.ndarray:
+    """Inclusive scan ``P_k = M_1 M_2 ... M_k`` in log2(K) batched products. ``(K, n, n)``."""
+    P = M.copy()
+    d = 1
+    while d < len(P):
+        P[d:] = P[:-d] @ P[d:]
+        d *= 2
+    return P
+
+
+def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> Window:
+    """Propagate ``state`` through IMU steps ending at times t (K,), with corrected mean specific
+    force ``acc`` and angular rate ``gyro`` (K, 3) over each step."""
+    dt = np.diff(t, prepend=state.t)[:, None]
+    lat, h = state.pos[0], state.pos[2]
+    g = earth.gravity_ned(lat, h)
+    w_ie = earth.earth_rate_ned(lat)
+
+    dtheta = gyro * dt
+    P = cumulative_matmul(rotvec_to_dcm(dtheta))
+    body_mid = np.concatenate([np.eye(3)[None], P[:-1]]) @ rotvec_to_dcm(0.5 * dtheta)
+    # Transport rate along the window from a velocity predictor that ignores the (1e-4 rad)
+    # navigation-frame rotation; it rotates with heading in turns, so it is not held constant.
+    a_pred = np.einsum("ij,kjl,kl->ki", state.C, body_mid, acc) + g
+    v_mid_pred = state.v + np.cumsum(a_pred * dt, axis=0) - 0.5 * a_pred * dt
+    w_en = earth.transport_rate_ned(lat, h, v_mid_pred)
+
+    def rotation_angles(rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accumulated rotation vectors at the step ends and mid-steps of a slowly varying rate."""
+        end = np.cumsum(rate * dt, axis=0)
+        return end, end - 0.5 * rate * dt
+
+    nav_end, nav_mid = rotation_angles(w_ie + w_en)
+    C = rotvec_to_dcm(-nav_end) @ state.C @ P
+    f_n = np.einsum("kij,kjl,kl->ki", rotvec_to_dcm(-nav_mid) @ state.C, body_mid, acc)
+
+    # v(t) = E(t) v0 + E(t) sum_j E(t_mid_j)^T a_j dt_j with E = exp(-[w_cor x] t): the exact
+    # solution of dv/dt = a - w_cor x v for forcing a held over each step.
+    cor_end, cor_mid = rotation_angles(2.0 * w_ie + w_en)
+    forced = np.cumsum(np.einsum("kji,kj->ki", rotvec_to_dcm(-cor_mid), f_n + g) * dt, axis=0)
+    v = np.einsum("kij,kj->ki", rotvec_to_dcm(-cor_end), state.v + forced)
+
+    rate = earth.position_rate(lat, h, np.concatenate([state.v[None], v]))
+    pos = state.pos + np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt, axis=0)
+    return Window(t=t, pos=pos, v=v, C=C, f_n=f_n)
+
+
+@dataclass
+class StepGrid:
+    """IMU samples re-cut so that every epoch is a step end: step ends t (S,), the IMU sample
+    index of each step (S,), and the step index of each epoch (E,)."""
+
+    t: np.ndarray
+    sample: np.ndarray
+    epoch_step: np.ndarray
+
+
+def step_grid(imu_t: np.ndarray, t0: float, epochs: np.ndarray) -> StepGrid:
+    """Step ends from ``t0``: the IMU sample times and the epochs, inside the IMU's coverage.
+
+    A sample that straddles an epoch is split there; both parts take that sample's mean rate.
+    """
+    epochs = epochs[(epochs > t0) & (epochs <= imu_t[-1])]
+    ends = np.union1d(imu_t[imu_t > t0], epochs)
+    return StepGrid(t=ends, sample=np.searchsorted(imu_t, ends, side="left"),
+                    epoch_step=np.searchsorted(ends, epochs))
+
+
+def first_epoch(imu: IMUData, gt: GroundTruth) -> int:
+    """Index of the first GT epoch that the IMU covers (sample 0 covers one interval before t[0])."""
+    covered = imu.t[0] - np.median(np.diff(imu.t[:100]))
+    idx = np.flatnonzero(gt.t >= covered)
+    if idx.size == 0:
+        raise ValueError(f"IMU data (from t = {imu.t[0]} s) starts after the last GT epoch ({gt.t[-1]} s)")
+    return int(idx[0])
+
+
+def dead_reckon(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavState]]:
+    """Pure INS from GT at the first covered epoch; returns the GT indices and the INS state there."""
+    i0 = first_epoch(imu, gt)
+    state = NavState.from_ground_truth(gt, i0)
+    grid = step_grid(imu.t, state.t, gt.t)
+    states, start = [state], 0
+    for end in grid.epoch_step:
+        s = slice(start, end + 1)
+        state = mechanize(state, grid.t[s], imu.acc[grid.sample[s]], imu.gyro[grid.sample[s]]).state()
+        states.append(state)
+        start = end + 1
+    return np.arange(i0, i0 + len(states)), states

@@ -1,0 +1,95 @@
+import csv
+import shutil
+
+import numpy as np
+import pytest
+
+from dvlprob.data.akit import DataError, load_trajectory, trajectory_files
+
+
+def test_loads_real_trajectory(akit_root):
+    traj = load_trajectory(akit_root, 12)
+    assert traj.imu.acc.shape == (40000, 3) and traj.gt.v_ned.shape == (400, 3) and traj.dvl.v.shape == (400, 3)
+    with open(trajectory_files(akit_root, 12)["GT"]) as f:
+        rows = list(csv.reader(f))
+    assert float(rows[1][2]) == traj.gt.lat[0] and float(rows[-1][9]) == traj.gt.euler[-1, 2]
+    np.testing.assert_allclose(np.median(np.diff(traj.imu.t)), 0.01, rtol=1e-3)
+    # at near-rest attitude the accelerometer reads about -g on z (body z down)
+    assert -10.0 < traj.imu.acc[:, 2].mean() < -9.6
+    # GT velocity rotated into the body frame agrees with the recorded DVL to a few cm/s
+    assert np.sqrt(np.mean((traj.gt.v_body - traj.dvl.v) ** 2)) < 0.1
+
+
+@pytest.fixture
+def broken(tmp_path, akit_root):
+    """A private copy of trajectory 12 to damage."""
+    shutil.copytree(akit_root / "Trajectory12", tmp_path / "Trajectory12")
+    files = trajectory_files(tmp_path, 12)
+
+    def edit(kind, fn):
+        lines = files[kind].read_text().splitlines()
+        files[kind].write_text("\n".join(fn(lines)) + "\n")
+        return files[kind]
+
+    return tmp_path, edit
+
+
+def damage_cell(lines, line_no, col, value):
+    cells = lines[line_no - 1].split(",")
+    cells[col] = value
+    lines[line_no - 1] = ",".join(cells)
+    return lines
+
+
+def test_missing_column(broken):
+    root, edit = broken
+    path = edit("DVL", lambda ls: [ls[0].replace("DVL Y [m/s]", "DVL_Y")] + ls[1:])
+    with pytest.raises(DataError, match=rf"{path}.*missing column.*'DVL Y \[m/s\]'"):
+        load_trajectory(root, 12)
+
+
+def test_nan_value(broken):
+    root, edit = broken
+    path = edit("GT", lambda ls: damage_cell(ls, 101, 5, "nan"))
+    with pytest.raises(DataError, match=rf"{path}: line 101: NaN in column 'V East \[m/s\]'"):
+        load_trajectory(root, 12)
+
+
+def test_time_going_backwards(broken):
+    root, edit = broken
+    path = edit("IMU", lambda ls: damage_cell(ls, 2001, 0, "5.0"))
+    with pytest.raises(DataError, match=rf"{path}: line 2001: time 5.0 s does not increase"):
+        load_trajectory(root, 12)
+
+
+def test_truncated_row(broken):
+    root, edit = broken
+    path = edit("IMU", lambda ls: ls[:-1] + [",".join(ls[-1].split(",")[:3])])
+    with pytest.raises(DataError, match=rf"{path}: line 40001: missing value \(truncated row\?\) in column 'ACC Z"):
+        load_trajectory(root, 12)
+
+
+def test_non_numeric_value(broken):
+    root, edit = broken
+    path = edit("DVL", lambda ls: damage_cell(ls, 7, 1, "2.0x"))
+    with pytest.raises(DataError, match=rf"{path}: line 7: non-numeric value '2.0x' in column 'DVL X"):
+        load_trajectory(root, 12)
+
+
+def test_imu_gap(broken):
+    root, edit = broken
+    path = edit("IMU", lambda ls: ls[:5001] + ls[5101:])
+    with pytest.raises(DataError, match=rf"{path}: line 5002: gap of 1.01 s"):
+        load_trajectory(root, 12)
+
+
+def test_wrong_sampling_rate(broken):
+    root, edit = broken
+    path = edit("IMU", lambda ls: ls[:1] + ls[1::2])
+    with pytest.raises(DataError, match=rf"{path}: median sampling interval 0.02 s, expected 0.01 s"):
+        load_trajectory(root, 12)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(DataError, match="IMU_trajectory3.csv: file not found"):
+        load_trajectory(tmp_path, 3)

@@ -1,0 +1,81 @@
+"""The Hydra app end to end, as a user runs it: ``python -m dvlprob`` with overrides."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT
+
+#: A small simulated split that keeps the end-to-end runs quick.
+SMALL_SIM = ["data=sim", "data.sim.n_trajectories=3", "data.sim.duration_s=60", "data.sim.gt_samples=60",
+             "data.train=[1,2]", "data.test=[3]"]
+
+
+def dvlprob(tmp_path, *overrides, check=True):
+    args = [sys.executable, "-m", "dvlprob", f"hydra.run.dir={tmp_path}/run",
+            f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"tracking.artifact_root={tmp_path}/artifacts",
+            f"data.root={tmp_path}/sim", *overrides]
+    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, env={"CI": "1", "PATH": "/usr/bin:/bin"})
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def logged_metrics(tmp_path):
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+    (run,) = mlflow.search_runs(experiment_names=["dvlprob"], output_format="list")
+    return run
+
+
+def test_ls_run_on_simulator_logs_to_mlflow(tmp_path):
+    proc = dvlprob(tmp_path, *SMALL_SIM, "dvl.bias=0.011", "dvl.noise_std=0.0")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["estimator"] == "ls"
+    rmse = metrics["trajectories"]["3"]["velocity_rmse"]
+    # noise-free beams with a common bias: LS is off by exactly b / cos(theta) on z
+    np.testing.assert_allclose([rmse["x"], rmse["y"], rmse["z"]], [0, 0, 0.011 / np.cos(np.deg2rad(20))], atol=1e-9)
+    assert "velocity RMSE" in proc.stdout
+    run = logged_metrics(tmp_path)
+    assert run.info.status == "FINISHED"
+    assert run.data.metrics["traj3/velocity_rmse_z"] == pytest.approx(rmse["z"])
+    assert run.data.params["dvl.bias"] == "0.011" and run.data.params["data.sim.duration_s"] == "60.0"
+    artifacts = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
+    assert {"metrics.json", "config_resolved.json"} <= artifacts
+
+
+def test_ls_run_on_akit(tmp_path, akit_root):
+    dvlprob(tmp_path, "data=akit", f"data.root={akit_root}", "tracking=off")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert set(metrics["trajectories"]) == {"12", "13"}
+    for m in metrics["trajectories"].values():
+        r = m["velocity_rmse"]
+        # LS error is the beam noise through (T^T T)^-1 T^T plus the bias on z (eq. (eqn:99))
+        assert r["x"] == pytest.approx(0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20))), rel=0.1)
+        assert r["z"] == pytest.approx(np.hypot(0.011 / np.cos(np.deg2rad(20)), 0.01 / np.cos(np.deg2rad(20))), rel=0.1)
+
+
+def test_config_typo_is_an_error_before_work(tmp_path):
+    proc = dvlprob(tmp_path, "dvl.biass=0.01", check=False)
+    assert proc.returncode != 0 and "biass" in proc.stderr
+    proc = dvlprob(tmp_path, "dvl.bias=abc", check=False)
+    assert proc.returncode != 0 and "dvl.bias" in proc.stderr
+    proc = dvlprob(tmp_path, "data.truth=lidar", check=False)
+    assert proc.returncode != 0 and "truth" in proc.stderr
+    assert not (tmp_path / "sim").exists()  # nothing was simulated
+
+
+def test_bad_data_root_exits_with_a_clear_error(tmp_path):
+    proc = dvlprob(tmp_path, "data=akit", f"data.root={tmp_path}/nowhere", "tracking=off", check=False)
+    assert proc.returncode == 2
+    assert f"data.root: {tmp_path}/nowhere is not a folder" in proc.stdout + proc.stderr
+
+
+def test_console_entry_point_starts_the_app():
+    proc = subprocess.run([str(Path(sys.executable).parent / "dvlprob"), "--cfg", "job"], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and "estimator:" in proc.stdout

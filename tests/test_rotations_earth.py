@@ -1,0 +1,34 @@
+import numpy as np
+
+from dvlprob import earth
+from dvlprob.rotations import dcm_to_euler, euler_rates_to_body_rate, euler_to_dcm, rotvec_to_dcm, skew
+
+
+def test_euler_dcm_round_trip_and_orthonormal():
+    rng = np.random.default_rng(0)
+    e = np.column_stack([rng.uniform(-1, 1, 100), rng.uniform(-1.4, 1.4, 100), rng.uniform(-3, 3, 100)])
+    C = euler_to_dcm(e)
+    np.testing.assert_allclose(C @ np.swapaxes(C, -1, -2), np.broadcast_to(np.eye(3), C.shape), atol=1e-14)
+    np.testing.assert_allclose(dcm_to_euler(C), e, atol=1e-12)
+
+
+def test_rotvec_matches_euler_for_a_pure_yaw_and_small_angles():
+    np.testing.assert_allclose(rotvec_to_dcm(np.array([0, 0, 0.7])), euler_to_dcm(np.array([0, 0, 0.7])), atol=1e-15)
+    phi = np.array([1e-10, -2e-10, 3e-10])
+    np.testing.assert_allclose(rotvec_to_dcm(phi), np.eye(3) + skew(phi), atol=1e-19)
+
+
+def test_body_rate_matches_numerical_dcm_derivative():
+    e, de, h = np.array([0.1, -0.2, 1.0]), np.array([0.03, -0.02, 0.05]), 1e-6
+    Cdot = (euler_to_dcm(e + h * de) - euler_to_dcm(e - h * de)) / (2 * h)
+    W = euler_to_dcm(e).T @ Cdot  # = [w_nb^b x]
+    np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], euler_rates_to_body_rate(e, de), atol=1e-9)
+
+
+def test_normal_gravity_known_values():
+    # WGS-84 normal gravity: 9.7803253 m/s^2 at the equator, 9.8321849 at the poles
+    np.testing.assert_allclose(earth.gravity(np.array(0.0), np.array(0.0)), 9.7803253359, rtol=1e-9)
+    np.testing.assert_allclose(earth.gravity(np.array(np.pi / 2), np.array(0.0)), 9.8321849378, rtol=1e-8)
+    # free-air gradient about -3.086e-6 s^-2
+    dg = earth.gravity(np.array(0.5), np.array(100.0)) - earth.gravity(np.array(0.5), np.array(0.0))
+    np.testing.assert_allclose(dg / 100.0, -3.086e-6, rtol=0.01)
