@@ -3,6 +3,7 @@ defaults:
   - schema
   - data: sim
   - dvl: janus
+  - ekf: default
   - estimator: ls
   - tracking: mlflow
   - _self_

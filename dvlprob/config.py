@@ -89,12 +89,43 @@ class DVLConfig:
     noise_std: float = 0.02
 
 
+class LSCovariance(str, Enum):
+    constant = "constant"  # r_std^2 I, the paper's choice for LS (Fig. mes_cov)
+    propagated = "propagated"  # beam_noise_std^2 (T^T T)^-1, the LS error covariance of eq. (eqn:99)
+
+
 @dataclass
 class LSConfig:
-    """Least squares, eq. (eqn:99), with the manufacturer's constant R."""
+    """Least squares, eq. (eqn:99), with the manufacturer's constant R by default."""
 
     name: str = "ls"
+    covariance: LSCovariance = LSCovariance.constant
     r_std: float = DVL_MANUFACTURER_STD
+    beam_noise_std: float = DVL_MANUFACTURER_STD
+
+
+@dataclass
+class EKFConfig:
+    """INS/DVL error-state EKF (``dvlprob.nav.ekf``). Noise densities are those of a FOG
+    navigation-grade IMU (Groves 2013, Tables 4.1-4.3); the gyro ARW default 0.01 deg/sqrt(h)
+    also covers A-KIT's 1e-4 rad/s logging resolution (q / sqrt(12) * sqrt(0.01 s)). The bias
+    random walks let the filter track slow bias changes. P0 reflects GT initialisation: the
+    attitude std is the accuracy of the iXblue Phins/Delph reference (datasheet: roll/pitch
+    0.01 deg, heading 0.01 deg x sec(latitude), so 0.02 deg rounded up)."""
+
+    enabled: bool = True
+    accel_vrw_ug_rthz: float = 30.0
+    gyro_arw_dpsh: float = 0.01
+    accel_bias_rw_ug_rts: float = 1.0
+    gyro_bias_rw_dph_rts: float = 0.001
+    p0_velocity: float = 0.02
+    p0_attitude_deg: List[float] = field(default_factory=lambda: [0.02, 0.02, 0.02])
+    p0_accel_bias_ug: float = 100.0
+    p0_gyro_bias_dph: float = 0.05
+    #: Covariance propagation interval [s] (F held over it; the INS itself runs at the IMU rate).
+    covariance_interval_s: float = 0.1
+    #: Chi-square innovation gate probability, e.g. 0.999; null disables it.
+    gate_probability: Optional[float] = None
 
 
 @dataclass
@@ -113,6 +144,7 @@ class Config:
     data: DataConfig = MISSING
     dvl: DVLConfig = field(default_factory=DVLConfig)
     estimator: Any = MISSING
+    ekf: EKFConfig = field(default_factory=EKFConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     seed: int = 0
     #: Print progress bars (tqdm); off when the CI environment variable is set.

@@ -1,4 +1,4 @@
-"""One job: trajectories -> synthetic beams -> estimator -> metrics -> metrics.json and MLflow."""
+"""One job: trajectories -> synthetic beams -> estimator -> EKF -> metrics -> metrics.json and MLflow."""
 
 from __future__ import annotations
 
@@ -10,13 +10,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
-from dvlprob import tracking
-from dvlprob.config import Config
+from dvlprob import figures, tracking
+from dvlprob.config import Config, EKFConfig
 from dvlprob.data import Trajectory, load_split, resolve_root
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import build_estimator
-from dvlprob.metrics import velocity_rmse
+from dvlprob.metrics import (NAV_KEYS, attitude_error, horizontal_error_final, navigation_rmse, nees,
+                             velocity_rmse)
+from dvlprob.nav.ekf import PSI, V, EKFResult, INSDVLFilter
+from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
+from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
 
 log = logging.getLogger(__name__)
 #: Random-stream tag of the beam noise, so it never shares a stream with the simulator's.
@@ -34,12 +39,86 @@ def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndar
     return beams, v
 
 
+def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
+    """Indices of the GT epochs at times t (the loader guarantees GT and DVL share epochs)."""
+    idx = np.searchsorted(traj.gt.t, t)
+    if not np.allclose(traj.gt.t[idx], t):
+        raise ValueError(f"trajectory {traj.number}: EKF epochs are not GT epochs")
+    return idx
+
+
+def navigate(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
+    """Run the EKF with the estimator's velocity and covariance (adaptive R) from GT at the
+    first covered epoch, and score it and pure INS dead reckoning against GT."""
+    start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
+    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, v_hat, cov)
+    gt, idx = traj.gt, gt_epochs(traj, res.t)
+    ins_idx, ins = dead_reckon(traj.imu, gt)
+    err = np.concatenate([res.v_ned - gt.v_ned[idx],
+                          attitude_error(euler_to_dcm(res.euler), euler_to_dcm(gt.euler[idx]))], axis=1)
+    P6 = res.P[:, :6, :6]
+    position, percent = horizontal_error_final(res.pos[:, 0], res.pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx])
+    return res, {
+        "ekf_rmse": navigation_rmse(res.v_ned, res.euler, gt.v_ned[idx], gt.euler[idx]),
+        "ins_rmse": navigation_rmse(np.array([s.v for s in ins]), dcm_to_euler(np.array([s.C for s in ins])),
+                                    gt.v_ned[ins_idx], gt.euler[ins_idx]),
+        "position_error_final_m": position,
+        "position_error_final_percent": percent,
+        "nees_velocity": float(nees(err[:, V], P6[:, V, V]).mean()),
+        "nees_attitude": float(nees(err[:, PSI], P6[:, PSI, PSI]).mean()),
+        "ekf_measurements": res.counts,
+    }
+
+
+def ekf_frame(res: EKFResult, traj: Trajectory) -> pd.DataFrame:
+    """The EKF output time series: NED velocity, Euler angles [deg], position, bias estimates,
+    P diagonal (as std), errors against GT and the measurement status per epoch."""
+    idx = gt_epochs(traj, res.t)
+    sd = np.sqrt(np.diagonal(res.P, axis1=1, axis2=2))
+    euler_deg = np.rad2deg(res.euler)
+    cols = {"t": res.t, "lat": res.pos[:, 0], "lon": res.pos[:, 1], "alt": res.pos[:, 2]}
+    for i, key in enumerate(NAV_KEYS):
+        value = res.v_ned[:, i] if i < 3 else euler_deg[:, i - 3]
+        ref = traj.gt.v_ned[idx, i] if i < 3 else np.rad2deg(traj.gt.euler[idx, i - 3])
+        cols[key] = value
+        cols[key.replace("_deg", "_err_deg") if i >= 3 else f"{key}_err"] = (
+            value - ref if i < 3 else np.rad2deg(wrap_angle(np.deg2rad(value - ref))))
+        cols[f"P_{key}"] = sd[:, i] if i < 3 else np.rad2deg(sd[:, i])
+    for i, axis in enumerate("xyz"):
+        cols[f"b_a_{axis}"], cols[f"b_g_{axis}"] = res.b_a[:, i], res.b_g[:, i]
+        cols[f"P_b_a_{axis}"], cols[f"P_b_g_{axis}"] = sd[:, 6 + i], sd[:, 9 + i]
+    cols["status"] = res.status
+    return pd.DataFrame(cols)
+
+
+def r_frame(t: np.ndarray, cov: np.ndarray) -> pd.DataFrame:
+    """The measurement-noise trace R_k: time and per-axis std [m/s]."""
+    sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+    return pd.DataFrame({"t": t, "std_x": sd[:, 0], "std_y": sd[:, 1], "std_z": sd[:, 2]})
+
+
 def rmse_table(metrics: dict[str, Any]) -> str:
     rows = [f"{'traj':>5} {'x':>8} {'y':>8} {'z':>8} {'norm':>8}   velocity RMSE [m/s], {metrics['estimator']}"]
     for n, m in metrics["trajectories"].items():
         r = m["velocity_rmse"]
         rows.append(f"{n:>5} {r['x']:8.4f} {r['y']:8.4f} {r['z']:8.4f} {r['norm']:8.4f}")
+    if any("ekf_rmse" in m for m in metrics["trajectories"].values()):
+        rows.append(f"{'traj':>5} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>8}   EKF RMSE vs GT")
+        for n, m in metrics["trajectories"].items():
+            r = m["ekf_rmse"]
+            rows.append(f"{n:>5} " + " ".join(f"{r[k]:9.4f}" for k in NAV_KEYS) + f" {m['position_error_final_m']:8.2f}")
     return "\n".join(rows)
+
+
+def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
+    """MLflow metric names for one trajectory's results: ``traj12/ekf_rmse_yaw_deg`` etc."""
+    out = {}
+    for key, value in result.items():
+        if isinstance(value, dict):
+            out.update({f"traj{n}/{key}_{k}": float(x) for k, x in value.items()})
+        else:
+            out[f"traj{n}/{key}"] = float(value)
+    return out
 
 
 def run(cfg: Config, out_dir: Path, params: dict[str, Any]) -> dict[str, Any]:
@@ -60,12 +139,28 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any]) -> dict[str, Any]:
         estimator.fit(np.concatenate([b for b, _ in pairs]), np.concatenate([v for _, v in pairs]))
         metrics["train_seconds"] = time.perf_counter() - start
         for traj in test:
+            n = traj.number
             beams, v = synthesize_beams(traj, cfg)
-            v_hat, _ = estimator.predict(beams)
-            rmse = velocity_rmse(v_hat, v)
-            metrics["trajectories"][str(traj.number)] = {"velocity_rmse": rmse}
+            v_hat, cov = estimator.predict(beams)
+            result: dict[str, Any] = {"velocity_rmse": velocity_rmse(v_hat, v)}
+            r_path = out_dir / f"R_traj{n}.csv"
+            r_trace = r_frame(traj.dvl.t, cov)
+            r_trace.to_csv(r_path, index=False)
+            for path in (r_path, figures.plot_r_trace(r_trace, f"R std, {estimator.name}, trajectory {n}",
+                                                      out_dir / f"R_traj{n}.png")):
+                mlrun.log_artifact(path, "R")
+            if cfg.ekf.enabled:
+                res, nav = navigate(traj, v_hat, cov, cfg.ekf)
+                result.update(nav)
+                frame = ekf_frame(res, traj)
+                ekf_path = out_dir / f"ekf_traj{n}.csv"
+                frame.to_csv(ekf_path, index=False)
+                for path in (ekf_path, figures.plot_ekf(frame, f"EKF errors, {estimator.name}, trajectory {n}",
+                                                         out_dir / f"ekf_traj{n}.png")):
+                    mlrun.log_artifact(path, "ekf")
+            metrics["trajectories"][str(n)] = result
             metrics_path.write_text(json.dumps(metrics, indent=2))
-            mlrun.log_metrics({f"traj{traj.number}/velocity_rmse_{k}": x for k, x in rmse.items()})
+            mlrun.log_metrics(flat_metrics(n, result))
         mlrun.log_metrics({"train_seconds": metrics["train_seconds"]})
         mlrun.log_artifact(metrics_path)
         resolved = out_dir / "config_resolved.json"

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from dvlprob.earth import ned_displacement
+from dvlprob.rotations import wrap_angle
+
 AXES = ("x", "y", "z")
+#: Keys of the navigation RMSE, in the order of the paper's Tables res12/res13.
+NAV_KEYS = ("v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg")
 
 
 def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, float]:
@@ -17,3 +22,33 @@ def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, floa
     out = {a: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, a in enumerate(AXES)}
     out["norm"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     return out
+
+
+def navigation_rmse(v_ned: np.ndarray, euler: np.ndarray, v_ref: np.ndarray, euler_ref: np.ndarray) -> dict[str, float]:
+    """RMSE of NED velocity [m/s] and of roll, pitch, yaw [deg] (differences wrapped to
+    (-180, 180]) as in the paper's Tables res12/res13. All inputs (E, 3)."""
+    dv = np.sqrt(np.mean((v_ned - v_ref) ** 2, axis=0))
+    de = np.rad2deg(np.sqrt(np.mean(wrap_angle(euler - euler_ref) ** 2, axis=0)))
+    return dict(zip(NAV_KEYS, map(float, np.concatenate([dv, de]))))
+
+
+def attitude_error(C_hat: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """psi with ``C_hat = (I + [psi x]) C`` (the EKF's convention), from the skew part of
+    ``C_hat C^T``. ``(E, 3, 3) x 2 -> (E, 3)`` [rad]."""
+    M = C_hat @ np.swapaxes(C, -1, -2)
+    return 0.5 * np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]], -1)
+
+
+def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Normalised estimation error squared ``e^T P^-1 e`` per epoch. ``(E, n), (E, n, n) -> (E,)``."""
+    return np.einsum("ei,ei->e", err, np.linalg.solve(P, err[..., None])[..., 0])
+
+
+def horizontal_error_final(lat, lon, lat_ref, lon_ref, alt_ref) -> tuple[float, float]:
+    """Final horizontal position error [m] and that error as % of the reference's horizontal
+    distance travelled."""
+    ned = ned_displacement(lat_ref[0], lon_ref[0], alt_ref[0], lat_ref, lon_ref, alt_ref)
+    est = ned_displacement(lat_ref[0], lon_ref[0], alt_ref[0], lat[-1], lon[-1], alt_ref[-1])
+    error = float(np.hypot(*(est[:2] - ned[-1, :2])))
+    distance = float(np.sum(np.hypot(*np.diff(ned[:, :2], axis=0).T)))
+    return error, 100.0 * error / distance

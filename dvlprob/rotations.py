@@ -15,11 +15,22 @@ SMALL_ANGLE = 1e-8
 def skew(w: np.ndarray) -> np.ndarray:
     """Cross-product matrix: ``skew(a) @ b == cross(a, b)``. ``(..., 3) -> (..., 3, 3)``."""
     w = np.asarray(w, dtype=float)
-    z = np.zeros(w.shape[:-1])
-    x, y, zz = w[..., 0], w[..., 1], w[..., 2]
-    return np.stack(
-        [np.stack([z, -zz, y], -1), np.stack([zz, z, -x], -1), np.stack([-y, x, z], -1)], -2
-    )
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2] = -w[..., 2], w[..., 1]
+    K[..., 1, 0], K[..., 1, 2] = w[..., 2], -w[..., 0]
+    K[..., 2, 0], K[..., 2, 1] = -w[..., 1], w[..., 0]
+    return K
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis, broadcasting; cheaper than ``np.cross`` on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def euler_to_dcm(euler: np.ndarray) -> np.ndarray:
@@ -61,23 +72,31 @@ def euler_rates_to_body_rate(euler: np.ndarray, euler_rate: np.ndarray) -> np.nd
 
 
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula ``exp([phi x])``. ``(..., 3) -> (..., 3, 3)``."""
+    """Rodrigues' formula ``exp([phi x]) = I + a [phi x] + b (phi phi^T - |phi|^2 I)`` with
+    ``a = sin|phi| / |phi|``, ``b = (1 - cos|phi|) / |phi|^2``. ``(..., 3) -> (..., 3, 3)``."""
     phi = np.asarray(phi, dtype=float)
-    angle = np.linalg.norm(phi, axis=-1)[..., None, None]
+    angle2 = np.einsum("...i,...i->...", phi, phi)
+    angle = np.sqrt(angle2)
     small = angle < SMALL_ANGLE
     safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - angle**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    K = skew(phi)
-    return np.eye(3) + a * K + b * (K @ K)
+    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)[..., None, None]
+    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / safe**2)[..., None, None]
+    return (np.eye(3) * (1.0 - b * angle2[..., None, None]) + a * skew(phi)
+            + b * (phi[..., :, None] * phi[..., None, :]))
+
+
+def rotate(phi: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``exp([phi x]) x`` without forming the matrix (Rodrigues). ``(..., 3), (..., 3) -> (..., 3)``."""
+    angle2 = np.einsum("...i,...i->...", phi, phi)[..., None]
+    angle = np.sqrt(angle2)
+    small = angle < SMALL_ANGLE
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    return x * (1.0 - b * angle2) + a * cross(phi, x) + b * phi * np.einsum("...i,...i->...", phi, x)[..., None]
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles [rad] to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
 
-
-def orthonormalize(C: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix (polar decomposition through SVD). ``(..., 3, 3)``."""
-    U, _, Vt = np.linalg.svd(C)
-    return U @ Vt

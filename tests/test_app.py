@@ -7,6 +7,7 @@ from pathlib import Path
 
 import mlflow
 import numpy as np
+import pandas as pd
 import pytest
 
 from tests.conftest import ROOT
@@ -44,8 +45,18 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path):
     assert run.info.status == "FINISHED"
     assert run.data.metrics["traj3/velocity_rmse_z"] == pytest.approx(rmse["z"])
     assert run.data.params["dvl.bias"] == "0.011" and run.data.params["data.sim.duration_s"] == "60.0"
-    artifacts = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
-    assert {"metrics.json", "config_resolved.json"} <= artifacts
+    client = mlflow.MlflowClient()
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"metrics.json", "config_resolved.json", "ekf", "R"} <= artifacts
+    assert {a.path for a in client.list_artifacts(run.info.run_id, "ekf")} == {"ekf/ekf_traj3.csv", "ekf/ekf_traj3.png"}
+    ekf = metrics["trajectories"]["3"]
+    assert set(ekf["ekf_rmse"]) == {"v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg"}
+    assert run.data.metrics["traj3/ekf_rmse_v_north"] == pytest.approx(ekf["ekf_rmse"]["v_north"])
+    assert run.data.metrics["traj3/position_error_final_m"] == pytest.approx(ekf["position_error_final_m"])
+    frame = pd.read_csv(tmp_path / "run" / "ekf_traj3.csv")
+    assert len(frame) == 59 and np.isfinite(frame[["v_north", "P_yaw_deg", "b_a_x"]].to_numpy()).all()
+    r_trace = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
+    np.testing.assert_allclose(r_trace["std_x"], 0.02)  # LS: the manufacturer's constant R
 
 
 def test_ls_run_on_akit(tmp_path, akit_root):
@@ -53,6 +64,7 @@ def test_ls_run_on_akit(tmp_path, akit_root):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert set(metrics["trajectories"]) == {"12", "13"}
     for m in metrics["trajectories"].values():
+        assert m["ekf_rmse"]["v_north"] < 0.05 and m["position_error_final_m"] < 20
         r = m["velocity_rmse"]
         # LS error is the beam noise through (T^T T)^-1 T^T plus the bias on z (eq. (eqn:99))
         assert r["x"] == pytest.approx(0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20))), rel=0.1)

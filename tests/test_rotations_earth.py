@@ -32,3 +32,14 @@ def test_normal_gravity_known_values():
     # free-air gradient about -3.086e-6 s^-2
     dg = earth.gravity(np.array(0.5), np.array(100.0)) - earth.gravity(np.array(0.5), np.array(0.0))
     np.testing.assert_allclose(dg / 100.0, -3.086e-6, rtol=0.01)
+
+
+def test_cross_and_rotate_match_numpy():
+    from dvlprob.rotations import cross, rotate
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    np.testing.assert_allclose(cross(a, b), np.cross(a, b), atol=1e-15)
+    np.testing.assert_allclose(cross(a[0], b), np.cross(a[0], b), atol=1e-15)
+    np.testing.assert_allclose(rotate(a, b), np.einsum("kij,kj->ki", rotvec_to_dcm(a), b), atol=1e-14)
+    np.testing.assert_allclose(rotate(1e-12 * a, b), b + np.cross(1e-12 * a, b), atol=1e-15)

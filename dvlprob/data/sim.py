@@ -27,6 +27,7 @@ from dvlprob.config import SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
 from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
+from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 
 #: Mission start area: off Haifa, where the Snapir trials took place (A-KIT GT).
 START_LAT_DEG, START_LON_DEG = 32.86, 34.92
@@ -47,7 +48,6 @@ SWAY_PER_TURN_RATE = -2.0
 SWAY_AMPLITUDE, HEAVE_AMPLITUDE, OSCILLATION_PERIOD_S = 0.05, 0.02, 80.0
 #: Straight-leg duration between manoeuvres [s].
 LEG_S = (8.0, 30.0)
-G0 = 9.80665  # standard gravity [m/s^2], for micro-g conversions
 
 
 @dataclass
@@ -170,10 +170,10 @@ def imu_errors(n: int, cfg: SimConfig, rng: np.random.Generator) -> tuple[np.nda
     """Additive accelerometer and gyro errors (constant bias + white noise), (n, 3) each."""
     e = cfg.imu_errors
     rate = cfg.imu_rate_hz
-    acc = e.accel_bias_ug * 1e-6 * G0 * rng.standard_normal(3) + \
-        e.accel_vrw_ug_rthz * 1e-6 * G0 * np.sqrt(rate) * rng.standard_normal((n, 3))
-    gyro = np.deg2rad(e.gyro_bias_dph / 3600.0) * rng.standard_normal(3) + \
-        np.deg2rad(e.gyro_arw_dpsh / 60.0) * np.sqrt(rate) * rng.standard_normal((n, 3))
+    acc = e.accel_bias_ug * UG * rng.standard_normal(3) + \
+        e.accel_vrw_ug_rthz * UG * np.sqrt(rate) * rng.standard_normal((n, 3))
+    gyro = e.gyro_bias_dph * DEG_PER_HOUR * rng.standard_normal(3) + \
+        e.gyro_arw_dpsh * DEG_PER_SQRT_HOUR * np.sqrt(rate) * rng.standard_normal((n, 3))
     return acc, gyro
 
 

@@ -10,5 +10,5 @@ __all__ = ["Estimator", "LeastSquares", "build_estimator"]
 def build_estimator(cfg, beam_pitch_deg: float) -> Estimator:
     """The estimator that ``cfg`` (an ``estimator`` group config) names."""
     if cfg.name == "ls":
-        return LeastSquares(beam_pitch_deg=beam_pitch_deg, r_std=cfg.r_std)
+        return LeastSquares(beam_pitch_deg, cfg.r_std, cfg.covariance, cfg.beam_noise_std)
     raise ValueError(f"estimator.name: unknown estimator {cfg.name!r}")

@@ -22,7 +22,7 @@ import numpy as np
 
 from dvlprob import earth
 from dvlprob.data.trajectory import GroundTruth, IMUData
-from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
+from dvlprob.rotations import euler_to_dcm, rotate, rotvec_to_dcm
 
 
 @dataclass
@@ -42,17 +42,24 @@ class NavState:
 
 @dataclass
 class Window:
-    """INS output at the K step ends of one window: t (K,), pos (K, 3), v (K, 3), C (K, 3, 3),
-    and the mean specific force in NED over each step, f_n (K, 3), which the EKF's F uses."""
+    """INS output at the K step ends of one window: t (K,), pos (K, 3), v (K, 3), the mean
+    specific force in NED over each step f_n (K, 3) (the EKF's F uses it), and the attitude
+    in factored form, ``C_b^n(t_k) = Exp(-nav[k]) C0 body[k]`` (see ``attitude``)."""
 
     t: np.ndarray
     pos: np.ndarray
     v: np.ndarray
-    C: np.ndarray
     f_n: np.ndarray
+    C0: np.ndarray
+    body: np.ndarray
+    nav: np.ndarray
+
+    def attitude(self, k: np.ndarray | int) -> np.ndarray:
+        """C_b^n at step ends k: ``(3, 3)`` for an int, ``(len(k), 3, 3)`` for an index array."""
+        return rotvec_to_dcm(-self.nav[k]) @ self.C0 @ self.body[k]
 
     def state(self, k: int = -1) -> NavState:
-        return NavState(float(self.t[k]), self.pos[k].copy(), self.v[k].copy(), self.C[k].copy())
+        return NavState(float(self.t[k]), self.pos[k].copy(), self.v[k].copy(), self.attitude(k))
 
 
 def cumulative_matmul(M: np.ndarray) -> np.ndarray:
@@ -73,14 +80,15 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
     g = earth.gravity_ned(lat, h)
     w_ie = earth.earth_rate_ned(lat)
 
-    dtheta = gyro * dt
-    P = cumulative_matmul(rotvec_to_dcm(dtheta))
-    body_mid = np.concatenate([np.eye(3)[None], P[:-1]]) @ rotvec_to_dcm(0.5 * dtheta)
+    half = rotvec_to_dcm(0.5 * gyro * dt)  # Exp(dtheta / 2); Exp(dtheta) is its square
+    body = cumulative_matmul(half @ half)
+    body_mid = np.concatenate([half[:1], body[:-1] @ half[1:]])
+    # specific force resolved in the window-start navigation frame, at each step's mid attitude
+    f0 = np.einsum("ij,kjl,kl->ki", state.C, body_mid, acc)
     # Transport rate along the window from a velocity predictor that ignores the (1e-4 rad)
     # navigation-frame rotation; it rotates with heading in turns, so it is not held constant.
-    a_pred = np.einsum("ij,kjl,kl->ki", state.C, body_mid, acc) + g
-    v_mid_pred = state.v + np.cumsum(a_pred * dt, axis=0) - 0.5 * a_pred * dt
-    w_en = earth.transport_rate_ned(lat, h, v_mid_pred)
+    a_pred = f0 + g
+    w_en = earth.transport_rate_ned(lat, h, state.v + np.cumsum(a_pred * dt, axis=0) - 0.5 * a_pred * dt)
 
     def rotation_angles(rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Accumulated rotation vectors at the step ends and mid-steps of a slowly varying rate."""
@@ -88,18 +96,16 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
         return end, end - 0.5 * rate * dt
 
     nav_end, nav_mid = rotation_angles(w_ie + w_en)
-    C = rotvec_to_dcm(-nav_end) @ state.C @ P
-    f_n = np.einsum("kij,kjl,kl->ki", rotvec_to_dcm(-nav_mid) @ state.C, body_mid, acc)
+    f_n = rotate(-nav_mid, f0)
 
     # v(t) = E(t) v0 + E(t) sum_j E(t_mid_j)^T a_j dt_j with E = exp(-[w_cor x] t): the exact
     # solution of dv/dt = a - w_cor x v for forcing a held over each step.
     cor_end, cor_mid = rotation_angles(2.0 * w_ie + w_en)
-    forced = np.cumsum(np.einsum("kji,kj->ki", rotvec_to_dcm(-cor_mid), f_n + g) * dt, axis=0)
-    v = np.einsum("kij,kj->ki", rotvec_to_dcm(-cor_end), state.v + forced)
+    v = rotate(-cor_end, state.v + np.cumsum(rotate(cor_mid, f_n + g) * dt, axis=0))
 
     rate = earth.position_rate(lat, h, np.concatenate([state.v[None], v]))
     pos = state.pos + np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt, axis=0)
-    return Window(t=t, pos=pos, v=v, C=C, f_n=f_n)
+    return Window(t=t, pos=pos, v=v, f_n=f_n, C0=state.C, body=body, nav=nav_end)
 
 
 @dataclass

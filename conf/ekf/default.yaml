@@ -1,0 +1,12 @@
+# INS/DVL error-state EKF (dvlprob.nav.ekf). Schema and sources: dvlprob.config.EKFConfig.
+enabled: true
+accel_vrw_ug_rthz: 30.0
+gyro_arw_dpsh: 0.01
+accel_bias_rw_ug_rts: 1.0
+gyro_bias_rw_dph_rts: 0.001
+p0_velocity: 0.02
+p0_attitude_deg: [0.02, 0.02, 0.02]
+p0_accel_bias_ug: 100.0
+p0_gyro_bias_dph: 0.05
+covariance_interval_s: 0.1
+gate_probability: null

@@ -1,0 +1,141 @@
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from dvlprob.config import EKFConfig, SimConfig
+from dvlprob.data.akit import load_trajectory
+from dvlprob.data.sim import simulate_trajectory
+from dvlprob.dvl import simulate_beams
+from dvlprob.estimators import LeastSquares
+from dvlprob.experiment import navigate
+from dvlprob.metrics import NAV_KEYS
+from dvlprob.nav.ekf import INSDVLFilter, measurement_matrix
+from dvlprob.nav.ins import NavState, mechanize
+from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
+
+SIM = SimConfig()
+#: The EKF's noise model matched to the simulator's IMU (constant biases, white noise), GT start.
+MATCHED = EKFConfig(accel_vrw_ug_rthz=SIM.imu_errors.accel_vrw_ug_rthz, gyro_arw_dpsh=SIM.imu_errors.gyro_arw_dpsh,
+                    accel_bias_rw_ug_rts=1e-3, gyro_bias_rw_dph_rts=1e-6, p0_velocity=1e-3,
+                    p0_attitude_deg=[1e-3] * 3, p0_accel_bias_ug=SIM.imu_errors.accel_bias_ug,
+                    p0_gyro_bias_dph=SIM.imu_errors.gyro_bias_dph)
+LS_EXACT = LeastSquares(covariance="propagated", beam_noise_std=0.02)
+SEEDS = range(5)
+
+
+def sim_run(seed, r_scale=1.0, cfg=MATCHED):
+    traj = simulate_trajectory(12, SimConfig(seed=seed))
+    beams = simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng([7, seed]))
+    v, R = LS_EXACT.predict(beams)
+    return navigate(traj, v, r_scale * R, cfg)
+
+
+def nees_band(n_states, runs, p=0.95):
+    return chi2.ppf([(1 - p) / 2, (1 + p) / 2], n_states * runs) / runs
+
+
+def test_monte_carlo_nees_in_band_and_errors_bounded():
+    runs = [sim_run(seed)[1] for seed in SEEDS]
+    lo, hi = nees_band(3, len(runs))
+    for key in ("nees_velocity", "nees_attitude"):
+        mean = np.mean([m[key] for m in runs])
+        assert lo < mean < hi, (key, mean, (lo, hi))
+    for m in runs:
+        assert max(m["ekf_rmse"][k] for k in NAV_KEYS[:3]) < 0.02  # m/s, DVL-aided
+        assert max(m["ekf_rmse"][k] for k in NAV_KEYS[3:]) < 0.01  # deg
+        for key in NAV_KEYS[:3]:
+            assert m["ekf_rmse"][key] < m["ins_rmse"][key], key
+        assert m["ekf_measurements"]["updated"] == 399
+
+
+def test_nees_detects_an_overconfident_filter():
+    """The band above can fail: a filter told R is 20x smaller than it is leaves it."""
+    runs = [sim_run(seed, r_scale=0.05)[1] for seed in SEEDS[:3]]
+    assert np.mean([m["nees_velocity"] for m in runs]) > nees_band(3, len(runs))[1]
+
+
+def test_measurement_matrix_is_the_jacobian():
+    C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
+    H = measurement_matrix(C, v)
+
+    def z_hat(dx):  # predicted body velocity of an estimate that is off from (C, v) by dx
+        return (rotvec_to_dcm(dx[3:6]) @ C).T @ (v + dx[:3])
+
+    J = np.column_stack([(z_hat(e) - z_hat(-e)) / 2e-7 for e in 1e-7 * np.eye(12)])
+    np.testing.assert_allclose(H, J, atol=1e-7)
+
+
+def test_transition_matches_the_nonlinear_ins():
+    """Phi over 1 s predicts how a small error in v, attitude and the biases grows in the INS."""
+    traj = simulate_trajectory(3, SimConfig())
+    k = slice(3000, 3100)  # one second in the middle of the mission
+    imu_t, acc, gyro = traj.imu.t[k], traj.imu.acc[k], traj.imu.gyro[k]
+    start = NavState(float(traj.imu.t[2999]), np.array([traj.gt.lat[30], traj.gt.lon[30], traj.gt.alt[30]]),
+                     np.array([1.5, -1.0, 0.1]), euler_to_dcm(np.array([0.05, 0.02, 1.0])))
+    dx = np.concatenate([[0.01, -0.02, 0.005], np.deg2rad([0.05, -0.03, 0.1]), [2e-3, -1e-3, 5e-4], [1e-5, 2e-5, -1e-5]])
+    est = NavState(start.t, start.pos, start.v + dx[:3], rotvec_to_dcm(dx[3:6]) @ start.C)
+    truth_w = mechanize(start, imu_t, acc, gyro)
+    est_w = mechanize(est, imu_t, acc - dx[6:9], gyro - dx[9:12])  # f_hat = f~ - b_hat, db = b_hat - b
+    f = INSDVLFilter(EKFConfig(covariance_interval_s=0.01))
+    Phi = np.linalg.multi_dot(f.discretize(start, truth_w)[0][::-1])
+    predicted = Phi @ dx
+    actual_dv = est_w.v[-1] - truth_w.v[-1]
+    M = est_w.attitude(-1) @ truth_w.attitude(-1).T
+    actual_psi = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    np.testing.assert_allclose(actual_dv, predicted[:3], rtol=0.02, atol=1e-5)
+    np.testing.assert_allclose(actual_psi, predicted[3:6], rtol=0.02, atol=1e-8)
+
+
+def test_akit_trajectory_12_ekf_beats_dead_reckoning(akit_root):
+    traj = load_trajectory(akit_root, 12)
+    beams = simulate_beams(traj.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng(0))
+    v, R = LeastSquares().predict(beams)
+    _, m = navigate(traj, v, R, EKFConfig())
+    ekf, ins = m["ekf_rmse"], m["ins_rmse"]
+    for key in ("v_north", "v_east", "v_down", "roll_deg", "yaw_deg"):
+        assert ekf[key] < ins[key], key
+    # Pitch: the FOG INS started from GT already sits at the data's floor on this trajectory
+    # (0.054 deg RMSE, zero mean, the same with error-free DVL aiding), so the EKF can only tie.
+    assert ekf["pitch_deg"] < 1.02 * ins["pitch_deg"]
+    assert np.linalg.norm([ekf[k] for k in NAV_KEYS[3:]]) < np.linalg.norm([ins[k] for k in NAV_KEYS[3:]])
+    assert max(ekf[k] for k in NAV_KEYS[:3]) < 0.03 and min(ins[k] for k in NAV_KEYS[:2]) > 0.3
+
+
+def test_nan_velocities_and_bad_covariances_are_counted_skips():
+    traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60))
+    v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))
+    v[5:9] = np.nan  # too few beams
+    R[20] = np.diag([1e-4, -1e-4, 1e-4])  # indefinite
+    R[21, 0, 1] = 1e-3  # asymmetric
+    R[22] = np.nan
+    res, m = navigate(traj, v, R, MATCHED)
+    assert m["ekf_measurements"] == {"updated": 52, "nan": 4, "bad_R": 3, "gated": 0}
+    assert set(res.status[[4, 5, 6, 7]]) == {"nan"} and set(res.status[[19, 20, 21]]) == {"bad_R"}
+    assert np.isfinite(res.v_ned).all() and np.isfinite(res.P).all()
+
+
+def test_innovation_gate_rejects_an_outlier():
+    traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60))
+    v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))
+    v[30] += [3.0, 0.0, 0.0]
+    gated = EKFConfig(**{**MATCHED.__dict__, "gate_probability": 0.9999})
+    _, m = navigate(traj, v, R, gated)
+    assert m["ekf_measurements"]["gated"] == 1
+    _, m_off = navigate(traj, v, R, MATCHED)
+    assert m_off["ekf_measurements"]["gated"] == 0 and m_off["ekf_rmse"]["v_north"] > m["ekf_rmse"]["v_north"]
+
+
+@pytest.mark.parametrize("damage", ["gap", "nan"])
+def test_bad_imu_is_a_clear_error(damage):
+    traj = simulate_trajectory(12, SimConfig(duration_s=30.0, gt_samples=30))
+    t, acc = traj.imu.t.copy(), traj.imu.acc.copy()
+    if damage == "gap":
+        t[1500:] += 0.5
+        match = r"IMU gap of 0.51 s after t = 15.0 s"
+    else:
+        acc[700, 1] = np.nan
+        match = r"IMU sample at t = 7.01 s is not finite"
+    imu = type(traj.imu)(t=t, acc=acc, gyro=traj.imu.gyro)
+    f = INSDVLFilter(MATCHED)
+    with pytest.raises(ValueError, match=match):
+        f.run(imu, NavState.from_ground_truth(traj.gt, 0), traj.dvl.t, traj.dvl.v, np.tile(1e-4 * np.eye(3), (30, 1, 1)))
