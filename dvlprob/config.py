@@ -129,6 +129,65 @@ class EKFConfig:
 
 
 @dataclass
+class TrainerConfig:
+    """The shared torch training loop (``dvlprob.estimators.training``)."""
+
+    lr: float = 0.1
+    betas: List[float] = field(default_factory=lambda: [0.9, 0.999])
+    weight_decay: float = 0.0
+    #: Full-batch iterations (GP) or epochs (minibatch).
+    iterations: int = 50
+    #: Minibatch size; null = full batch.
+    batch_size: Optional[int] = None
+    val_fraction: float = 0.0
+    #: Early-stopping patience in epochs (needs val_fraction > 0); null = never stop early.
+    patience: Optional[int] = None
+    seed: int = 0
+
+
+@dataclass
+class MOGPRConfig:
+    """MOGPR (``dvlprob.estimators.mogpr``); the paper's settings by default: three ARD kernels,
+    zero mean, Adam lr 0.1, betas (0.9, 0.999), 50 iterations."""
+
+    name: str = "mogpr"
+    kernels: List[str] = field(default_factory=lambda: ["rbf", "matern32", "rq"])
+    ard: bool = True
+    #: ``zero`` (the paper) or ``ls``: the GP models the residual of the LS solution.
+    mean: str = "zero"
+    #: Upper bound on every lengthscale in standardised input units (null: unbounded). With
+    #: ``mean: ls`` a bound keeps the residual GP local, so off the data it returns to LS.
+    max_lengthscale: Optional[float] = None
+    #: ``shared`` (one sigma_n, as the paper's parameter vector) or ``per_task`` (gpytorch's default).
+    noise: str = "per_task"
+    #: ``latent`` (the paper's cov(f*)) or ``predictive`` (latent + learned noise).
+    covariance: str = "predictive"
+    #: Train with the fast exact path (``fast``) or plain gpytorch autograd (``gpytorch``).
+    engine: str = "fast"
+    #: Rank of the precomputed prediction cache; 0 = exact variance (O(n^2) per ping).
+    cache_rank: int = 256
+    #: Train on every k-th training ping (1 = all).
+    subsample: int = 1
+    #: Beam geometry of the LS mean (the YAML ties it to ``dvl.beam_pitch_deg``).
+    beam_pitch_deg: float = 20.0
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+
+
+def _beamsnet_trainer() -> TrainerConfig:
+    return TrainerConfig(lr=1e-3, iterations=300, batch_size=64, val_fraction=0.1, patience=30)
+
+
+@dataclass
+class BeamsNetConfig:
+    """BeamsNet (``dvlprob.estimators.beamsnet``): ``v2`` (DVL only, the paper's comparison)
+    or ``v1`` (IMU windows); trained with Adam on the MSE, early stopping on a validation split."""
+
+    name: str = "beamsnet"
+    version: str = "v2"
+    trainer: TrainerConfig = field(default_factory=_beamsnet_trainer)
+
+
+@dataclass
 class TrackingConfig:
     """MLflow tracking (``dvlprob.tracking``)."""
 
@@ -156,3 +215,5 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="schema", node=Config)
     cs.store(group="estimator", name="schema_ls", node=LSConfig)
+    cs.store(group="estimator", name="schema_mogpr", node=MOGPRConfig)
+    cs.store(group="estimator", name="schema_beamsnet", node=BeamsNetConfig)

@@ -15,10 +15,11 @@ import pandas as pd
 from dvlprob import figures, tracking
 from dvlprob.config import Config, EKFConfig
 from dvlprob.data import Trajectory, load_split, resolve_root
+from dvlprob.data.context import Context, build_context
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import build_estimator
-from dvlprob.metrics import (NAV_KEYS, attitude_error, horizontal_error_final, navigation_rmse, nees,
-                             velocity_rmse)
+from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, horizontal_error_final, navigation_rmse,
+                             nees, velocity_rmse)
 from dvlprob.nav.ekf import PSI, V, EKFResult, INSDVLFilter
 from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
@@ -28,15 +29,15 @@ log = logging.getLogger(__name__)
 BEAM_NOISE_STREAM = 1
 
 
-def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:
     """Beams of eq. (eqn:7) from the configured truth velocity, seeded by (seed, trajectory).
 
-    Returns beams (M, 4) and the target velocity (M, 3)."""
+    Returns beams (M, 4), the target velocity (M, 3) and the pings' context."""
     v = traj.velocity(cfg.data.truth)
     rng = np.random.default_rng([BEAM_NOISE_STREAM, cfg.seed, traj.number])
     beams = simulate_beams(v, cfg.dvl.bias, cfg.dvl.scale_factor, cfg.dvl.noise_std, rng,
                            janus_matrix(cfg.dvl.beam_pitch_deg))
-    return beams, v
+    return beams, v, build_context(traj, beams)
 
 
 def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
@@ -131,18 +132,23 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any]) -> dict[str, Any]:
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
     train, test = load_split(cfg.data, root, progress=cfg.progress)
-    estimator = build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg)
+    estimator = build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg, progress=cfg.progress)
     metrics: dict[str, Any] = {"estimator": estimator.name, "trajectories": {}}
     with tracking.start_run(cfg.tracking, params, tags={"estimator": estimator.name}) as mlrun:
         pairs = [synthesize_beams(t, cfg) for t in train]
         start = time.perf_counter()
-        estimator.fit(np.concatenate([b for b, _ in pairs]), np.concatenate([v for _, v in pairs]))
+        estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),
+                      Context.concat([c for _, _, c in pairs]))
         metrics["train_seconds"] = time.perf_counter() - start
+        model_path = out_dir / "model.pt"
+        estimator.save(model_path)
+        mlrun.log_artifact(model_path)
         for traj in test:
             n = traj.number
-            beams, v = synthesize_beams(traj, cfg)
-            v_hat, cov = estimator.predict(beams)
-            result: dict[str, Any] = {"velocity_rmse": velocity_rmse(v_hat, v)}
+            beams, v, context = synthesize_beams(traj, cfg)
+            v_hat, cov = estimator.predict(beams, context)
+            result: dict[str, Any] = {"velocity_rmse": velocity_rmse(v_hat, v),
+                                      "coverage_2sigma": coverage_2sigma(v_hat, v, cov)}
             r_path = out_dir / f"R_traj{n}.csv"
             r_trace = r_frame(traj.dvl.t, cov)
             r_trace.to_csv(r_path, index=False)

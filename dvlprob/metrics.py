@@ -24,6 +24,15 @@ def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, floa
     return out
 
 
+def coverage_2sigma(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarray) -> dict[str, float]:
+    """Per axis, the fraction of pings whose error lies within 2 sigma of the estimator's own
+    covariance (a calibrated Gaussian gives 0.954). ``(N, 3), (N, 3), (N, 3, 3)``."""
+    ok = np.isfinite(estimate).all(axis=1)
+    err = np.abs(estimate[ok] - reference[ok])
+    sd = np.sqrt(np.diagonal(cov[ok], axis1=1, axis2=2))
+    return {a: float(np.mean(err[:, i] <= 2.0 * sd[:, i])) for i, a in enumerate(AXES)}
+
+
 def navigation_rmse(v_ned: np.ndarray, euler: np.ndarray, v_ref: np.ndarray, euler_ref: np.ndarray) -> dict[str, float]:
     """RMSE of NED velocity [m/s] and of roll, pitch, yaw [deg] (differences wrapped to
     (-180, 180]) as in the paper's Tables res12/res13. All inputs (E, 3)."""

@@ -91,3 +91,19 @@ def test_console_entry_point_starts_the_app():
     proc = subprocess.run([str(Path(sys.executable).parent / "dvlprob"), "--cfg", "job"], cwd=ROOT,
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "estimator:" in proc.stdout
+
+
+@pytest.mark.parametrize("estimator,extra", [
+    ("mogpr", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
+    ("beamsnet", ["estimator.trainer.iterations=200", "estimator.trainer.lr=0.01", "estimator.trainer.patience=200"]),
+])
+def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
+    dvlprob(tmp_path, *SMALL_SIM, f"estimator={estimator}", *extra)
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["estimator"] == estimator and metrics["train_seconds"] > 0
+    traj = metrics["trajectories"]["3"]
+    assert set(traj["coverage_2sigma"]) == {"x", "y", "z"} and all(0 <= c <= 1 for c in traj["coverage_2sigma"].values())
+    assert traj["velocity_rmse"]["norm"] < 0.2 and "ekf_rmse" in traj
+    run = logged_metrics(tmp_path)
+    assert run.data.metrics["traj3/coverage_2sigma_x"] == pytest.approx(traj["coverage_2sigma"]["x"])
+    assert "model.pt" in {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}

@@ -1,14 +1,20 @@
-"""DVL velocity estimators behind one interface: ``fit(beams, velocity)`` and
-``predict(beams) -> (velocity (M, 3), covariance (M, 3, 3))``, numpy in and out."""
+"""DVL velocity estimators behind one interface: ``fit(beams, velocity, context)`` and
+``predict(beams, context) -> (velocity (M, 3), covariance (M, 3, 3))``, numpy in and out."""
 
 from dvlprob.estimators.base import Estimator
+from dvlprob.estimators.beamsnet import BeamsNet
 from dvlprob.estimators.ls import LeastSquares
+from dvlprob.estimators.mogpr import MOGPR
 
-__all__ = ["Estimator", "LeastSquares", "build_estimator"]
+__all__ = ["BeamsNet", "Estimator", "LeastSquares", "MOGPR", "build_estimator"]
 
 
-def build_estimator(cfg, beam_pitch_deg: float) -> Estimator:
+def build_estimator(cfg, beam_pitch_deg: float, progress: bool = False) -> Estimator:
     """The estimator that ``cfg`` (an ``estimator`` group config) names."""
     if cfg.name == "ls":
         return LeastSquares(beam_pitch_deg, cfg.r_std, cfg.covariance, cfg.beam_noise_std)
+    if cfg.name == "mogpr":
+        return MOGPR(cfg, progress=progress)
+    if cfg.name == "beamsnet":
+        return BeamsNet(cfg, progress=progress)
     raise ValueError(f"estimator.name: unknown estimator {cfg.name!r}")

@@ -1,0 +1,22 @@
+# MOGPR (paper sections MOGPR, Proposed Approach). Schema and defaults: dvlprob.config.MOGPRConfig.
+defaults:
+  - schema_mogpr
+name: mogpr
+kernels: [rbf, matern32, rq]
+ard: true
+mean: zero          # zero (the paper) | ls (GP on the LS residual: falls back to LS off the data)
+noise: per_task     # per_task (gpytorch default) | shared (one sigma_n, the paper's parameter vector)
+covariance: predictive  # predictive (latent + noise) | latent (the paper's cov(f*))
+engine: fast        # fast exact path | gpytorch (plain autograd, the reference)
+cache_rank: 256     # prediction cache rank; 0 = exact O(n^2) variance per ping
+subsample: 1
+beam_pitch_deg: ${dvl.beam_pitch_deg}
+trainer:
+  lr: 0.1
+  betas: [0.9, 0.999]
+  weight_decay: 0.0
+  iterations: 50
+  batch_size: null
+  val_fraction: 0.0
+  patience: null
+  seed: ${seed}

@@ -1,0 +1,163 @@
+"""Fast exact MOGPR training: the exact negative log marginal likelihood and its gradients
+without autograd through the n x n kernel evaluation.
+
+With B = I the 3n x 3n system splits into one n x n system per output, and all outputs share
+``K = sum_k s_k c_k(X, X)``; output t sees ``S_t = K + sigma_t^2 I`` (one distinct sigma for
+``shared`` noise, three for ``per_task``). For residual targets r_t = y_t - m(X):
+
+    NLL = sum_t [ 1/2 r_t^T S_t^-1 r_t + 1/2 log|S_t| ] + (t n / 2) log(2 pi)      (R&W eq. 5.8)
+    dNLL/dK = W = 1/2 sum_t (S_t^-1 - a_t a_t^T),  a_t = S_t^-1 r_t                (R&W eq. 5.9)
+    dNLL/dsigma_t^2 = 1/2 (tr S_t^-1 - a_t^T a_t)
+
+and each hyperparameter's gradient is ``sum_ij W_ij dK_ij/dtheta`` in closed form. For an ARD
+lengthscale the sum over pairs of ``A_ij (x_im - x_jm)^2`` reduces to matrix-vector products,
+``2 (sum_i x_im^2 (A 1)_i - x_m^T A x_m)``, so no per-dimension n x n tensor is formed. The
+costs per iteration are one Cholesky and one inverse per distinct noise level (the bound the
+benchmark compares against) plus a few elementwise passes over n x n.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+SQRT3 = math.sqrt(3.0)
+
+
+class Workspace:
+    """Preallocated n x n buffers reused across iterations: a fresh 155 MB tensor (n = 4400,
+    float64) costs ~0.1 s in page faults, more than the arithmetic done in it. One forward and
+    its backward use a workspace at a time."""
+
+    def __init__(self, n: int, dtype: torch.dtype = torch.float64):
+        self.n, self.dtype, self.buffers = n, dtype, {}
+
+    def __call__(self, name: str) -> torch.Tensor:
+        if name not in self.buffers:
+            self.buffers[name] = torch.empty(self.n, self.n, dtype=self.dtype)
+        return self.buffers[name]
+
+
+def sq_dist(Z: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances between the rows of Z (n, d) into ``out`` (n, n), >= 0."""
+    sq = (Z * Z).sum(1)
+    torch.addmm(sq[:, None], Z, Z.T, alpha=-2.0, out=out)
+    return out.add_(sq[None, :]).clamp_min_(0.0)
+
+
+def pair_sq_sum(A: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+    """``sum_ij A_ij (x_im - x_jm)^2`` per input dimension m, for symmetric A. ``-> (d,)``."""
+    return 2.0 * ((X * X) * A.sum(1, keepdim=True) - X * (A @ X)).sum(0)
+
+
+def dot(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """``sum_ij A_ij B_ij`` without a temporary."""
+    return torch.dot(A.view(-1), B.view(-1))
+
+
+class KernelTerm:
+    """One ``s * c(X, X)`` term: forward adds it into K and keeps what backward needs in its
+    workspace buffers (prefixed by the term's index)."""
+
+    def __init__(self, kind: str, index: int, ws: Workspace):
+        self.kind, self.ws, self.key = kind, ws, f"{index}:"
+
+    def buf(self, name: str) -> torch.Tensor:
+        return self.ws(self.key + name)
+
+    def forward(self, X: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None, K: torch.Tensor) -> None:
+        r2 = sq_dist(X / ls, self.buf("a"))
+        if self.kind == "rbf":
+            E = r2.mul_(-0.5).exp_()  # E = exp(-r^2 / 2), kept in "a"
+            K.add_(E, alpha=s)
+        elif self.kind == "matern32":
+            r = r2.sqrt_()  # r, kept in "a"
+            E = torch.mul(r, -SQRT3, out=self.buf("b")).exp_()  # E = exp(-sqrt3 r), kept in "b"
+            K.add_(E, alpha=s).addcmul_(r, E, value=s * SQRT3)  # s (1 + sqrt3 r) E
+        else:  # rq
+            u = r2.div_(2.0 * alpha).add_(1.0)  # u = 1 + r^2 / (2 alpha), kept in "a"
+            P = torch.log(u, out=self.buf("b")).mul_(-alpha).exp_()  # P = u^-alpha, kept in "b"
+            K.add_(P, alpha=s)
+
+    def backward(self, X: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None,
+                 W: torch.Tensor, A: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Gradients of ``sum_ij W_ij K_ij`` w.r.t. lengthscale (shape of ls), s and alpha;
+        ``A`` is scratch space."""
+        g_alpha = None
+        if self.kind == "rbf":
+            torch.mul(W, self.buf("a"), out=A)
+            g_s = A.sum()
+            A.mul_(s)  # dK/dl_m = s E d_m^2 / l_m^3
+        elif self.kind == "matern32":
+            torch.mul(W, self.buf("b"), out=A)
+            g_s = A.sum() + SQRT3 * dot(A, self.buf("a"))  # sum W (1 + sqrt3 r) E
+            A.mul_(3.0 * s)  # dK/dl_m = 3 s E d_m^2 / l_m^3
+        else:
+            u = self.buf("a")
+            torch.mul(W, self.buf("b"), out=A)
+            g_s = A.sum()
+            log_u = torch.log(u, out=self.buf("b"))  # P is not needed after this point
+            dot_log = dot(A, log_u)
+            A.div_(u)
+            # dK/dalpha = s u^-alpha (1 - 1/u - log u)
+            g_alpha = s * (g_s - A.sum() - dot_log)
+            A.mul_(s)  # dK/dl_m = s u^(-alpha-1) d_m^2 / l_m^3
+        g_ls = pair_sq_sum(A, X) / ls.reshape(-1) ** 3
+        g_ls = g_ls.sum().reshape(ls.shape) if ls.numel() == 1 else g_ls.reshape(ls.shape)
+        return g_ls, g_s, g_alpha
+
+
+class ExactNLL(torch.autograd.Function):
+    """``NLL(X, R, noise, shared, kinds, workspace, hyper...)``: X (n, d) inputs, R (n, t)
+    residual targets, noise (t,) total noise variance per output (``shared``: only noise[0] is
+    used); ``kinds`` names the kernels and ``hyper`` holds for each (lengthscale (1, d) or
+    (1, 1), outputscale (), [alpha (1,)] for rq). Returns the total NLL; gpytorch's
+    ExactMarginalLogLikelihood is ``-NLL / (n t)``."""
+
+    @staticmethod
+    def forward(ctx, X, R, noise, shared: bool, kinds: tuple[str, ...], ws: Workspace, *hyper):
+        n, t = R.shape
+        terms, params, i = [], [], 0
+        K = ws("K").zero_()
+        for j, kind in enumerate(kinds):
+            ls, s = hyper[i], float(hyper[i + 1])
+            alpha = float(hyper[i + 2]) if kind == "rq" else None
+            i += 3 if kind == "rq" else 2
+            term = KernelTerm(kind, j, ws)
+            term.forward(X, ls, s, alpha, K)
+            terms.append(term)
+            params.append((ls, s, alpha, hyper[i - 1].shape))
+        groups = [(0, R)] if shared else [(j, R[:, j:j + 1]) for j in range(t)]
+        chols, alphas, nll = [], [], 0.5 * n * t * math.log(2 * math.pi)
+        for j, cols in groups:
+            L = ws(f"L{j}").copy_(K)
+            L.diagonal().add_(float(noise[j]))
+            torch.linalg.cholesky(L, out=L)
+            a = torch.cholesky_solve(cols, L)
+            nll += 0.5 * float((cols * a).sum()) + cols.shape[1] * float(torch.log(torch.diagonal(L)).sum())
+            chols.append(L)
+            alphas.append(a)
+        ctx.terms, ctx.params, ctx.chols, ctx.alphas, ctx.shared, ctx.ws = terms, params, chols, alphas, shared, ws
+        ctx.save_for_backward(X)
+        return torch.tensor(nll, dtype=X.dtype)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (X,) = ctx.saved_tensors
+        ws = ctx.ws
+        t = ctx.alphas[0].shape[1] if ctx.shared else len(ctx.alphas)
+        W, S_inv = ws("K").zero_(), ws("A")  # K itself is no longer needed
+        g_noise = []
+        for L, a in zip(ctx.chols, ctx.alphas):
+            torch.cholesky_inverse(L, out=S_inv)
+            weight = a.shape[1]  # outputs sharing this noise level
+            g_noise.append(0.5 * (weight * torch.diagonal(S_inv).sum() - (a * a).sum()))
+            W.add_(S_inv, alpha=0.5 * weight).addmm_(a, a.T, alpha=-0.5)
+        g_noise = torch.stack(g_noise)
+        g_noise = (g_noise / t).expand(t) if ctx.shared else g_noise  # noise (t,) was expanded from one value
+        grads = []
+        for term, (ls, s, alpha, last_shape) in zip(ctx.terms, ctx.params):
+            g_ls, g_s, g_alpha = term.backward(X, ls, s, alpha, W, S_inv)
+            grads += [grad * g_ls, grad * g_s] + ([grad * g_alpha.reshape(last_shape)] if term.kind == "rq" else [])
+        return (None, None, grad * g_noise, None, None, None, *grads)

@@ -1,0 +1,96 @@
+"""The gpytorch MOGPR: ``C(X, X) = B kron c(X, X)`` with B = I fixed (eq. (Kronecker)) over
+the sum of ARD kernels ScaleKernel(RBF) + ScaleKernel(Matern 3/2) + ScaleKernel(RQ).
+
+Shapes: n training pings, d = 4 beam inputs, t = 3 velocity outputs. Inputs and outputs are
+standardised by the estimator before they reach this module.
+"""
+
+from __future__ import annotations
+
+import gpytorch
+import torch
+
+#: Kernels by config name; the paper's equations for the three ARD kernels.
+KERNELS = {
+    "rbf": lambda **kw: gpytorch.kernels.RBFKernel(**kw),
+    "matern32": lambda **kw: gpytorch.kernels.MaternKernel(nu=1.5, **kw),
+    "rq": lambda **kw: gpytorch.kernels.RQKernel(**kw),
+}
+N_OUTPUTS = 3
+#: Lower end of a bounded lengthscale (standardised units).
+MIN_LENGTHSCALE = 1e-3
+
+
+class LinearMean(gpytorch.means.Mean):
+    """A fixed linear mean ``m(x) = x A^T + c`` (t outputs); with A and c from LS this is the
+    LS solution in standardised units, so away from the data the GP falls back to LS."""
+
+    def __init__(self, A: torch.Tensor, c: torch.Tensor):
+        super().__init__()
+        self.register_buffer("A", A)
+        self.register_buffer("c", c)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x @ self.A.T + self.c
+
+
+def data_kernel(kernels: list[str], ard: bool, input_dims: int, max_lengthscale: float | None = None) -> gpytorch.kernels.Kernel:
+    """Sum of ScaleKernel(k) over the named kernels (a non-empty subset of ``KERNELS``);
+    ``max_lengthscale`` bounds every lengthscale (gpytorch Interval constraint)."""
+    unknown = [k for k in kernels if k not in KERNELS]
+    if not kernels or unknown:
+        raise ValueError(f"estimator.kernels must be a non-empty subset of {sorted(KERNELS)}, got {kernels}")
+    kw = {"ard_num_dims": input_dims if ard else None}
+    if max_lengthscale is not None:
+        kw["lengthscale_constraint"] = gpytorch.constraints.Interval(MIN_LENGTHSCALE, max_lengthscale)
+    parts = [gpytorch.kernels.ScaleKernel(KERNELS[k](**kw)) for k in kernels]
+    total = parts[0]
+    for p in parts[1:]:
+        total = total + p
+    return total
+
+
+def scale_kernels(kernel: gpytorch.kernels.Kernel) -> list[gpytorch.kernels.ScaleKernel]:
+    """The ScaleKernel terms of a kernel built by ``data_kernel``, in order."""
+    return list(kernel.kernels) if isinstance(kernel, gpytorch.kernels.AdditiveKernel) else [kernel]
+
+
+def likelihood(noise: str) -> gpytorch.likelihoods.MultitaskGaussianLikelihood:
+    """``shared``: one sigma_n for all outputs (the paper's parameter vector); ``per_task``:
+    gpytorch's default, a noise per output plus a global one."""
+    if noise == "shared":
+        return gpytorch.likelihoods.MultitaskGaussianLikelihood(N_OUTPUTS, has_task_noise=False)
+    if noise == "per_task":
+        return gpytorch.likelihoods.MultitaskGaussianLikelihood(N_OUTPUTS)
+    raise ValueError(f"estimator.noise must be 'shared' or 'per_task', got {noise!r}")
+
+
+def noise_variances(lik: gpytorch.likelihoods.MultitaskGaussianLikelihood) -> torch.Tensor:
+    """Total noise variance per output, (t,): ``sigma_n^2`` or ``task_noise_t + sigma_n^2``."""
+    total = lik.noise.expand(N_OUTPUTS) if lik.has_global_noise else torch.zeros(N_OUTPUTS, dtype=lik.raw_task_noises.dtype)
+    return total + lik.task_noises if lik.has_task_noise else total
+
+
+class MOGPRModel(gpytorch.models.ExactGP):
+    """Exact multitask GP with the task covariance (IndexKernel) fixed to the identity.
+
+    ``forward(x (m, d)) -> MultitaskMultivariateNormal`` of shape (m, t).
+    """
+
+    def __init__(self, train_x: torch.Tensor, train_y: torch.Tensor, lik: gpytorch.likelihoods.Likelihood,
+                 kernel: gpytorch.kernels.Kernel, mean: gpytorch.means.Mean):
+        super().__init__(train_x, train_y, lik)
+        self.mean_module = mean
+        self.covar_module = gpytorch.kernels.MultitaskKernel(kernel, num_tasks=N_OUTPUTS, rank=1)
+        task = self.covar_module.task_covar_module
+        task.covar_factor.data.zero_()  # B = 0 0^T + diag(1) = I, not trained
+        task.var = torch.ones(N_OUTPUTS, dtype=train_x.dtype)
+        task.covar_factor.requires_grad_(False)
+        task.raw_var.requires_grad_(False)
+
+    @property
+    def kernel(self) -> gpytorch.kernels.Kernel:
+        return self.covar_module.data_covar_module
+
+    def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultitaskMultivariateNormal:
+        return gpytorch.distributions.MultitaskMultivariateNormal(self.mean_module(x), self.covar_module(x))

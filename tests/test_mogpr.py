@@ -1,0 +1,159 @@
+"""MOGPR: the fast exact path against plain gpytorch, the prediction cache against the exact
+posterior, training from the documented initialisation, and distribution shift."""
+
+import gpytorch
+import numpy as np
+import pytest
+import torch
+
+from dvlprob.config import MOGPRConfig, SimConfig, TrainerConfig
+from dvlprob.data.sim import simulate_trajectory
+from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
+from dvlprob.estimators import MOGPR
+
+RTOL = 1e-6
+
+
+def toy(n, seed=0, speed=(1.0, 2.5)):
+    rng = np.random.default_rng(seed)
+    v = np.column_stack([rng.uniform(*speed, n), rng.normal(0, 0.3, n), rng.normal(0, 0.05, n)])
+    return simulate_beams(v, 0.011, 0.0, 0.02, rng), v
+
+
+def model_for(cfg, n=60, perturb=0.3):
+    beams, v = toy(n)
+    est = MOGPR(cfg)
+    est._standardize(beams, v)
+    model = est.build_model(est._x(beams), torch.as_tensor((v - est.y_mean) / est.y_std))
+    with torch.no_grad():  # away from the initial values, so every gradient is generic
+        g = torch.Generator().manual_seed(1)
+        for p in model.parameters():
+            if p.requires_grad:
+                p.add_(perturb * torch.randn(p.shape, generator=g, dtype=p.dtype))
+    return est, model
+
+
+@pytest.mark.parametrize("noise", ["shared", "per_task"])
+@pytest.mark.parametrize("mean,ard,kernels", [("zero", True, ["rbf", "matern32", "rq"]),
+                                              ("ls", True, ["rbf", "matern32", "rq"]),
+                                              ("zero", False, ["rq"]), ("ls", False, ["rbf", "matern32"])])
+def test_fast_nll_and_gradients_match_gpytorch(noise, mean, ard, kernels):
+    est, model = model_for(MOGPRConfig(noise=noise, mean=mean, ard=ard, kernels=kernels))
+    params = [p for p in model.parameters() if p.requires_grad]
+    ref = est.gpytorch_loss(model)
+    ref_grads = torch.autograd.grad(ref, params)
+    fast = est.fast_nll(model)
+    fast_grads = torch.autograd.grad(fast, params)
+    assert float(fast) == pytest.approx(float(ref), rel=RTOL)
+    for (name, _), a, b in zip([(n, p) for n, p in model.named_parameters() if p.requires_grad], ref_grads, fast_grads):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=RTOL, atol=RTOL * float(a.abs().max()), err_msg=name)
+
+
+def test_index_kernel_is_the_identity_and_not_trained():
+    est, model = model_for(MOGPRConfig())
+    task = model.covar_module.task_covar_module
+    np.testing.assert_allclose(task.covar_matrix.to_dense().detach().numpy(), np.eye(3), atol=1e-12)
+    assert not task.covar_factor.requires_grad and not task.raw_var.requires_grad
+
+
+def reference_prediction(est, beams):
+    model = est.model
+    model.eval()
+    with torch.no_grad(), gpytorch.settings.max_cholesky_size(10**7), gpytorch.settings.fast_pred_var(False):
+        f = model(est._x(beams))
+        y = model.likelihood(f)
+    scale = est.y_std**2
+    return f.mean.numpy() * est.y_std + est.y_mean, f.variance.numpy() * scale, y.variance.numpy() * scale
+
+
+@pytest.mark.parametrize("noise", ["shared", "per_task"])
+def test_exact_predictions_match_gpytorch(noise):
+    beams, v = toy(120)
+    test_beams, _ = toy(30, seed=5)
+    est = MOGPR(MOGPRConfig(noise=noise, mean="ls", cache_rank=0, trainer=TrainerConfig(iterations=15))).fit(beams, v)
+    mean, lat, pred = reference_prediction(est, test_beams)
+    m, cov_pred = est.predict(test_beams)
+    est.cfg.covariance = "latent"
+    _, cov_lat = est.predict(test_beams)
+    np.testing.assert_allclose(m, mean, rtol=RTOL, atol=1e-9)
+    np.testing.assert_allclose(np.diagonal(cov_lat, axis1=1, axis2=2), lat, rtol=RTOL)
+    np.testing.assert_allclose(np.diagonal(cov_pred, axis1=1, axis2=2), pred, rtol=RTOL)
+    assert (cov_pred[:, [0, 0, 1], [1, 2, 2]] == 0).all()  # B = I: independent outputs
+
+
+def test_cached_variance_bounds_and_approaches_the_exact_one():
+    beams, v = toy(600)
+    test_beams, _ = toy(100, seed=7)
+    est = MOGPR(MOGPRConfig(cache_rank=0, covariance="latent", trainer=TrainerConfig(iterations=30))).fit(beams, v)
+    exact = np.diagonal(est.predict(test_beams)[1], axis1=1, axis2=2)
+    errors = []
+    for rank in (32, 128):
+        est.cfg.cache_rank = rank
+        est.build_cache()
+        mean, cov = est.predict(test_beams)
+        cached = np.diagonal(cov, axis1=1, axis2=2)
+        assert (cached >= exact * (1 - 1e-3)).all()  # an upper bound, to the eigenpairs' accuracy
+        errors.append(np.max(cached / exact - 1))
+    assert errors[1] < errors[0] and errors[1] < 0.05, errors
+
+
+def akit_pings(root, numbers, every=1):
+    from dvlprob.data.akit import load_trajectory
+
+    trajs = [load_trajectory(root, n) for n in numbers]
+    beams = np.concatenate([simulate_beams(t.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng([1, 0, t.number]))
+                            for t in trajs])
+    return beams[::every], np.concatenate([t.dvl.v for t in trajs])[::every]
+
+
+@pytest.mark.parametrize("mean", ["zero", "ls"])
+def test_fifty_iterations_from_the_documented_init_converge(akit_root, mean):
+    beams, v = akit_pings(akit_root, range(1, 12), every=8)
+    short = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50))).fit(beams, v)
+    long = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=200))).fit(beams, v)
+    assert short.history.loss[-1] < long.history.loss[-1] + 0.01, (short.history.loss[-1], long.history.loss[-1])
+    assert float(short.model.likelihood.noise) < 0.1  # gpytorch's default init stays near 0.7
+
+
+def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
+    beams, v = akit_pings(akit_root, range(1, 12), every=4)
+    test_beams, test_v = akit_pings(akit_root, [12, 13])
+    est = MOGPR(MOGPRConfig()).fit(beams, v)
+    mean, cov = est.predict(test_beams)
+    ls = least_squares(test_beams, janus_matrix()).velocity
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    assert rmse(mean - test_v) < 0.9 * rmse(ls - test_v)
+    sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+    coverage = np.mean(np.abs(mean - test_v) <= 2 * sd, axis=0)
+    assert (coverage > 0.85).all(), coverage
+    est.save(tmp_path / "mogpr.pt")
+    loaded = MOGPR().load(tmp_path / "mogpr.pt")  # torch.load(weights_only=True)
+    m2, c2 = loaded.predict(test_beams)
+    np.testing.assert_allclose(m2, mean, rtol=1e-10)
+    np.testing.assert_allclose(c2, cov, rtol=1e-8)
+
+
+def test_distribution_shift_ls_mean_falls_back_to_ls():
+    """Trained on slow simulated missions (1.0-1.4 m/s), tested on fast ones (2.1-2.5 m/s): the
+    LS-mean GP with a local residual kernel stays within 5% of LS; the zero-mean GP reverts
+    towards its prior mean and is many times worse."""
+    def pings(numbers, speed):
+        cfg = SimConfig(speed_min=speed[0], speed_max=speed[1], duration_s=200.0, gt_samples=200)
+        v = np.concatenate([simulate_trajectory(n, cfg).dvl.v for n in numbers])
+        return simulate_beams(v, 0.011, 0.0, 0.02, np.random.default_rng(numbers[0])), v
+
+    train_b, train_v = pings([1, 2, 3, 4], (1.0, 1.4))
+    test_b, test_v = pings([5, 6], (2.1, 2.5))
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    ls = rmse(least_squares(test_b, janus_matrix()).velocity - test_v)
+    local_ls = MOGPR(MOGPRConfig(mean="ls", noise="shared", max_lengthscale=1.0)).fit(train_b, train_v)
+    zero = MOGPR(MOGPRConfig(mean="zero", noise="shared")).fit(train_b, train_v)
+    assert rmse(local_ls.predict(test_b)[0] - test_v) < 1.05 * ls
+    assert rmse(zero.predict(test_b)[0] - test_v) > 3 * ls
+
+
+def test_bad_kernel_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="estimator.kernels"):
+        MOGPR(MOGPRConfig(kernels=["rbf", "linear"])).fit(*toy(20))
+    with pytest.raises(ValueError, match="estimator.kernels"):
+        MOGPR(MOGPRConfig(kernels=[])).fit(*toy(20))
