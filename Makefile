@@ -11,7 +11,7 @@ export DVLPROB_DATA
 DATA    ?= $(if $(wildcard $(DVLPROB_DATA)/Trajectory1),akit,sim)
 ARGS    ?=
 
-.PHONY: install run test ui clean
+.PHONY: install run test reproduce report ui clean
 
 install: $(STAMP)
 
@@ -27,6 +27,13 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(ARGS)
+
+# The paper's sweep (conf/experiment/paper.yaml) as a Hydra multirun on A-KIT, then its report.
+reproduce: $(STAMP)
+	$(PY) -m dvlprob +experiment=paper data.root=$(DVLPROB_DATA) $(ARGS)
+
+report: $(STAMP)
+	$(PY) -m dvlprob report --experiment $(or $(EXPERIMENT),paper)
 
 ui: $(STAMP)
 	.venv/bin/mlflow ui --backend-store-uri sqlite:///runs/mlflow.db --default-artifact-root runs/mlartifacts --host 127.0.0.1 --port 5000

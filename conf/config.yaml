@@ -9,6 +9,7 @@ defaults:
   - _self_
 
 seed: 0
+cache_dir: runs/cache
 progress: true
 
 hydra:
@@ -19,3 +20,6 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    mlflow_sweep:
+      _target_: dvlprob.tracking.SweepCallback

@@ -206,6 +206,8 @@ class Config:
     ekf: EKFConfig = field(default_factory=EKFConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     seed: int = 0
+    #: Trained models are cached here by the config that produced them (null: no cache).
+    cache_dir: Optional[str] = "runs/cache"
     #: Print progress bars (tqdm); off when the CI environment variable is set.
     progress: bool = True
 

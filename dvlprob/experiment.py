@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -77,7 +78,8 @@ def ekf_frame(res: EKFResult, traj: Trajectory) -> pd.DataFrame:
     idx = gt_epochs(traj, res.t)
     sd = np.sqrt(np.diagonal(res.P, axis1=1, axis2=2))
     euler_deg = np.rad2deg(res.euler)
-    cols = {"t": res.t, "lat": res.pos[:, 0], "lon": res.pos[:, 1], "alt": res.pos[:, 2]}
+    cols = {"t": res.t, "lat": res.pos[:, 0], "lon": res.pos[:, 1], "alt": res.pos[:, 2],
+            "gt_lat": traj.gt.lat[idx], "gt_lon": traj.gt.lon[idx]}
     for i, key in enumerate(NAV_KEYS):
         value = res.v_ned[:, i] if i < 3 else euler_deg[:, i - 3]
         ref = traj.gt.v_ned[idx, i] if i < 3 else np.rad2deg(traj.gt.euler[idx, i - 3])
@@ -122,24 +124,65 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
     return out
 
 
-def run(cfg: Config, out_dir: Path, params: dict[str, Any]) -> dict[str, Any]:
+#: Config parts that do not change a result, left out of its key.
+NOT_IN_KEY = ("tracking", "progress", "cache_dir")
+
+
+def result_key(params: dict[str, Any]) -> str:
+    return tracking.config_key({k: v for k, v in params.items() if k not in NOT_IN_KEY})
+
+
+def model_key(params: dict[str, Any], root: Path, prediction_settings: tuple[str, ...]) -> str:
+    """What a trained model depends on: estimator (less its prediction-only settings), beams,
+    training split, seed and the data."""
+    data = {k: params["data"][k] for k in ("train", "truth", "sim")}
+    estimator = {k: v for k, v in params["estimator"].items() if k not in prediction_settings}
+    return tracking.config_key({"estimator": estimator, "dvl": params["dvl"], "data": data,
+                                "root": str(root.resolve()), "seed": params["seed"]})
+
+
+def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]):
+    """The configured estimator fitted on ``train``, loaded from ``cfg.cache_dir`` when the
+    same config trained it before. Returns it and its training time (0 when cached)."""
+    estimator = build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg, progress=cfg.progress)
+    key = model_key(params, root, estimator.prediction_settings)
+    path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt" if cfg.cache_dir else None
+    if path is not None and path.is_file():
+        log.info("trained model from cache %s", path)
+        return estimator.load(path), 0.0
+    pairs = [synthesize_beams(t, cfg) for t in train]
+    start = time.perf_counter()
+    estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),
+                  Context.concat([c for _, _, c in pairs]))
+    seconds = time.perf_counter() - start
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        estimator.save(tmp)
+        tmp.replace(path)  # atomic: a parallel job never reads half a file
+    return estimator, seconds
+
+
+def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str | None = None) -> dict[str, Any] | None:
     """Run one configuration; ``params`` is the resolved config as a plain dict (for MLflow).
 
+    Returns None without work when a FINISHED run of the same config is already tracked.
     ``metrics.json`` is rewritten after every test trajectory, so a failure keeps what was done.
     """
+    key = result_key(params)
+    done = tracking.finished_run(cfg.tracking, key)
+    if done:
+        log.info("config %s already finished as MLflow run %s: skipped", key, done)
+        return None
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = out_dir / "metrics.json"
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
     train, test = load_split(cfg.data, root, progress=cfg.progress)
-    estimator = build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg, progress=cfg.progress)
-    metrics: dict[str, Any] = {"estimator": estimator.name, "trajectories": {}}
-    with tracking.start_run(cfg.tracking, params, tags={"estimator": estimator.name}) as mlrun:
-        pairs = [synthesize_beams(t, cfg) for t in train]
-        start = time.perf_counter()
-        estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),
-                      Context.concat([c for _, _, c in pairs]))
-        metrics["train_seconds"] = time.perf_counter() - start
+    with tracking.start_run(cfg.tracking, params, key, tags={"estimator": cfg.estimator.name},
+                            parent_run_id=parent_run_id) as mlrun:
+        estimator, seconds = trained_estimator(cfg, params, root, train)
+        metrics: dict[str, Any] = {"estimator": estimator.name, "train_seconds": seconds, "trajectories": {}}
         model_path = out_dir / "model.pt"
         estimator.save(model_path)
         mlrun.log_artifact(model_path)
@@ -167,7 +210,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any]) -> dict[str, Any]:
             metrics["trajectories"][str(n)] = result
             metrics_path.write_text(json.dumps(metrics, indent=2))
             mlrun.log_metrics(flat_metrics(n, result))
-        mlrun.log_metrics({"train_seconds": metrics["train_seconds"]})
+        mlrun.log_metrics({"train_seconds": seconds})
         mlrun.log_artifact(metrics_path)
         resolved = out_dir / "config_resolved.json"
         resolved.write_text(json.dumps(params, indent=2, default=str))

@@ -14,6 +14,14 @@ import pandas as pd  # noqa: E402
 FIGSIZE, DPI = (9, 6), 110
 
 
+def save(fig: plt.Figure, path: Path) -> Path:
+    """Lay out, write as PNG and close."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
 def plot_ekf(frame: pd.DataFrame, title: str, path: Path) -> Path:
     """NED velocity and Euler-angle errors against GT with the filter's own +-2 sigma."""
     fig, axes = plt.subplots(2, 3, figsize=FIGSIZE, sharex=True)
@@ -29,10 +37,7 @@ def plot_ekf(frame: pd.DataFrame, title: str, path: Path) -> Path:
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def plot_r_trace(frame: pd.DataFrame, title: str, path: Path) -> Path:
@@ -45,7 +50,4 @@ def plot_r_trace(frame: pd.DataFrame, title: str, path: Path) -> Path:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -20,7 +20,7 @@ SMALL_SIM = ["data=sim", "data.sim.n_trajectories=3", "data.sim.duration_s=60", 
 def dvlprob(tmp_path, *overrides, check=True):
     args = [sys.executable, "-m", "dvlprob", f"hydra.run.dir={tmp_path}/run",
             f"tracking.uri=sqlite:///{tmp_path}/mlflow.db", f"tracking.artifact_root={tmp_path}/artifacts",
-            f"data.root={tmp_path}/sim", *overrides]
+            f"data.root={tmp_path}/sim", f"cache_dir={tmp_path}/cache", *overrides]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, env={"CI": "1", "PATH": "/usr/bin:/bin"})
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")

@@ -19,6 +19,8 @@ class Estimator(ABC):
     """
 
     name: str
+    #: Config fields that change only ``predict``, not the trained state (kept out of model keys).
+    prediction_settings: tuple[str, ...] = ()
 
     @abstractmethod
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":

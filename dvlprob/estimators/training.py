@@ -56,7 +56,7 @@ def fit(module: torch.nn.Module, loss_fn: Callable[[Optional[Batch]], torch.Tens
             loss = loss_fn(None)
             loss.backward()
             opt.step()
-            hist.loss.append(float(loss))
+            hist.loss.append(float(loss.detach()))
         else:
             order = train_idx[torch.randperm(len(train_idx))]
             total = 0.0
@@ -65,7 +65,7 @@ def fit(module: torch.nn.Module, loss_fn: Callable[[Optional[Batch]], torch.Tens
                 loss = loss_fn(tuple(x[chunk] for x in data))
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(chunk)
+                total += float(loss.detach()) * len(chunk)
             hist.loss.append(total / len(order))
             if len(val_idx):
                 module.eval()

@@ -39,6 +39,8 @@ INIT_RQ_ALPHA = 1.0  # the paper's RQ exponent
 
 class MOGPR(Estimator):
     name = "mogpr"
+    #: Settings that only change ``predict``: not saved with a trained model, not in its cache key.
+    prediction_settings = ("covariance", "cache_rank")
 
     def __init__(self, cfg: MOGPRConfig | None = None, progress: bool = False):
         self.cfg = cfg or MOGPRConfig()
@@ -174,7 +176,8 @@ class MOGPR(Estimator):
     def state_dict(self) -> dict[str, Any]:
         X, Y = self.model.train_inputs[0], self.model.train_targets
         stats = {k: torch.as_tensor(getattr(self, k)) for k in ("x_mean", "x_std", "y_mean", "y_std", "mean_A", "mean_c")}
-        return {"config": {k: (list(v) if k == "kernels" else v) for k, v in vars(self.cfg).items() if k != "trainer"},
+        trained = {k: v for k, v in vars(self.cfg).items() if k != "trainer" and k not in self.prediction_settings}
+        return {"config": {k: (list(v) if k == "kernels" else v) for k, v in trained.items()},
                 "X": X, "Y": Y, "model": self.model.state_dict(), **stats}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:

@@ -1,0 +1,106 @@
+"""MOGPR training and prediction speed at n = 4400 (A-KIT trajectories 1-11), side by side.
+
+    .venv/bin/python benchmarks/mogpr_train.py [--plain-iterations 1] [--noise shared per_task]
+
+For each noise model it prints: plain gpytorch (exact, Cholesky on the 3n x 3n Kronecker
+system) time per iteration, measured over ``--plain-iterations`` and scaled to 50; the fast
+exact path's time for 50 iterations; their ratio; the bound, 50 x (one n x n Cholesky and one
+inverse per distinct noise level), timed in the same run; and the fast path's ratio to it.
+Then the per-ping predict latency (one beam vector, mean + covariance) and how far the cached
+variance is from the exact one on trajectories 12 and 13.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dvlprob.config import MOGPRConfig, SimConfig, TrainerConfig
+from dvlprob.data.akit import load_trajectory
+from dvlprob.data.sim import simulate_trajectory
+from dvlprob.dvl import simulate_beams
+from dvlprob.estimators import MOGPR
+
+ITERATIONS = 50
+GOAL_SPEEDUP, GOAL_BOUND_RATIO, GOAL_LATENCY_MS = 10.0, 2.0, 1.0
+
+
+def pings(root: str, numbers) -> tuple[np.ndarray, np.ndarray]:
+    if (Path(root) / "Trajectory1").is_dir():
+        trajs = [load_trajectory(root, n) for n in numbers]
+    else:
+        trajs = [simulate_trajectory(n, SimConfig()) for n in numbers]
+    beams = [simulate_beams(t.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng([1, 0, t.number])) for t in trajs]
+    return np.concatenate(beams), np.concatenate([t.dvl.v for t in trajs])
+
+
+def bound_seconds(n: int, levels: int, repeats: int = 3) -> float:
+    """50 x (Cholesky + inverse) per distinct noise level, best of ``repeats``."""
+    A = torch.randn(n, n, dtype=torch.float64)
+    S = A @ A.T / n + torch.eye(n, dtype=torch.float64)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        L = torch.linalg.cholesky(S)
+        torch.cholesky_inverse(L)
+        best = min(best, time.perf_counter() - t0)
+    return ITERATIONS * levels * best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=os.environ.get("DVLPROB_DATA", "../shared/data/A-KIT"))
+    parser.add_argument("--plain-iterations", type=int, default=1)
+    parser.add_argument("--noise", nargs="+", default=["shared", "per_task"])
+    args = parser.parse_args()
+    beams, v = pings(args.data, range(1, 12))
+    test_beams, _ = pings(args.data, [12, 13])
+    n = len(beams)
+    print(f"n = {n} training pings, float64, {torch.get_num_threads()} threads")
+    for noise in args.noise:
+        levels = 1 if noise == "shared" else 3
+        plain = MOGPR(MOGPRConfig(noise=noise, engine="gpytorch", trainer=TrainerConfig(iterations=args.plain_iterations)))
+        t0 = time.perf_counter()
+        plain.fit(beams, v)
+        plain_50 = plain.history.seconds / args.plain_iterations * ITERATIONS
+        fast = MOGPR(MOGPRConfig(noise=noise, trainer=TrainerConfig(iterations=ITERATIONS)))
+        fast.fit(beams, v)
+        bound = bound_seconds(n, levels)
+        print(f"[{noise}] plain gpytorch: {plain.history.seconds / args.plain_iterations:.1f} s/iteration "
+              f"-> {plain_50:.0f} s for {ITERATIONS} (measured over {args.plain_iterations})")
+        print(f"[{noise}] fast exact: {fast.history.seconds:.1f} s for {ITERATIONS} iterations "
+              f"({fast.history.seconds / ITERATIONS:.2f} s/iteration); speed-up {plain_50 / fast.history.seconds:.1f}x "
+              f"(goal >= {GOAL_SPEEDUP:.0f}x)")
+        print(f"[{noise}] bound: {bound:.1f} s ({levels} x Cholesky + inverse per iteration); "
+              f"fast / bound = {fast.history.seconds / bound:.2f} (goal <= {GOAL_BOUND_RATIO:.0f})")
+        print(f"[{noise}] final loss: fast {fast.history.loss[-1]:.4f}, plain after {args.plain_iterations}: "
+              f"{plain.history.loss[-1]:.4f}")
+        del plain
+    # per-ping latency and cache accuracy, on the last fast model
+    exact = MOGPR(dataclasses.replace(fast.cfg, cache_rank=0))
+    exact.load_state_dict(fast.state_dict())
+    times = []
+    for b in test_beams[:300]:
+        t0 = time.perf_counter()
+        fast.predict(b[None])
+        times.append(time.perf_counter() - t0)
+    var_cached = np.diagonal(fast.predict(test_beams)[1], axis1=1, axis2=2)
+    var_exact = np.diagonal(exact.predict(test_beams)[1], axis1=1, axis2=2)
+    rel = var_cached / var_exact - 1
+    t0 = time.perf_counter()
+    exact.predict(test_beams[:1])
+    print(f"per-ping predict (rank {fast.cfg.cache_rank} cache): median {1e3 * np.median(times):.3f} ms, "
+          f"p95 {1e3 * np.percentile(times, 95):.3f} ms (goal median < {GOAL_LATENCY_MS} ms); "
+          f"exact variance for one ping: {1e3 * (time.perf_counter() - t0):.1f} ms")
+    print(f"cached vs exact predictive variance on {len(test_beams)} test pings: median {np.median(rel):.2e}, "
+          f"max {rel.max():.2e}, min {rel.min():.2e} (relative)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+# @package _global_
+# The paper's sweep (section Performance): bias 0.001..0.011 m/s on all four beams, noise 0.02,
+# zero scale factor, LS / BeamsNet / MOGPR, train 1-11, test 12 and 13.
+#   make reproduce        (= python -m dvlprob +experiment=paper)
+# On a SLURM cluster, the same sweep with no code change (pip install hydra-submitit-launcher):
+#   python -m dvlprob +experiment=paper hydra/launcher=submitit_slurm hydra.launcher.partition=<p>
+defaults:
+  - override /data: akit
+  - override /hydra/launcher: joblib
+
+dvl:
+  noise_std: 0.02
+  scale_factor: 0.0
+tracking:
+  experiment: paper
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      estimator: ls,beamsnet,mogpr_sweep
+      dvl.bias: 0.001,0.003,0.005,0.007,0.009,0.011
+  launcher:
+    n_jobs: 2

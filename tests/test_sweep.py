@@ -1,0 +1,83 @@
+"""A tiny sweep through the joblib launcher into a temporary MLflow store, then the report."""
+
+import re
+import subprocess
+import sys
+
+import mlflow
+import pytest
+
+from dvlprob import report
+from tests.conftest import ROOT
+from tests.test_app import SMALL_SIM
+
+
+def sweep(tmp_path, *overrides):
+    args = [sys.executable, "-m", "dvlprob", "-m", *SMALL_SIM, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+            f"hydra.sweep.dir={tmp_path}/sweep", f"tracking.uri=sqlite:///{tmp_path}/mlflow.db",
+            f"tracking.artifact_root={tmp_path}/artifacts", "tracking.experiment=tiny",
+            f"data.root={tmp_path}/sim", f"cache_dir={tmp_path}/cache", *overrides]
+    proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, env={"CI": "1", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc
+
+
+def test_tiny_sweep_tracks_parent_and_children_and_the_report_matches(tmp_path):
+    sweep(tmp_path, "estimator=ls", "dvl.bias=0.001,0.011")
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["tiny"], output_format="list")
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    assert len(children) == 2 and {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+    assert sorted(r.data.params["dvl.bias"] for r in children) == ["0.001", "0.011"]
+
+    path = report.write(uri, "tiny", tmp_path / "report")
+    text = path.read_text()
+    for r in children:
+        bias = float(r.data.params["dvl.bias"])
+        row = next(line for line in text.splitlines() if line.startswith(f"| {bias:.3f} | LS |"))
+        cells = [re.sub(r"\*", "", c).split()[0] for c in row.strip("|").split("|")[2:]]
+        expected = [f"{r.data.metrics[f'traj3/ekf_rmse_{k}']:.3f}" for k in report.NAV_KEYS]
+        assert cells == expected
+    for name in ("rmse_vs_bias_traj3.png", "r_std_traj3.png", "tracks_traj3.png"):
+        assert (tmp_path / "report" / name).stat().st_size > 1000 and name in text
+
+
+def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path):
+    first = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.001", "estimator.trainer.iterations=3")
+    assert "skipped" not in first.stdout
+    again = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.001,0.011", "estimator.trainer.iterations=3")
+    assert again.stdout.count("already finished (MLflow)") == 1  # bias 0.001 is not run twice
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+    children = [r for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
+                if "mlflow.parentRunId" in r.data.tags]
+    assert sorted(float(r.data.params["dvl.bias"]) for r in children) == [0.001, 0.011]
+    assert len(list((tmp_path / "cache").glob("beamsnet-*.pt"))) == 2
+    # a new result config (other tracking run name is not part of it) with the same model config
+    # loads the cached model instead of training
+    third = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.011", "estimator.trainer.iterations=3", "ekf.enabled=false")
+    child = max((r for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
+                 if r.data.params.get("ekf.enabled") == "False"), key=lambda r: r.info.start_time)
+    assert child.data.metrics["train_seconds"] == 0.0 and "already finished" not in third.stdout
+
+
+def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
+    proc = sweep(tmp_path, "estimator=ls", "dvl.beam_pitch_deg=20,95")
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+    statuses = sorted(r.info.status for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
+                      if "mlflow.parentRunId" in r.data.tags)
+    assert statuses == ["FAILED", "FINISHED"]
+    assert "beam_pitch_deg must lie in (0, 90)" in proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize("name", ["paper", "kernel_ablation"])
+def test_experiment_configs_compose(name):
+    proc = subprocess.run([sys.executable, "-m", "dvlprob", f"+experiment={name}", "--cfg", "hydra", "-p", "hydra.sweeper"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    if name == "paper":
+        assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout and "ls,beamsnet,mogpr_sweep" in proc.stdout
+    else:
+        assert "[rbf,matern32,rq]" in proc.stdout and "true,false" in proc.stdout
