@@ -23,6 +23,8 @@ from dvlprob.figures import FIGSIZE, save  # noqa: E402
 from dvlprob.metrics import NAV_KEYS  # noqa: E402
 
 ESTIMATORS = ("ls", "beamsnet", "mogpr")
+#: Estimator settings a kernel ablation varies; runs that differ in them get the ablation table.
+ABLATION_KEYS = ("kernels", "ard")
 LABELS = {"ls": "LS", "beamsnet": "BeamsNet", "mogpr": "MOGPR"}
 COLUMNS = {"v_north": "Velocity North [m/s]", "v_east": "Velocity East [m/s]", "v_down": "Velocity Down [m/s]",
            "roll_deg": "Roll [deg]", "pitch_deg": "Pitch [deg]", "yaw_deg": "Yaw [deg]"}
@@ -69,14 +71,15 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
     runs = runs[runs["tags.dvlprob.config_key"].notna()].sort_values("start_time", ascending=False)
     runs = runs.drop_duplicates("tags.dvlprob.config_key")
     out = pd.DataFrame({"run_id": runs["run_id"], "estimator": runs["params.estimator.name"],
-                        "bias": runs["params.dvl.bias"].astype(float)})
+                        "bias": runs["params.dvl.bias"].astype(float),
+                        **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
     metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
 
 
 def trajectories(runs: pd.DataFrame) -> list[str]:
-    return sorted({c.split("/")[0][4:] for c in runs.columns if c.startswith("traj") and "/ekf_rmse_" in c}, key=int)
+    return sorted({c.split("/")[0][4:] for c in runs.columns if c.startswith("traj") and "/velocity_rmse_" in c}, key=int)
 
 
 def table(runs: pd.DataFrame, traj: str) -> str:
@@ -98,6 +101,20 @@ def table(runs: pd.DataFrame, traj: str) -> str:
                     cell += f" ({paper[j]:.3f}, {x - paper[j]:+.3f})"
                 cells.append(cell)
             lines.append(f"| {bias:.3f} | {LABELS.get(e, e)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def ablation_table(runs: pd.DataFrame, traj: str) -> str:
+    """Velocity RMSE [m/s] per kernel set and ARD (the paper's velocity metric), best in bold."""
+    keys = ["x", "y", "z", "norm"]
+    rows = runs.sort_values(["ard", "kernels"])
+    values = rows[[f"traj{traj}/velocity_rmse_{k}" for k in keys]].to_numpy()
+    best = values.min(axis=0)
+    lines = ["| Kernels | ARD | " + " | ".join(f"v_{k} [m/s]" if k != "norm" else "norm [m/s]" for k in keys) + " |",
+             "|" + " --- |" * (len(keys) + 2)]
+    for (_, r), vals in zip(rows.iterrows(), values):
+        cells = [f"**{x:.4f}**" if x == b else f"{x:.4f}" for x, b in zip(vals, best)]
+        lines.append(f"| {r['kernels']} | {r['ard']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -154,7 +171,11 @@ def write(uri: str, experiment: str, out: Path) -> Path:
              f"{len(runs)} configurations from `{uri}`. EKF RMSE against GT at the 1 Hz epochs; each cell is "
              "`ours (paper, ours - paper)`, best per bias and column in bold. A-KIT IMU files are the "
              "documented reconstruction (`PROVENANCE.md`).", ""]
+    ablation = any(runs[k].nunique() > 1 for k in ABLATION_KEYS)
     for traj in trajectories(runs):
+        if ablation:
+            lines += [f"## Trajectory {traj}: kernel ablation", "", ablation_table(runs, traj), ""]
+            continue
         fig = rmse_vs_bias(runs, traj, out / f"rmse_vs_bias_traj{traj}.png")
         r_fig, track_fig = r_std_and_tracks(runs, traj, out)
         lines += [f"## Trajectory {traj}", "", table(runs, traj), "",

@@ -54,3 +54,13 @@ def test_written_missions_read_back(tmp_path):
     np.testing.assert_allclose(np.round(read.imu.gyro / 1e-4), read.imu.gyro / 1e-4, atol=1e-6)
     np.testing.assert_allclose(read.gt.lat, direct.gt.lat, rtol=1e-11)
     np.testing.assert_allclose(read.dvl.v, direct.dvl.v, atol=1e-11)
+
+
+def test_parallel_writers_of_the_same_missions_both_succeed(tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+
+    cfg = SimConfig(n_trajectories=2, duration_s=30.0, gt_samples=30)
+    with ProcessPoolExecutor(2) as pool:
+        roots = list(pool.map(simulate_missions, [tmp_path, tmp_path], [cfg, cfg]))
+    assert roots[0] == roots[1] and load_trajectory(roots[0], 2, 100.0, 1.0).imu.t.size == 3000
+    assert [p.name for p in tmp_path.iterdir()] == [roots[0].name]  # no temporary folder left

@@ -81,3 +81,17 @@ def test_experiment_configs_compose(name):
         assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout and "ls,beamsnet,mogpr_sweep" in proc.stdout
     else:
         assert "[rbf,matern32,rq]" in proc.stdout and "true,false" in proc.stdout
+
+
+def test_kernel_ablation_report(tmp_path):
+    sweep(tmp_path, "estimator=mogpr", "estimator.kernels=[rbf],[rq]", "estimator.trainer.iterations=3",
+          "estimator.cache_rank=16", "ekf.enabled=false")
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    text = report.write(uri, "tiny", tmp_path / "report").read_text()
+    mlflow.set_tracking_uri(uri)
+    for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list"):
+        if "mlflow.parentRunId" not in r.data.tags:
+            continue
+        kernels = r.data.params["estimator.kernels"]
+        row = next(line for line in text.splitlines() if line.startswith(f"| {kernels} | True |"))
+        assert f"{r.data.metrics['traj3/velocity_rmse_norm']:.4f}" in row

@@ -215,7 +215,8 @@ def config_key(cfg: SimConfig) -> str:
 def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:
     """Write ``cfg.n_trajectories`` missions under ``base/sim-<key>`` unless already there.
 
-    Written to a temporary folder first and renamed, so an interrupted run leaves no half set.
+    Written to a temporary folder first and renamed, so an interrupted run leaves no half set
+    and parallel jobs asking for the same missions each get a whole one (the first rename wins).
     """
     root = Path(base) / f"sim-{config_key(cfg)}"
     if root.is_dir():
@@ -226,7 +227,11 @@ def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:
         for n in range(1, cfg.n_trajectories + 1):
             write_trajectory(tmp, simulate_trajectory(n, cfg))
         (tmp / "sim_config.json").write_text(json.dumps(asdict(cfg), indent=2))
-        tmp.rename(root)
+        try:
+            tmp.rename(root)
+        except OSError:
+            if not root.is_dir():  # not a lost race with a parallel job: a real failure
+                raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return root
