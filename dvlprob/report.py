@@ -167,11 +167,12 @@ def r_std_and_tracks(runs: pd.DataFrame, traj: str, out: Path) -> tuple[Path, Pa
 def write(uri: str, experiment: str, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     runs = collect(uri, experiment)
-    lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "",
-             f"{len(runs)} configurations from `{uri}`. EKF RMSE against GT at the 1 Hz epochs; each cell is "
-             "`ours (paper, ours - paper)`, best per bias and column in bold. A-KIT IMU files are the "
-             "documented reconstruction (`PROVENANCE.md`).", ""]
     ablation = any(runs[k].nunique() > 1 for k in ABLATION_KEYS)
+    what = ("Velocity RMSE of each MOGPR kernel configuration against the reference velocity, best per column "
+            "in bold." if ablation else
+            "EKF RMSE against GT at the 1 Hz epochs; each cell is `ours (paper, ours - paper)`, best per bias and "
+            "column in bold. A-KIT IMU files are the documented reconstruction (`PROVENANCE.md`).")
+    lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}", ""]
     for traj in trajectories(runs):
         if ablation:
             lines += [f"## Trajectory {traj}: kernel ablation", "", ablation_table(runs, traj), ""]
