@@ -8,7 +8,7 @@ from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.experiment import navigate
-from dvlprob.metrics import NAV_KEYS
+from dvlprob.metrics import NAV_KEYS, attitude_error
 from dvlprob.nav.ekf import INSDVLFilter, measurement_matrix
 from dvlprob.nav.ins import NavState, mechanize
 from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
@@ -80,8 +80,7 @@ def test_transition_matches_the_nonlinear_ins():
     Phi = np.linalg.multi_dot(f.discretize(start, truth_w)[0][::-1])
     predicted = Phi @ dx
     actual_dv = est_w.v[-1] - truth_w.v[-1]
-    M = est_w.attitude(-1) @ truth_w.attitude(-1).T
-    actual_psi = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    actual_psi = attitude_error(est_w.attitude(-1), truth_w.attitude(-1))
     np.testing.assert_allclose(actual_dv, predicted[:3], rtol=0.02, atol=1e-5)
     np.testing.assert_allclose(actual_psi, predicted[3:6], rtol=0.02, atol=1e-8)
 

@@ -100,7 +100,6 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
         imu=IMUData(t=imu[:, 0], acc=imu[:, 1:4], gyro=imu[:, 4:7]),
         gt=GroundTruth(t=gt[:, 0], lon=gt[:, 1], lat=gt[:, 2], alt=gt[:, 3], v_ned=gt[:, 4:7], euler=gt[:, 7:10]),
         dvl=DVLData(t=dvl[:, 0], v=dvl[:, 1:4]),
-        folder=files["IMU"].parent,
     )
 
 

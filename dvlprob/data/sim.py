@@ -203,7 +203,6 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
         gt=GroundTruth(t=t_gt, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2],
                        v_ned=exact["v_ned"], euler=euler),
         dvl=DVLData(t=t_gt, v=v_dvl),
-        folder=Path("."),
     )
 
 

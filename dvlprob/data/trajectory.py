@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 
 from dvlprob.config import VelocityTruth
@@ -51,7 +49,6 @@ class Trajectory:
     imu: IMUData
     gt: GroundTruth
     dvl: DVLData
-    folder: Path
 
     def velocity(self, truth: VelocityTruth) -> np.ndarray:
         """The velocity chosen as target/reference (``data.truth``), (M, 3) [m/s]."""

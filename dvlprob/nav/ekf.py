@@ -97,8 +97,8 @@ def initial_covariance(cfg: EKFConfig) -> np.ndarray:
 @dataclass
 class EKFResult:
     """The filter at each measurement epoch (after its update): t (E,), pos (E, 3), v_ned (E, 3),
-    euler (E, 3) [rad], b_a (E, 3), b_g (E, 3), P (E, 12, 12), R (E, 3, 3) as used, and what
-    happened to each measurement: ``status`` (E,) in {"updated", "nan", "bad_R", "gated"}."""
+    euler (E, 3) [rad], b_a (E, 3), b_g (E, 3), P (E, 12, 12), and what happened to each
+    measurement: ``status`` (E,) in {"updated", "nan", "bad_R", "gated"}."""
 
     t: np.ndarray
     pos: np.ndarray
@@ -107,7 +107,6 @@ class EKFResult:
     b_a: np.ndarray
     b_g: np.ndarray
     P: np.ndarray
-    R: np.ndarray
     status: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -180,8 +179,7 @@ class INSDVLFilter:
         times t_meas (E,), which must lie after ``start.t`` and inside the IMU's coverage."""
         check_imu(imu)
         grid = step_grid(imu.t, start.t, t_meas)
-        keep = (t_meas > start.t) & (t_meas <= imu.t[-1])
-        t_meas, z, R = t_meas[keep], z[keep], R[keep]
+        t_meas, z, R = t_meas[grid.keep], z[grid.keep], R[grid.keep]
         x, P, b = start, initial_covariance(self.cfg), np.zeros(6)
         out = {k: [] for k in ("pos", "v_ned", "C", "b", "P", "status")}
         lo = 0
@@ -198,7 +196,7 @@ class INSDVLFilter:
         bias = np.array(out["b"])
         return EKFResult(t=t_meas, pos=np.array(out["pos"]), v_ned=np.array(out["v_ned"]),
                          euler=dcm_to_euler(np.array(out["C"])), b_a=bias[:, :3], b_g=bias[:, 3:],
-                         P=np.array(out["P"]), R=R, status=status,
+                         P=np.array(out["P"]), status=status,
                          counts={s: int((status == s).sum()) for s in ("updated", "nan", "bad_R", "gated")})
 
 

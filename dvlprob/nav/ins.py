@@ -111,10 +111,12 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
 @dataclass
 class StepGrid:
     """IMU samples re-cut so that every epoch is a step end: step ends t (S,), the IMU sample
-    index of each step (S,), and the step index of each epoch (E,)."""
+    index of each step (S,), which of the given epochs lie inside the IMU's coverage ``keep``,
+    and the step index of each kept epoch (E,)."""
 
     t: np.ndarray
     sample: np.ndarray
+    keep: np.ndarray
     epoch_step: np.ndarray
 
 
@@ -123,10 +125,10 @@ def step_grid(imu_t: np.ndarray, t0: float, epochs: np.ndarray) -> StepGrid:
 
     A sample that straddles an epoch is split there; both parts take that sample's mean rate.
     """
-    epochs = epochs[(epochs > t0) & (epochs <= imu_t[-1])]
-    ends = np.union1d(imu_t[imu_t > t0], epochs)
-    return StepGrid(t=ends, sample=np.searchsorted(imu_t, ends, side="left"),
-                    epoch_step=np.searchsorted(ends, epochs))
+    keep = (epochs > t0) & (epochs <= imu_t[-1])
+    ends = np.union1d(imu_t[imu_t > t0], epochs[keep])
+    return StepGrid(t=ends, sample=np.searchsorted(imu_t, ends, side="left"), keep=keep,
+                    epoch_step=np.searchsorted(ends, epochs[keep]))
 
 
 def first_epoch(imu: IMUData, gt: GroundTruth) -> int:
