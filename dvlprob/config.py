@@ -146,31 +146,53 @@ class TrainerConfig:
 
 
 @dataclass
-class MOGPRConfig:
-    """MOGPR (``dvlprob.estimators.mogpr``); the paper's settings by default: three ARD kernels,
-    zero mean, Adam lr 0.1, betas (0.9, 0.999), 50 iterations."""
+class GPConfig:
+    """What every exact multitask GP here shares (``dvlprob.estimators.mogpr.gp``): the summed
+    ARD kernels, the noise model, the training engine and loop, the prediction cache."""
 
-    name: str = "mogpr"
     kernels: List[str] = field(default_factory=lambda: ["rbf", "matern32", "rq"])
     ard: bool = True
-    #: ``zero`` (the paper) or ``ls``: the GP models the residual of the LS solution.
-    mean: str = "zero"
-    #: Upper bound on every lengthscale in standardised input units (null: unbounded). With
-    #: ``mean: ls`` a bound keeps the residual GP local, so off the data it returns to LS.
+    #: Upper bound on every lengthscale in standardised input units (null: unbounded).
     max_lengthscale: Optional[float] = None
-    #: ``shared`` (one sigma_n, as the paper's parameter vector) or ``per_task`` (gpytorch's default).
+    #: ``shared`` (one sigma_n for all outputs) or ``per_task`` (gpytorch's default).
     noise: str = "per_task"
-    #: ``latent`` (the paper's cov(f*)) or ``predictive`` (latent + learned noise).
-    covariance: str = "predictive"
     #: Train with the fast exact path (``fast``) or plain gpytorch autograd (``gpytorch``).
     engine: str = "fast"
     #: Rank of the precomputed prediction cache; 0 = exact variance (O(n^2) per ping).
     cache_rank: int = 256
     #: Train on every k-th training ping (1 = all).
     subsample: int = 1
-    #: Beam geometry of the LS mean (the YAML ties it to ``dvl.beam_pitch_deg``).
+    #: Beam geometry (the YAML ties it to ``dvl.beam_pitch_deg``).
     beam_pitch_deg: float = 20.0
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
+
+
+@dataclass
+class MOGPRConfig(GPConfig):
+    """MOGPR (``dvlprob.estimators.mogpr``), the paper's inverse model beams -> velocity; the
+    paper's settings by default: three ARD kernels, zero mean, Adam lr 0.1, betas (0.9, 0.999),
+    50 iterations. ``max_lengthscale`` with ``mean: ls`` keeps the residual GP local, so off the
+    data it returns to LS; ``beam_pitch_deg`` is used by the LS mean only."""
+
+    name: str = "mogpr"
+    #: ``zero`` (the paper) or ``ls``: the GP models the residual of the LS solution.
+    mean: str = "zero"
+    #: ``latent`` (the paper's cov(f*)) or ``predictive`` (latent + learned noise).
+    covariance: str = "predictive"
+
+
+@dataclass
+class MOGPRSensorConfig(GPConfig):
+    """MOGPRSensor (``dvlprob.estimators.mogpr_sensor``): the GP as the DVL's forward error
+    model, velocity -> beam residual, inverted per ping by weighted Gauss-Newton. One noise
+    level for the four beams by default (one transducer type; one factorisation per step)."""
+
+    name: str = "mogpr_sensor"
+    noise: str = "shared"
+    #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
+    #: ``gn_max_iterations``.
+    gn_max_iterations: int = 10
+    gn_tolerance: float = 1e-6
 
 
 def _beamsnet_trainer() -> TrainerConfig:
@@ -185,6 +207,17 @@ class BeamsNetConfig:
     name: str = "beamsnet"
     version: str = "v2"
     trainer: TrainerConfig = field(default_factory=_beamsnet_trainer)
+
+
+@dataclass
+class ErrorModelConfig:
+    """How the filter treats the estimator's errors in time (``dvlprob.estimators.gauss_markov``):
+    ``white`` (R_k as the estimator gives it) or ``gauss_markov`` (R_k inflated by the
+    effective-sample factor of a first-order Gauss-Markov error identified by ``folds``-fold
+    cross-validation over the training trajectories)."""
+
+    name: str = "white"
+    folds: int = 3
 
 
 @dataclass
@@ -203,6 +236,7 @@ class Config:
     data: DataConfig = MISSING
     dvl: DVLConfig = field(default_factory=DVLConfig)
     estimator: Any = MISSING
+    error_model: ErrorModelConfig = field(default_factory=ErrorModelConfig)
     ekf: EKFConfig = field(default_factory=EKFConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     seed: int = 0
@@ -218,4 +252,5 @@ def register_configs() -> None:
     cs.store(name="schema", node=Config)
     cs.store(group="estimator", name="schema_ls", node=LSConfig)
     cs.store(group="estimator", name="schema_mogpr", node=MOGPRConfig)
+    cs.store(group="estimator", name="schema_mogpr_sensor", node=MOGPRSensorConfig)
     cs.store(group="estimator", name="schema_beamsnet", node=BeamsNetConfig)

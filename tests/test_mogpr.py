@@ -10,6 +10,7 @@ from dvlprob.config import MOGPRConfig, SimConfig, TrainerConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPR
+from dvlprob.estimators.mogpr import gp
 
 RTOL = 1e-6
 
@@ -40,9 +41,9 @@ def model_for(cfg, n=60, perturb=0.3):
 def test_fast_nll_and_gradients_match_gpytorch(noise, mean, ard, kernels):
     est, model = model_for(MOGPRConfig(noise=noise, mean=mean, ard=ard, kernels=kernels))
     params = [p for p in model.parameters() if p.requires_grad]
-    ref = est.gpytorch_loss(model)
+    ref = gp.gpytorch_loss(model)
     ref_grads = torch.autograd.grad(ref, params)
-    fast = est.fast_nll(model)
+    fast = gp.fast_nll(model, kernels)
     fast_grads = torch.autograd.grad(fast, params)
     assert float(fast) == pytest.approx(float(ref), rel=RTOL)
     for (name, _), a, b in zip([(n, p) for n, p in model.named_parameters() if p.requires_grad], ref_grads, fast_grads):

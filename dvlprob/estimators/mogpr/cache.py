@@ -42,19 +42,40 @@ def cross_kernel(spec: KernelSpec, A: torch.Tensor, B: torch.Tensor) -> torch.Te
 
 
 class PosteriorCache:
-    """Everything prediction needs: training inputs X (n, d), kernel spec, the mean weights
-    (A (t, d), c (t,)), a = S_t^-1 r_t (n, t), noise (t,), and either the Cholesky factors of
-    S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K."""
+    """Everything prediction needs: training inputs X (n, d), kernel spec, the linear mean
+    (A (t, d), c (t,)), a = S_t^-1 (y_t - m(X)) (n, t), noise (t,), and either the Cholesky
+    factors of S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K.
 
-    def __init__(self, X: torch.Tensor, R: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
-                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0):
-        self.X, self.spec, self.noise, self.mean_A, self.mean_c = X, spec, noise, mean_A, mean_c
-        n = X.shape[0]
+    ``basis_mean=True`` treats the linear mean as explicit basis functions h(x) = [x, 1] with a
+    vague prior (Rasmussen & Williams 2006, sec. 2.7, eqs. 2.41-2.42): the given mean is
+    replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
+    and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
+    ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates."""
+
+    def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
+                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False):
+        self.X, self.spec, self.noise = X, spec, noise
+        n, t = Y.shape
         K = cross_kernel(spec, X, X)
         self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
         eye = torch.eye(n, dtype=X.dtype)
-        self.chol = [torch.linalg.cholesky(K + float(s) * eye) for s in noise]
-        self.a = torch.cat([torch.cholesky_solve(R[:, t:t + 1], L) for t, L in enumerate(self.chol)], 1)
+        levels = {float(s): None for s in noise}  # one factorisation per distinct noise level
+        for s in levels:
+            levels[s] = torch.linalg.cholesky(K + s * eye)
+        self.chol = [levels[float(s)] for s in noise]
+        self.basis_SinvH: torch.Tensor | None = None
+        if basis_mean:
+            H = torch.cat([X, torch.ones(n, 1, dtype=X.dtype)], 1)  # (n, p)
+            SinvH = [torch.cholesky_solve(H, L) for L in self.chol]
+            M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
+            beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
+            mean_A, mean_c = beta[:, :-1], beta[:, -1]
+            self.basis_SinvH, self.basis_Minv = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
+        self.mean_A, self.mean_c = mean_A, mean_c
+        R = Y - X @ mean_A.T - mean_c
+        self.a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(self.chol)], 1)
+        self.a_x: torch.Tensor | None = None  # [a, a x] and 1 / l^2 per term for mean Jacobians,
+        self.inv_l2: torch.Tensor | None = None  # built on first use
         self.rank = min(rank, n)
         if self.rank:
             self.V, self.lam = top_eigenpairs(K, self.rank, seed)
@@ -64,6 +85,12 @@ class PosteriorCache:
         """Mean and variance per output at inputs Xs (m, d): ``(m, t), (m, t)``."""
         Ks = cross_kernel(self.spec, Xs, self.X)  # (m, n)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
+        var = self.latent_variance(Xs, Ks)
+        return mean, var + self.noise if predictive else var
+
+    def latent_variance(self, Xs: torch.Tensor, Ks: torch.Tensor) -> torch.Tensor:
+        """``k** - k*^T S_t^-1 k*`` (plus the basis term with ``basis_mean``) per output at
+        inputs Xs (m, d) with cross-covariances Ks (m, n): ``(m, t)``."""
         if self.rank:
             c2 = (Ks @ self.V).square_()  # (m, q)
             reduction = c2 @ torch.reciprocal(self.lam[:, None] + self.noise[None, :])  # (m, t)
@@ -73,7 +100,49 @@ class PosteriorCache:
             reduction = torch.stack([torch.linalg.solve_triangular(L, Ks.T, upper=False).square_().sum(0)
                                      for L in self.chol], 1)
         var = (self.prior_var - reduction).clamp_min_(0.0)
-        return mean, var + self.noise if predictive else var
+        if self.basis_SinvH is not None:
+            h = torch.cat([Xs, torch.ones(len(Xs), 1, dtype=Xs.dtype)], 1)  # (m, p)
+            rho = h[:, None, :] - (Ks @ self.basis_SinvH).reshape(len(Xs), -1, h.shape[1])  # (m, t, p)
+            var += torch.einsum("mtp,tpq,mtq->mt", rho, self.basis_Minv, rho)
+        return var
+
+    def predict_with_jacobian(self, Xs: torch.Tensor, variance: bool = True
+                              ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Latent mean (m, t), latent variance (m, t) (None unless ``variance``) and the mean's
+        Jacobian d mean_t / d x (m, t, d) at inputs Xs (m, d).
+
+        Each kernel term k has ``dc_k(x*, x_j)/dx* = -w_k(r) (x* - x_j) / l_k^2`` with
+        w = s exp(-r^2/2) (RBF), 3 s exp(-sqrt3 r) (Matern 3/2), s (1 + r^2 / (2 alpha))^(-alpha-1)
+        (RQ), so ``sum_j w_kj a_jt (x* - x_j) = x* (w_k a)_t - (w_k [a_t x_j])``: all terms in one
+        product with the precomputed ``[a, a x]`` (n, t + t d)."""
+        if self.a_x is None:
+            n = self.a.shape[0]
+            self.a_x = torch.cat([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, -1)], 1)
+            self.inv_l2 = torch.stack([ls.reshape(-1).expand(self.X.shape[1]) for _, ls, _, _ in self.spec]) ** -2
+        m, d, t = Xs.shape[0], Xs.shape[1], self.a.shape[1]
+        D2 = (Xs[:, None, :] - self.X[None, :, :]).square_()  # (m, n, d)
+        r2 = (D2 @ self.inv_l2.T).permute(0, 2, 1).contiguous()  # (m, terms, n)
+        k, w = torch.empty_like(r2), torch.empty_like(r2)
+        for i, (kind, _, s, alpha) in enumerate(self.spec):
+            if kind == "rbf":
+                torch.exp(r2[:, i].mul(-0.5), out=k[:, i]).mul_(s)
+                w[:, i] = k[:, i]
+            elif kind == "matern32":
+                r = r2[:, i].sqrt().mul_(SQRT3)
+                torch.exp(-r, out=w[:, i]).mul_(s)
+                torch.mul(r.add_(1.0), w[:, i], out=k[:, i])
+                w[:, i].mul_(3.0)
+            else:
+                u = r2[:, i].div(2.0 * alpha).add_(1.0)
+                torch.exp(torch.log(u).mul_(-alpha - 1.0), out=w[:, i]).mul_(s)  # faster than pow
+                torch.mul(w[:, i], u, out=k[:, i])
+        Ks = k.sum(1)  # (m, n)
+        G = w @ self.a_x  # (m, terms, t + t d)
+        # sum over terms of inv_l2_k * (x* (w_k a) - (w_k a x)), per output t and input d
+        inner = Xs[:, None, None, :] * G[:, :, :t, None] - G[:, :, t:].reshape(m, -1, t, d)
+        jac = self.mean_A - (inner * self.inv_l2[None, :, None, :]).sum(1)
+        mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
+        return mean, (self.latent_variance(Xs, Ks) if variance else None), jac
 
 
 def top_eigenpairs(K: torch.Tensor, q: int, seed: int, oversample: int = 16) -> tuple[torch.Tensor, torch.Tensor]:

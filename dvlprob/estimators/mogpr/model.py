@@ -1,8 +1,9 @@
 """The gpytorch MOGPR: ``C(X, X) = B kron c(X, X)`` with B = I fixed (eq. (Kronecker)) over
 the sum of ARD kernels ScaleKernel(RBF) + ScaleKernel(Matern 3/2) + ScaleKernel(RQ).
 
-Shapes: n training pings, d = 4 beam inputs, t = 3 velocity outputs. Inputs and outputs are
-standardised by the estimator before they reach this module.
+Shapes: n training pings, d inputs, t outputs (MOGPR: 4 beams -> 3 velocity axes; MOGPRSensor:
+3 velocity axes -> 4 beam residuals). Inputs and outputs are standardised by the estimator
+before they reach this module.
 """
 
 from __future__ import annotations
@@ -16,14 +17,15 @@ KERNELS = {
     "matern32": lambda **kw: gpytorch.kernels.MaternKernel(nu=1.5, **kw),
     "rq": lambda **kw: gpytorch.kernels.RQKernel(**kw),
 }
-N_OUTPUTS = 3
 #: Lower end of a bounded lengthscale (standardised units).
 MIN_LENGTHSCALE = 1e-3
 
 
 class LinearMean(gpytorch.means.Mean):
-    """A fixed linear mean ``m(x) = x A^T + c`` (t outputs); with A and c from LS this is the
-    LS solution in standardised units, so away from the data the GP falls back to LS."""
+    """A linear mean ``m(x) = x A^T + c`` (t outputs), held fixed while the kernel is trained.
+    MOGPR: with A and c from LS this is the LS solution in standardised units, so away from
+    the data the GP falls back to LS. MOGPRSensor: A and c are estimated from the data
+    (``PosteriorCache(basis_mean=True)``)."""
 
     def __init__(self, A: torch.Tensor, c: torch.Tensor):
         super().__init__()
@@ -55,24 +57,26 @@ def scale_kernels(kernel: gpytorch.kernels.Kernel) -> list[gpytorch.kernels.Scal
     return list(kernel.kernels) if isinstance(kernel, gpytorch.kernels.AdditiveKernel) else [kernel]
 
 
-def likelihood(noise: str) -> gpytorch.likelihoods.MultitaskGaussianLikelihood:
+def likelihood(noise: str, num_tasks: int) -> gpytorch.likelihoods.MultitaskGaussianLikelihood:
     """``shared``: one sigma_n for all outputs (the paper's parameter vector); ``per_task``:
     gpytorch's default, a noise per output plus a global one."""
     if noise == "shared":
-        return gpytorch.likelihoods.MultitaskGaussianLikelihood(N_OUTPUTS, has_task_noise=False)
+        return gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks, has_task_noise=False)
     if noise == "per_task":
-        return gpytorch.likelihoods.MultitaskGaussianLikelihood(N_OUTPUTS)
+        return gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks)
     raise ValueError(f"estimator.noise must be 'shared' or 'per_task', got {noise!r}")
 
 
 def noise_variances(lik: gpytorch.likelihoods.MultitaskGaussianLikelihood) -> torch.Tensor:
     """Total noise variance per output, (t,): ``sigma_n^2`` or ``task_noise_t + sigma_n^2``."""
-    total = lik.noise.expand(N_OUTPUTS) if lik.has_global_noise else torch.zeros(N_OUTPUTS, dtype=lik.raw_task_noises.dtype)
+    t = lik.num_tasks
+    total = lik.noise.expand(t) if lik.has_global_noise else torch.zeros(t, dtype=lik.raw_task_noises.dtype)
     return total + lik.task_noises if lik.has_task_noise else total
 
 
 class MOGPRModel(gpytorch.models.ExactGP):
-    """Exact multitask GP with the task covariance (IndexKernel) fixed to the identity.
+    """Exact multitask GP with the task covariance (IndexKernel) fixed to the identity, eq.
+    (Kronecker) with B = I; t = ``train_y.shape[-1]``.
 
     ``forward(x (m, d)) -> MultitaskMultivariateNormal`` of shape (m, t).
     """
@@ -80,11 +84,12 @@ class MOGPRModel(gpytorch.models.ExactGP):
     def __init__(self, train_x: torch.Tensor, train_y: torch.Tensor, lik: gpytorch.likelihoods.Likelihood,
                  kernel: gpytorch.kernels.Kernel, mean: gpytorch.means.Mean):
         super().__init__(train_x, train_y, lik)
+        t = train_y.shape[-1]
         self.mean_module = mean
-        self.covar_module = gpytorch.kernels.MultitaskKernel(kernel, num_tasks=N_OUTPUTS, rank=1)
+        self.covar_module = gpytorch.kernels.MultitaskKernel(kernel, num_tasks=t, rank=1)
         task = self.covar_module.task_covar_module
         task.covar_factor.data.zero_()  # B = 0 0^T + diag(1) = I, not trained
-        task.var = torch.ones(N_OUTPUTS, dtype=train_x.dtype)
+        task.var = torch.ones(t, dtype=train_x.dtype)
         task.covar_factor.requires_grad_(False)
         task.raw_var.requires_grad_(False)
 
