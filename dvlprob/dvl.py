@@ -89,6 +89,8 @@ def least_squares(beams: np.ndarray, T: np.ndarray, mask: np.ndarray | None = No
         if mask.shape != beams.shape:
             raise ValueError(f"mask must have the shape of beams {beams.shape}, got {mask.shape}")
         valid &= mask
+    if valid.all():  # the common case, without the pattern search
+        return LSSolution(beams @ np.linalg.solve(T.T @ T, T.T).T, 0)
     velocity = np.full((beams.shape[0], T.shape[1]), np.nan)
     patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
     for p, pattern in enumerate(patterns):

@@ -5,8 +5,9 @@ from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.beamsnet import BeamsNet
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.estimators.mogpr import MOGPR
+from dvlprob.estimators.mogpr_sensor import MOGPRSensor
 
-__all__ = ["BeamsNet", "Estimator", "LeastSquares", "MOGPR", "build_estimator"]
+__all__ = ["BeamsNet", "Estimator", "LeastSquares", "MOGPR", "MOGPRSensor", "build_estimator"]
 
 
 def build_estimator(cfg, beam_pitch_deg: float, progress: bool = False) -> Estimator:
@@ -15,6 +16,8 @@ def build_estimator(cfg, beam_pitch_deg: float, progress: bool = False) -> Estim
         return LeastSquares(beam_pitch_deg, cfg.r_std, cfg.covariance, cfg.beam_noise_std)
     if cfg.name == "mogpr":
         return MOGPR(cfg, progress=progress)
+    if cfg.name == "mogpr_sensor":
+        return MOGPRSensor(cfg, progress=progress)
     if cfg.name == "beamsnet":
         return BeamsNet(cfg, progress=progress)
     raise ValueError(f"estimator.name: unknown estimator {cfg.name!r}")

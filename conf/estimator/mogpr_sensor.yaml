@@ -1,0 +1,24 @@
+# MOGPRSensor: the GP as the DVL's forward error model, velocity -> beam residual, inverted per
+# ping by weighted Gauss-Newton (dvlprob.estimators.mogpr_sensor). Schema: dvlprob.config.MOGPRSensorConfig.
+defaults:
+  - schema_mogpr_sensor
+name: mogpr_sensor
+kernels: [rbf, matern32, rq]
+ard: true
+max_lengthscale: null
+noise: shared       # shared (one sigma_n for the four beams) | per_task
+engine: fast        # fast exact path | gpytorch (plain autograd, the reference)
+cache_rank: 256     # prediction cache rank; 0 = exact O(n^2) variance per ping
+subsample: 1
+beam_pitch_deg: ${dvl.beam_pitch_deg}
+gn_max_iterations: 10
+gn_tolerance: 1.0e-6
+trainer:
+  lr: 0.1
+  betas: [0.9, 0.999]
+  weight_decay: 0.0
+  iterations: 50
+  batch_size: null
+  val_fraction: 0.0
+  patience: null
+  seed: ${seed}

@@ -1,0 +1,159 @@
+"""MOGPRSensor: the multitask GP as a forward model of the DVL's systematic beam error, inverted
+per ping, the way a navigation engineer calibrates a sensor.
+
+The paper's MOGPR regresses velocity on the beams, E[v | beams], which shrinks towards the
+training velocities. This model keeps the physics of eq. (eqn:7) and learns only what the
+geometry does not explain:
+
+    b = T v + mu_r(v) + n,    mu_r ~ GP(A v + c, k),    n ~ N(0, sigma_n^2 I)          (1)
+
+Training pairs are (velocity v, beam residual r = b - T v); the GP is the exact multitask GP
+of ``dvlprob.estimators.mogpr.gp`` over the 3 velocity axes with 4 beam outputs, IndexKernel
+B = I (eq. (Kronecker)), the summed ARD kernels, and a linear mean whose weights are the
+generalised-least-squares estimate under the trained kernel, so a scale factor (A) and a bias
+(c) extrapolate beyond the training speeds instead of reverting to a prior.
+
+Prediction solves (1) for v by weighted Gauss-Newton from the LS solution, eq. (eqn:99):
+
+    S = diag(sigma_n^2 + var_r(v_LS)),   J = T + d mu_r / d v,
+    v <- v + (J^T S^-1 J)^-1 J^T S^-1 (b - T v - mu_r(v))
+
+over the received (finite) beams only, and returns ``cov = (J^T S^-1 J)^-1`` with J at the last
+iterate. S is evaluated once, at the LS start: the steps (a few cm/s) change var_r, which is
+far below sigma_n^2, by a negligible amount, and each evaluation costs a pass over the cache.
+``var_r`` is the GP's latent variance of the systematic error (eq. (cov_gpr)), so the
+covariance carries the model's own uncertainty besides the beam noise; the uncertainty of the
+GLS mean weights (O(sigma_n^2 / n)) is left out. With fewer than 3 beams the velocity is NaN.
+Because the solution satisfies the measurement equation rather than a regression onto the
+training velocities, it is conditionally unbiased wherever mu_r is right: no shrinkage.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from dvlprob.config import MOGPRSensorConfig
+from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
+from dvlprob.estimators.base import Estimator
+from dvlprob.estimators.mogpr import gp
+from dvlprob.estimators.mogpr.cache import PosteriorCache
+from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
+from dvlprob.estimators.training import History
+
+#: Standardisation keys saved with a model.
+STATS = ("x_mean", "x_std", "y_mean", "y_std")
+
+
+class MOGPRSensor(Estimator):
+    """``fit(beams (N, 4), velocity (N, 3))``, ``predict(beams (M, 4)) -> (v (M, 3), cov (M, 3, 3))``.
+
+    Works on plain arrays: ``MOGPRSensor().fit(beams, v)``; ``beam_pitch_deg`` for another DVL."""
+
+    name = "mogpr_sensor"
+    prediction_settings = ("cache_rank", "gn_max_iterations", "gn_tolerance")
+
+    def __init__(self, cfg: MOGPRSensorConfig | None = None, progress: bool = False,
+                 beam_pitch_deg: float | None = None):
+        self.cfg = cfg or MOGPRSensorConfig()
+        if beam_pitch_deg is not None:
+            self.cfg.beam_pitch_deg = beam_pitch_deg
+        self.progress = progress
+        self.T = janus_matrix(self.cfg.beam_pitch_deg)
+        self.history: History | None = None
+        self.cache: PosteriorCache | None = None
+
+    def _x(self, velocity: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor((velocity - self.x_mean) / self.x_std, dtype=gp.DTYPE)
+
+    def build_model(self, X: torch.Tensor, Y: torch.Tensor) -> MOGPRModel:
+        """The gpytorch model on standardised velocity X (n, 3) and residual Y (n, 4), its
+        linear mean started at the ordinary least-squares fit of Y on [X, 1]."""
+        H = torch.cat([X, torch.ones(len(X), 1, dtype=gp.DTYPE)], 1)
+        beta = torch.linalg.lstsq(H, Y).solution.T  # (4, d + 1)
+        mean = LinearMean(beta[:, :-1].contiguous(), beta[:, -1].contiguous())
+        return gp.build_model(X, Y, mean, self.cfg, "residual")
+
+    def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "MOGPRSensor":
+        """Train on pings with all four beams and a finite velocity (every ``subsample``-th)."""
+        beams = np.asarray(beams, dtype=float)[:: self.cfg.subsample]
+        velocity = np.asarray(velocity, dtype=float)[:: self.cfg.subsample]
+        T = self.T
+        if beams.ndim != 2 or beams.shape[1] != T.shape[0] or velocity.shape != (len(beams), T.shape[1]):
+            raise ValueError(f"MOGPRSensor.fit: beams must be (N, {T.shape[0]}) and velocity (N, {T.shape[1]}), "
+                             f"got {beams.shape} and {velocity.shape}")
+        ok = np.isfinite(beams).all(1) & np.isfinite(velocity).all(1)
+        if ok.sum() < 2:
+            raise ValueError("MOGPRSensor.fit: fewer than 2 pings with four finite beams and a finite velocity")
+        velocity, residual = velocity[ok], beams[ok] - velocity[ok] @ T.T
+        self.x_mean, self.x_std = velocity.mean(0), unit_if_zero(velocity.std(0))
+        self.y_mean, self.y_std = residual.mean(0), unit_if_zero(residual.std(0))
+        X = self._x(velocity)
+        Y = torch.as_tensor((residual - self.y_mean) / self.y_std, dtype=gp.DTYPE)
+        self.model = self.build_model(X, Y)
+        self.history = gp.train(self.model, self.cfg, progress=self.progress, desc="mogpr_sensor")
+        self.cache = gp.posterior(self.model, self.cfg, basis_mean=True)
+        return self
+
+    def systematic_error(self, velocity: np.ndarray, variance: bool = True
+                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """The learned beam error at velocities (M, 3): mean mu_r (M, 4), latent variance
+        var_r (M, 4) [(m/s)^2] (None unless ``variance``) and Jacobian d mu_r / d v (M, 4, 3)."""
+        if self.cache is None:
+            raise RuntimeError("MOGPRSensor used before fit or load")
+        with torch.no_grad():
+            mean, var, jac = self.cache.predict_with_jacobian(self._x(velocity), variance)
+        return (mean.numpy() * self.y_std + self.y_mean, None if var is None else var.numpy() * self.y_std**2,
+                jac.numpy() * (self.y_std[:, None] / self.x_std[None, :]))
+
+    def noise_variance(self) -> np.ndarray:
+        """sigma_n^2 per beam, (4,) [(m/s)^2]."""
+        return self.cache.noise.numpy() * self.y_std**2
+
+    def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton solution of eq. (1) per ping and its covariance (see the module docstring)."""
+        beams = np.asarray(beams, dtype=float)
+        T = self.T
+        if beams.ndim != 2 or beams.shape[1] != T.shape[0]:
+            raise ValueError(f"beams must have shape (M, {T.shape[0]}), got {beams.shape}")
+        valid = np.isfinite(beams)
+        v = least_squares(beams, T).velocity
+        cov = np.full((len(beams), 3, 3), np.nan)
+        active = np.flatnonzero(valid.sum(1) >= MIN_BEAMS)
+        if active.size == 0:
+            return v, cov
+        b = np.where(valid, beams, 0.0)
+        mu, var, dmu = self.systematic_error(v[active])
+        W = np.zeros_like(b)  # S^-1 on received beams, 0 on missing ones, evaluated at the start
+        W[active] = valid[active] / (self.noise_variance() + var)
+        for _ in range(self.cfg.gn_max_iterations):
+            J = T[None] + dmu  # (m, 4, 3)
+            JtW = np.swapaxes(J, 1, 2) * W[active, None, :]
+            cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
+            step = np.einsum("mij,mj->mi", cov[active], np.einsum("mij,mj->mi", JtW, b[active] - v[active] @ T.T - mu))
+            v[active] += step
+            active = active[np.abs(step).max(1) > self.cfg.gn_tolerance]
+            if active.size == 0:
+                break
+            mu, _, dmu = self.systematic_error(v[active], variance=False)
+        return v, cov
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**gp.model_state(self.model, self.cfg, self.prediction_settings),
+                **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        gp.restore_config(self.cfg, state)
+        self.T = janus_matrix(self.cfg.beam_pitch_deg)
+        for k in STATS:
+            setattr(self, k, state[k].numpy())
+        self.model = self.build_model(state["X"], state["Y"])
+        self.model.load_state_dict(state["model"])  # includes the GLS mean weights
+        self.cache = gp.posterior(self.model, self.cfg, basis_mean=True)  # the same GLS weights again
+
+
+def unit_if_zero(std: np.ndarray) -> np.ndarray:
+    """A standardisation scale: 1 where the data are constant (an exactly known error)."""
+    return np.where(std > 0, std, 1.0)

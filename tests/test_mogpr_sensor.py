@@ -1,0 +1,172 @@
+"""MOGPRSensor: the forward error model's posterior against analytic references, recovery of a
+known beam error, no shrinkage off the training speeds, missing beams, save/load."""
+
+import numpy as np
+import pytest
+import torch
+
+from dvlprob.config import MOGPRSensorConfig, SimConfig, TrainerConfig
+from dvlprob.data.sim import simulate_trajectory
+from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
+from dvlprob.estimators import MOGPRSensor
+from dvlprob.estimators.mogpr import gp
+from dvlprob.estimators.mogpr.cache import cross_kernel
+
+BIAS = np.array([0.011, -0.006, 0.008, 0.002])  # per beam [m/s]
+SCALE = 0.01
+
+
+def toy(n, seed=0, speed=(1.0, 2.5), bias=BIAS, scale=SCALE):
+    rng = np.random.default_rng(seed)
+    v = np.column_stack([rng.uniform(*speed, n), rng.normal(0, 0.3, n), rng.normal(0, 0.05, n)])
+    return simulate_beams(v, bias, scale, 0.02, rng), v
+
+
+def missions(numbers, speed, duration=400.0):
+    cfg = SimConfig(speed_min=speed[0], speed_max=speed[1], duration_s=duration, gt_samples=int(duration))
+    v = np.concatenate([simulate_trajectory(n, cfg).dvl.v for n in numbers])
+    return simulate_beams(v, BIAS, SCALE, 0.02, np.random.default_rng(numbers[0])), v
+
+
+def oracle(beams, rows=slice(None)):
+    """Calibrated LS with the true error model, on the given beams."""
+    T = janus_matrix()
+    return (beams[:, rows] - BIAS[rows]) @ np.linalg.pinv(T[rows]).T / (1 + SCALE)
+
+
+def trained(n=300, iterations=30, **kw):
+    beams, v = toy(n)
+    return MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=iterations), **kw)).fit(beams, v)
+
+
+def test_basis_mean_posterior_is_the_gp_with_a_vague_linear_prior():
+    """R&W sec. 2.7: explicit basis h(x) = [x, 1] with a vague prior is the limit of a GP with
+    kernel k + b^2 h^T h as b -> infinity; compare mean and variance with that GP, solved directly."""
+    est = trained(n=80, iterations=10)
+    cache, spec = est.cache, est.cache.spec
+    X, Y = est.model.train_inputs[0], est.model.train_targets
+    Xs = torch.as_tensor(np.random.default_rng(3).normal(size=(15, 3)) * 2.0)
+    b2 = 1e6
+    kern = lambda A, B: cross_kernel(spec, A, B) + b2 * (A @ B.T + 1.0)  # noqa: E731
+    for t in range(4):
+        S = kern(X, X) + cache.noise[t] * torch.eye(len(X), dtype=X.dtype)
+        Ks = kern(Xs, X)
+        mean = Ks @ torch.linalg.solve(S, Y[:, t])
+        var = torch.diagonal(kern(Xs, Xs)) - (Ks * torch.linalg.solve(S, Ks.T).T).sum(1)
+        m, v = cache.predict(Xs, predictive=False)
+        np.testing.assert_allclose(m[:, t].numpy(), mean.numpy(), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(v[:, t].numpy(), var.numpy(), rtol=1e-3, atol=1e-6)
+
+
+def test_mean_jacobian_matches_finite_differences_and_the_plain_posterior():
+    est = trained(n=200, iterations=20, kernels=["rbf", "matern32", "rq"])
+    cache = est.cache
+    Xs = torch.as_tensor(np.random.default_rng(4).normal(size=(6, 3)))
+    mean, var, jac = cache.predict_with_jacobian(Xs)
+    m_ref, v_ref = cache.predict(Xs, predictive=False)
+    np.testing.assert_allclose(mean.numpy(), m_ref.numpy(), rtol=1e-12)
+    np.testing.assert_allclose(var.numpy(), v_ref.numpy(), rtol=1e-10)
+    h = 1e-6
+    for d in range(3):
+        e = torch.zeros(3, dtype=Xs.dtype)
+        e[d] = h
+        fd = (cache.predict(Xs + e, False)[0] - cache.predict(Xs - e, False)[0]) / (2 * h)
+        np.testing.assert_allclose(jac[:, :, d].numpy(), fd.numpy(), rtol=1e-5, atol=1e-7)
+
+
+def test_fast_nll_matches_gpytorch_on_the_sensor_model():
+    est = trained(n=60, iterations=1, noise="per_task")
+    model = est.model.train()
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(2)
+        for p in model.parameters():
+            if p.requires_grad:
+                p.add_(0.3 * torch.randn(p.shape, generator=g, dtype=p.dtype))
+    params = [p for p in model.parameters() if p.requires_grad]
+    ref, fast = gp.gpytorch_loss(model), gp.fast_nll(model, list(est.cfg.kernels))
+    assert float(fast) == pytest.approx(float(ref), rel=1e-9)
+    for a, b in zip(torch.autograd.grad(ref, params), torch.autograd.grad(fast, params)):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=1e-6, atol=1e-9)
+
+
+def test_recovers_a_known_bias_and_scale_factor_on_the_simulator():
+    beams, v = missions([1, 2, 3, 4], (1.0, 2.5), duration=300.0)
+    est = MOGPRSensor().fit(beams, v)
+    test_beams, test_v = missions([7, 8], (1.0, 2.5), duration=300.0)
+    mu, _, jac = est.systematic_error(test_v)
+    T = janus_matrix()
+    truth = (SCALE * test_v) @ T.T + BIAS  # eq. (eqn:7) less T v
+    assert np.sqrt(np.mean((mu - truth) ** 2)) < 1.5e-3  # m/s per beam, noise 0.02
+    # the scale factor along x, where the missions' speeds vary (their v_z spans a few cm/s, so
+    # the z column is not identifiable from them), within 3 standard errors of the GLS slope
+    cache = est.cache
+    slope = cache.mean_A[:, 0].numpy() * est.y_std / est.x_std[0]
+    se = np.sqrt(cache.basis_Minv[:, 0, 0].numpy()) * est.y_std / est.x_std[0]
+    assert (np.abs(slope - SCALE * T[:, 0]) < 3 * se).all() and (se < 2e-3).all(), (slope, SCALE * T[:, 0], se)
+    assert (np.abs(np.median(jac, axis=0)[:, 0] - slope) < se).all()  # the kernel adds little to it
+    v_hat, cov = est.predict(test_beams)
+    err, ls_err = v_hat - test_v, least_squares(test_beams, T).velocity - test_v
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    assert rmse(err) < 1.03 * rmse(oracle(test_beams) - test_v) and rmse(err) < 0.9 * rmse(ls_err)
+    coverage = np.mean(np.abs(err) <= 2 * np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), axis=0)
+    assert ((coverage > 0.9) & (coverage < 0.99)).all(), coverage
+
+
+def test_unbiased_off_the_training_speeds():
+    """Trained on slow missions (1.0-1.4 m/s), tested on fast ones (2.1-2.5 m/s) with a bias and a
+    1% scale factor: the forward model extrapolates the scale factor, so its mean error is a
+    small fraction of LS's and its RMSE that of the calibrated oracle; its covariance grows with
+    the extrapolation (the GLS weights' uncertainty) and still covers the error."""
+    beams, v = missions([1, 2, 3, 4, 5, 6], (1.0, 1.4))
+    test_beams, test_v = missions([9, 10], (2.1, 2.5))
+    est = MOGPRSensor().fit(beams, v)
+    v_hat, cov = est.predict(test_beams)
+    T = janus_matrix()
+    err, ls_err = v_hat - test_v, least_squares(test_beams, T).velocity - test_v
+    assert (np.abs(err.mean(0)) < 0.25 * np.abs(ls_err.mean(0)).max()).all(), (err.mean(0), ls_err.mean(0))
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    assert rmse(err) < 1.1 * rmse(oracle(test_beams) - test_v)
+    in_range_cov = est.predict(beams[:200])[1]
+    assert np.trace(cov, axis1=1, axis2=2).mean() > np.trace(in_range_cov, axis1=1, axis2=2).mean()
+    coverage = np.mean(np.abs(err) <= 2 * np.sqrt(np.diagonal(cov, axis1=1, axis2=2)), axis=0)
+    assert (coverage > 0.85).all(), coverage
+
+
+def test_missing_beams_use_the_remaining_rows():
+    est = trained()
+    beams, v = toy(200, seed=9)
+    full, cov_full = est.predict(beams)
+    three = beams.copy()
+    three[:, 2] = np.nan
+    v3, cov3 = est.predict(three)
+    rows = [0, 1, 3]
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    assert np.isfinite(v3).all()
+    assert rmse(v3 - v) < 1.1 * rmse(oracle(beams, rows) - v)  # a 3-beam answer, as good as calibrated LS's
+    assert (np.trace(cov3, axis1=1, axis2=2) > np.trace(cov_full, axis1=1, axis2=2)).all()
+    two = three.copy()
+    two[:10, 0] = np.nan
+    v2, cov2 = est.predict(two)
+    assert np.isnan(v2[:10]).all() and np.isnan(cov2[:10]).all() and np.isfinite(v2[10:]).all()
+
+
+def test_other_beam_pitch_and_save_load(tmp_path):
+    T = janus_matrix(30.0)
+    beams, v = toy(300)
+    beams = v @ T.T + BIAS + 0.02 * np.random.default_rng(1).standard_normal(beams.shape)
+    est = MOGPRSensor(beam_pitch_deg=30.0, cfg=MOGPRSensorConfig(trainer=TrainerConfig(iterations=20))).fit(beams, v)
+    v_hat, cov = est.predict(beams)
+    assert np.sqrt(np.mean((v_hat - v) ** 2)) < 1.1 * np.sqrt(np.mean(((beams - BIAS) @ np.linalg.pinv(T).T - v) ** 2))
+    est.save(tmp_path / "sensor.pt")
+    loaded = MOGPRSensor().load(tmp_path / "sensor.pt")
+    assert loaded.cfg.beam_pitch_deg == 30.0
+    v2, cov2 = loaded.predict(beams)
+    np.testing.assert_allclose(v2, v_hat, rtol=1e-10)
+    np.testing.assert_allclose(cov2, cov, rtol=1e-8)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="beams must be"):
+        MOGPRSensor().fit(np.zeros((10, 3)), np.zeros((10, 3)))
+    with pytest.raises(RuntimeError, match="before fit"):
+        MOGPRSensor().predict(np.ones((2, 4)))
