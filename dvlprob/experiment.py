@@ -17,9 +17,11 @@ from dvlprob.config import Config, EKFConfig
 from dvlprob.data import Trajectory, load_split, resolve_root
 from dvlprob.data.context import Context, build_context
 from dvlprob.dvl import janus_matrix, simulate_beams
-from dvlprob.estimators import build_estimator
-from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, horizontal_error_final, navigation_rmse,
-                             nees, velocity_rmse)
+from dvlprob.estimators import Estimator, build_estimator
+from dvlprob.estimators.gauss_markov import GaussMarkovR
+from dvlprob.estimators.oracle import CalibratedLS
+from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, dead_reckoning_error_final,
+                             horizontal_error_final, navigation_rmse, nees, velocity_error_stats, velocity_rmse)
 from dvlprob.nav.ekf import PSI, V, EKFResult, INSDVLFilter
 from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
@@ -27,6 +29,9 @@ from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
 log = logging.getLogger(__name__)
 #: Random-stream tag of the beam noise, so it never shares a stream with the simulator's.
 BEAM_NOISE_STREAM = 1
+#: R std of perfect aiding [m/s]: the EKF fed the target velocity itself (issue 8; the
+#: perfect-aiding column of A-KIT's PROVENANCE.md uses the same value).
+FLOOR_R_STD = 0.01
 
 
 def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:
@@ -48,27 +53,59 @@ def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
     return idx
 
 
-def navigate(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
+def filter_run(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
     """Run the EKF with the estimator's velocity and covariance (adaptive R) from GT at the
-    first covered epoch, and score it and pure INS dead reckoning against GT."""
+    first covered epoch, and score it against GT: RMSEs, final position error, NEES, mean NIS
+    of the DVL updates (3 dof) and what happened to each measurement."""
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
     res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, v_hat, cov)
     gt, idx = traj.gt, gt_epochs(traj, res.t)
-    ins_idx, ins = dead_reckon(traj.imu, gt)
     err = np.concatenate([res.v_ned - gt.v_ned[idx],
                           attitude_error(euler_to_dcm(res.euler), euler_to_dcm(gt.euler[idx]))], axis=1)
     P6 = res.P[:, :6, :6]
     position, percent = horizontal_error_final(res.pos[:, 0], res.pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx])
+    updated = res.status == "updated"
     return res, {
         "ekf_rmse": navigation_rmse(res.v_ned, res.euler, gt.v_ned[idx], gt.euler[idx]),
-        "ins_rmse": navigation_rmse(np.array([s.v for s in ins]), dcm_to_euler(np.array([s.C for s in ins])),
-                                    gt.v_ned[ins_idx], gt.euler[ins_idx]),
         "position_error_final_m": position,
         "position_error_final_percent": percent,
         "nees_velocity": float(nees(err[:, V], P6[:, V, V]).mean()),
         "nees_attitude": float(nees(err[:, PSI], P6[:, PSI, PSI]).mean()),
+        "nis_mean": float(res.nis[updated].mean()) if updated.any() else float("nan"),
         "ekf_measurements": res.counts,
     }
+
+
+def ins_rmse(traj: Trajectory) -> dict[str, float]:
+    """Pure INS dead reckoning from the same GT start, scored like the EKF: the ceiling."""
+    ins_idx, ins = dead_reckon(traj.imu, traj.gt)
+    return navigation_rmse(np.array([s.v for s in ins]), dcm_to_euler(np.array([s.C for s in ins])),
+                           traj.gt.v_ned[ins_idx], traj.gt.euler[ins_idx])
+
+
+def score_velocity(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, v: np.ndarray) -> dict[str, Any]:
+    """Per-ping scores of an estimate (M, 3) with covariance (M, 3, 3) against the target v (M, 3):
+    RMSE, 2-sigma coverage, what a filter keeps of the error (mean, low-frequency RMSE, lag-1
+    autocorrelation) and the final error of DVL-only dead reckoning with the GT attitude."""
+    gt_epochs(traj, traj.dvl.t)  # DVL pings are GT epochs, as dead reckoning assumes
+    return {"velocity_rmse": velocity_rmse(v_hat, v), "coverage_2sigma": coverage_2sigma(v_hat, v, cov),
+            "velocity_error": velocity_error_stats(v_hat, v, traj.dvl.t),
+            "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt)}
+
+
+def references(traj: Trajectory, beams: np.ndarray, v: np.ndarray, cfg: Config) -> dict[str, Any]:
+    """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (true beam
+    error model removed, honest R) per ping and through the EKF, and the perfect-aiding
+    ``floor`` (the EKF fed the target velocity with R = FLOOR_R_STD^2 I)."""
+    oracle_v, oracle_cov = CalibratedLS(cfg.dvl).predict(beams)
+    oracle = score_velocity(traj, oracle_v, oracle_cov, v)
+    floor: dict[str, Any] = {}
+    if cfg.ekf.enabled:
+        nav = filter_run(traj, oracle_v, oracle_cov, cfg.ekf)[1]
+        oracle.update({k: nav[k] for k in ("ekf_rmse", "position_error_final_m", "nis_mean")})
+        nav = filter_run(traj, v, np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3)), cfg.ekf)[1]
+        floor = {k: nav[k] for k in ("ekf_rmse", "position_error_final_m")}
+    return {"oracle": oracle, "floor": floor}
 
 
 def ekf_frame(res: EKFResult, traj: Trajectory) -> pd.DataFrame:
@@ -100,27 +137,37 @@ def r_frame(t: np.ndarray, cov: np.ndarray) -> pd.DataFrame:
 
 
 def rmse_table(metrics: dict[str, Any]) -> str:
-    rows = [f"{'traj':>5} {'x':>8} {'y':>8} {'z':>8} {'norm':>8}   velocity RMSE [m/s], {metrics['estimator']}"]
+    """The run's results as text: per ping (RMSE, low-frequency RMSE, DVL-only dead reckoning)
+    and through the EKF, each trajectory with the calibrated-LS oracle and the floor beside it."""
+    name = metrics["estimator"]
+    rows = [f"{'traj':>5} {'method':>13} {'x':>7} {'y':>7} {'z':>7} {'norm':>7} {'lf_x':>7} {'lf_y':>7} {'dr_m':>7}"
+            f"   velocity RMSE, low-frequency RMSE [m/s], DVL-only dead reckoning [m]"]
     for n, m in metrics["trajectories"].items():
-        r = m["velocity_rmse"]
-        rows.append(f"{n:>5} {r['x']:8.4f} {r['y']:8.4f} {r['z']:8.4f} {r['norm']:8.4f}")
+        for label, r in ((name, m), ("oracle", m["oracle"])):
+            v, lf = r["velocity_rmse"], r["velocity_error"]["lowfreq_rmse"]
+            rows.append(f"{n:>5} {label:>13} {v['x']:7.4f} {v['y']:7.4f} {v['z']:7.4f} {v['norm']:7.4f} "
+                        f"{lf['x']:7.4f} {lf['y']:7.4f} {r['dr_position_error_final_m']:7.2f}")
     if any("ekf_rmse" in m for m in metrics["trajectories"].values()):
-        rows.append(f"{'traj':>5} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>8}   EKF RMSE vs GT")
+        rows.append(f"{'traj':>5} {'method':>13} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>7} {'nis':>6}"
+                    "   EKF RMSE vs GT")
         for n, m in metrics["trajectories"].items():
-            r = m["ekf_rmse"]
-            rows.append(f"{n:>5} " + " ".join(f"{r[k]:9.4f}" for k in NAV_KEYS) + f" {m['position_error_final_m']:8.2f}")
+            for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), ("pure INS", None)):
+                e = m["ins_rmse"] if r is None else r["ekf_rmse"]
+                pos = "" if r is None else f" {r['position_error_final_m']:7.2f}"
+                nis = f" {r['nis_mean']:6.2f}" if r is not None and "nis_mean" in r else ""
+                rows.append(f"{n:>5} {label:>13} " + " ".join(f"{e[k]:9.4f}" for k in NAV_KEYS) + pos + nis)
     return "\n".join(rows)
 
 
 def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
-    """MLflow metric names for one trajectory's results: ``traj12/ekf_rmse_yaw_deg`` etc."""
-    out = {}
-    for key, value in result.items():
-        if isinstance(value, dict):
-            out.update({f"traj{n}/{key}_{k}": float(x) for k, x in value.items()})
-        else:
-            out[f"traj{n}/{key}"] = float(value)
-    return out
+    """MLflow metric names for one trajectory's results: ``traj12/ekf_rmse_yaw_deg``,
+    ``traj12/velocity_error_mean_x``, ``traj12/floor_ekf_rmse_v_north`` etc."""
+    def flatten(prefix: str, tree: Any) -> dict[str, float]:
+        if isinstance(tree, dict):
+            return {k: v for key, value in tree.items() for k, v in flatten(f"{prefix}_{key}", value).items()}
+        return {prefix: float(tree)}
+
+    return {f"traj{n}/{k[1:]}": v for k, v in flatten("", result).items()}
 
 
 #: Config parts that do not change a result, left out of its key.
@@ -136,14 +183,26 @@ def model_key(params: dict[str, Any], root: Path, prediction_settings: tuple[str
     training split, seed and the data."""
     data = {k: params["data"][k] for k in ("train", "truth", "sim")}
     estimator = {k: v for k, v in params["estimator"].items() if k not in prediction_settings}
-    return tracking.config_key({"estimator": estimator, "dvl": params["dvl"], "data": data,
-                                "root": str(root.resolve()), "seed": params["seed"]})
+    return tracking.config_key({"estimator": estimator, "error_model": params["error_model"], "dvl": params["dvl"],
+                                "data": data, "root": str(root.resolve()), "seed": params["seed"]})
+
+
+def configured_estimator(cfg: Config) -> Estimator:
+    """The ``estimator`` with the ``error_model``'s treatment of its R_k."""
+    def build() -> Estimator:
+        return build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg, progress=cfg.progress)
+
+    if cfg.error_model.name == "white":
+        return build()
+    if cfg.error_model.name == "gauss_markov":
+        return GaussMarkovR(build, cfg.error_model.folds, 1.0 / cfg.data.dvl_rate_hz)
+    raise ValueError(f"error_model.name must be 'white' or 'gauss_markov', got {cfg.error_model.name!r}")
 
 
 def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]):
     """The configured estimator fitted on ``train``, loaded from ``cfg.cache_dir`` when the
     same config trained it before. Returns it and its training time (0 when cached)."""
-    estimator = build_estimator(cfg.estimator, cfg.dvl.beam_pitch_deg, progress=cfg.progress)
+    estimator = configured_estimator(cfg)
     key = model_key(params, root, estimator.prediction_settings)
     path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt" if cfg.cache_dir else None
     if path is not None and path.is_file():
@@ -178,7 +237,8 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
     train, test = load_split(cfg.data, root, progress=cfg.progress)
-    with tracking.start_run(cfg.tracking, params, key, tags={"estimator": cfg.estimator.name},
+    with tracking.start_run(cfg.tracking, params, key, tags={"estimator": cfg.estimator.name,
+                                                             "error_model": cfg.error_model.name},
                             parent_run_id=parent_run_id) as mlrun:
         estimator, seconds = trained_estimator(cfg, params, root, train)
         metrics: dict[str, Any] = {"estimator": estimator.name, "train_seconds": seconds, "trajectories": {}}
@@ -189,8 +249,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
             n = traj.number
             beams, v, context = synthesize_beams(traj, cfg)
             v_hat, cov = estimator.predict(beams, context)
-            result: dict[str, Any] = {"velocity_rmse": velocity_rmse(v_hat, v),
-                                      "coverage_2sigma": coverage_2sigma(v_hat, v, cov)}
+            result = score_velocity(traj, v_hat, cov, v)
             r_path = out_dir / f"R_traj{n}.csv"
             r_trace = r_frame(traj.dvl.t, cov)
             r_trace.to_csv(r_path, index=False)
@@ -198,14 +257,15 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                                                       out_dir / f"R_traj{n}.png")):
                 mlrun.log_artifact(path, "R")
             if cfg.ekf.enabled:
-                res, nav = navigate(traj, v_hat, cov, cfg.ekf)
-                result.update(nav)
+                res, nav = filter_run(traj, v_hat, cov, cfg.ekf)
+                result.update(nav, ins_rmse=ins_rmse(traj))
                 frame = ekf_frame(res, traj)
                 ekf_path = out_dir / f"ekf_traj{n}.csv"
                 frame.to_csv(ekf_path, index=False)
                 for path in (ekf_path, figures.plot_ekf(frame, f"EKF errors, {estimator.name}, trajectory {n}",
                                                          out_dir / f"ekf_traj{n}.png")):
                     mlrun.log_artifact(path, "ekf")
+            result.update(references(traj, beams, v, cfg))
             metrics["trajectories"][str(n)] = result
             metrics_path.write_text(json.dumps(metrics, indent=2))
             mlrun.log_metrics(flat_metrics(n, result))

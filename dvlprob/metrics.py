@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
+from dvlprob.data.trajectory import GroundTruth
 from dvlprob.earth import ned_displacement
-from dvlprob.rotations import wrap_angle
+from dvlprob.rotations import euler_to_dcm, wrap_angle
 
 AXES = ("x", "y", "z")
 #: Keys of the navigation RMSE, in the order of the paper's Tables res12/res13.
@@ -61,3 +63,38 @@ def horizontal_error_final(lat, lon, lat_ref, lon_ref, alt_ref) -> tuple[float, 
     error = float(np.hypot(*(est[:2] - ned[-1, :2])))
     distance = float(np.sum(np.hypot(*np.diff(ned[:, :2], axis=0).T)))
     return error, 100.0 * error / distance
+
+
+#: Window of the centred moving average that separates the error a filter cannot average out
+#: (issue 8's navigation-grade metrics) [s].
+LOWFREQ_WINDOW_S = 30.0
+
+
+def velocity_error_stats(estimate: np.ndarray, reference: np.ndarray, t: np.ndarray) -> dict[str, dict[str, float]]:
+    """What of a velocity error a navigation filter keeps, per axis ``{x, y, z}``:
+
+    - ``mean``: the error's mean [m/s] (a bias the filter cannot average away);
+    - ``lowfreq_rmse``: RMS of its centred ``LOWFREQ_WINDOW_S`` moving average (full windows
+      of finite errors only) [m/s];
+    - ``acf1``: its lag-1 autocorrelation about the mean (0 for white noise).
+
+    ``estimate``, ``reference`` (N, 3) at times t (N,), in time order."""
+    err = pd.DataFrame(np.asarray(estimate) - np.asarray(reference), columns=list(AXES))
+    window = max(1, int(round(LOWFREQ_WINDOW_S / np.median(np.diff(t)))))
+    lowfreq = err.rolling(window, center=True, min_periods=window).mean()
+    centred = err - err.mean()
+    acf1 = (centred * centred.shift(1)).mean() / (centred**2).mean()
+    return {"mean": {a: float(err[a].mean()) for a in AXES},
+            "lowfreq_rmse": {a: float(np.sqrt((lowfreq[a] ** 2).mean())) for a in AXES},
+            "acf1": {a: float(acf1[a]) for a in AXES}}
+
+
+def dead_reckoning_error_final(v_body: np.ndarray, gt: GroundTruth) -> float:
+    """Final horizontal error [m] of DVL-only dead reckoning: the body-frame velocity (E, 3) at
+    the GT epochs, rotated with the GT attitude and integrated (trapezoidal rule) from the GT
+    start. A ping without a velocity (NaN) repeats the last one (zero before the first)."""
+    v = pd.DataFrame(v_body).ffill().fillna(0.0).to_numpy()
+    v_ned = np.einsum("eij,ej->ei", euler_to_dcm(gt.euler), v)
+    ned = ned_displacement(gt.lat[0], gt.lon[0], gt.alt[0], gt.lat, gt.lon, gt.alt)
+    track = np.sum(0.5 * (v_ned[1:] + v_ned[:-1]) * np.diff(gt.t)[:, None], axis=0)
+    return float(np.hypot(*(track[:2] - ned[-1, :2])))

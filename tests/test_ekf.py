@@ -7,7 +7,7 @@ from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import navigate
+from dvlprob.experiment import filter_run, ins_rmse
 from dvlprob.metrics import NAV_KEYS, attitude_error
 from dvlprob.nav.ekf import INSDVLFilter, measurement_matrix
 from dvlprob.nav.ins import NavState, mechanize
@@ -27,7 +27,8 @@ def sim_run(seed, r_scale=1.0, cfg=MATCHED):
     traj = simulate_trajectory(12, SimConfig(seed=seed))
     beams = simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng([7, seed]))
     v, R = LS_EXACT.predict(beams)
-    return navigate(traj, v, r_scale * R, cfg)
+    res, m = filter_run(traj, v, r_scale * R, cfg)
+    return res, {**m, "ins_rmse": ins_rmse(traj)}
 
 
 def nees_band(n_states, runs, p=0.95):
@@ -40,6 +41,11 @@ def test_monte_carlo_nees_in_band_and_errors_bounded():
     for key in ("nees_velocity", "nees_attitude"):
         mean = np.mean([m[key] for m in runs])
         assert lo < mean < hi, (key, mean, (lo, hi))
+    # the innovations of a consistent filter are white with covariance S: NIS ~ chi2(3) per update
+    updates = sum(m["ekf_measurements"]["updated"] for m in runs)
+    nis_lo, nis_hi = nees_band(3, updates)
+    nis = np.mean([m["nis_mean"] for m in runs])
+    assert nis_lo < nis < nis_hi, (nis, (nis_lo, nis_hi))
     for m in runs:
         assert max(m["ekf_rmse"][k] for k in NAV_KEYS[:3]) < 0.02  # m/s, DVL-aided
         assert max(m["ekf_rmse"][k] for k in NAV_KEYS[3:]) < 0.01  # deg
@@ -52,6 +58,8 @@ def test_nees_detects_an_overconfident_filter():
     """The band above can fail: a filter told R is 20x smaller than it is leaves it."""
     runs = [sim_run(seed, r_scale=0.05)[1] for seed in SEEDS[:3]]
     assert np.mean([m["nees_velocity"] for m in runs]) > nees_band(3, len(runs))[1]
+    updates = sum(m["ekf_measurements"]["updated"] for m in runs)
+    assert np.mean([m["nis_mean"] for m in runs]) > nees_band(3, updates)[1]
 
 
 def test_measurement_matrix_is_the_jacobian():
@@ -89,8 +97,8 @@ def test_akit_trajectory_12_ekf_beats_dead_reckoning(akit_root):
     traj = load_trajectory(akit_root, 12)
     beams = simulate_beams(traj.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng(0))
     v, R = LeastSquares().predict(beams)
-    _, m = navigate(traj, v, R, EKFConfig())
-    ekf, ins = m["ekf_rmse"], m["ins_rmse"]
+    _, m = filter_run(traj, v, R, EKFConfig())
+    ekf, ins = m["ekf_rmse"], ins_rmse(traj)
     for key in ("v_north", "v_east", "v_down", "roll_deg", "yaw_deg"):
         assert ekf[key] < ins[key], key
     # Pitch: the FOG INS started from GT already sits at the data's floor on this trajectory
@@ -107,7 +115,7 @@ def test_nan_velocities_and_bad_covariances_are_counted_skips():
     R[20] = np.diag([1e-4, -1e-4, 1e-4])  # indefinite
     R[21, 0, 1] = 1e-3  # asymmetric
     R[22] = np.nan
-    res, m = navigate(traj, v, R, MATCHED)
+    res, m = filter_run(traj, v, R, MATCHED)
     assert m["ekf_measurements"] == {"updated": 52, "nan": 4, "bad_R": 3, "gated": 0}
     assert set(res.status[[4, 5, 6, 7]]) == {"nan"} and set(res.status[[19, 20, 21]]) == {"bad_R"}
     assert np.isfinite(res.v_ned).all() and np.isfinite(res.P).all()
@@ -118,9 +126,9 @@ def test_innovation_gate_rejects_an_outlier():
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))
     v[30] += [3.0, 0.0, 0.0]
     gated = EKFConfig(**{**MATCHED.__dict__, "gate_probability": 0.9999})
-    _, m = navigate(traj, v, R, gated)
+    _, m = filter_run(traj, v, R, gated)
     assert m["ekf_measurements"]["gated"] == 1
-    _, m_off = navigate(traj, v, R, MATCHED)
+    _, m_off = filter_run(traj, v, R, MATCHED)
     assert m_off["ekf_measurements"]["gated"] == 0 and m_off["ekf_rmse"]["v_north"] > m["ekf_rmse"]["v_north"]
 
 

@@ -18,17 +18,19 @@ IMU_WINDOW = 100
 class Context:
     """``beam_window`` (N, H + 1, 4): the H previous pings' beams and the current one, oldest
     first (the first pings repeat ping 0); ``imu_window`` (N, W, 6): accelerometer and gyro
-    samples up to each ping (repeating the first sample before the IMU starts)."""
+    samples up to each ping (repeating the first sample before the IMU starts); ``trajectory``
+    (N,): the trajectory number of each ping (for splits and error statistics by trajectory)."""
 
     beam_window: np.ndarray
     imu_window: np.ndarray
+    trajectory: np.ndarray
 
     def __getitem__(self, idx) -> "Context":
-        return Context(self.beam_window[idx], self.imu_window[idx])
+        return Context(self.beam_window[idx], self.imu_window[idx], self.trajectory[idx])
 
     @staticmethod
     def concat(parts: list["Context"]) -> "Context":
-        return Context(np.concatenate([p.beam_window for p in parts]), np.concatenate([p.imu_window for p in parts]))
+        return Context(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("beam_window", "imu_window", "trajectory")))
 
 
 def build_context(traj: Trajectory, beams: np.ndarray, history: int = BEAM_HISTORY, imu_window: int = IMU_WINDOW) -> Context:
@@ -39,4 +41,4 @@ def build_context(traj: Trajectory, beams: np.ndarray, history: int = BEAM_HISTO
     imu = np.concatenate([traj.imu.acc, traj.imu.gyro], axis=1)
     end = np.searchsorted(traj.imu.t, traj.dvl.t, side="right")  # samples with t <= ping time
     imu_idx = np.clip(end[:, None] + np.arange(-imu_window, 0)[None, :], 0, len(imu) - 1)
-    return Context(beam_window=beams[beam_idx], imu_window=imu[imu_idx])
+    return Context(beam_window=beams[beam_idx], imu_window=imu[imu_idx], trajectory=np.full(n, traj.number))

@@ -97,8 +97,9 @@ def initial_covariance(cfg: EKFConfig) -> np.ndarray:
 @dataclass
 class EKFResult:
     """The filter at each measurement epoch (after its update): t (E,), pos (E, 3), v_ned (E, 3),
-    euler (E, 3) [rad], b_a (E, 3), b_g (E, 3), P (E, 12, 12), and what happened to each
-    measurement: ``status`` (E,) in {"updated", "nan", "bad_R", "gated"}."""
+    euler (E, 3) [rad], b_a (E, 3), b_g (E, 3), P (E, 12, 12), what happened to each
+    measurement: ``status`` (E,) in {"updated", "nan", "bad_R", "gated"}, and its normalised
+    innovation squared ``nis`` (E,), ``dz^T S^-1 dz`` (NaN where no innovation was formed)."""
 
     t: np.ndarray
     pos: np.ndarray
@@ -108,6 +109,7 @@ class EKFResult:
     b_g: np.ndarray
     P: np.ndarray
     status: np.ndarray
+    nis: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -153,18 +155,20 @@ class INSDVLFilter:
             P = Phi_k @ P @ Phi_k.T + Q_k
         return P
 
-    def update(self, x: NavState, P: np.ndarray, b: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, str]:
+    def update(self, x: NavState, P: np.ndarray, b: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, str, float]:
         """Eqs. (gain), (postriori) in Joseph form, (dz), and the closed-loop feedback into
-        ``x`` and the accumulated IMU biases ``b`` (6,). Returns the new P and the status."""
+        ``x`` and the accumulated IMU biases ``b`` (6,). Returns the new P, the status and the
+        normalised innovation squared (NaN when no innovation was formed)."""
         if not np.isfinite(z).all():
-            return P, "nan"
+            return P, "nan", np.nan
         if not valid_covariance(R):
-            return P, "bad_R"
+            return P, "bad_R", np.nan
         H = measurement_matrix(x.C, x.v)
         dz = x.C.T @ x.v - z
         S = H @ P @ H.T + R
-        if self.gate is not None and dz @ np.linalg.solve(S, dz) > self.gate:
-            return P, "gated"
+        nis = float(dz @ np.linalg.solve(S, dz))
+        if self.gate is not None and nis > self.gate:
+            return P, "gated", nis
         K = np.linalg.solve(S, H @ P).T
         dx = K @ dz
         I_KH = np.eye(N_STATES) - K @ H
@@ -172,7 +176,7 @@ class INSDVLFilter:
         x.v -= dx[V]
         x.C = rotvec_to_dcm(-dx[PSI]) @ x.C  # (I - [psi x]) C_hat, kept a rotation
         b -= dx[6:]
-        return 0.5 * (P + P.T), "updated"
+        return 0.5 * (P + P.T), "updated", nis
 
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, z: np.ndarray, R: np.ndarray) -> EKFResult:
         """Filter from ``start`` through measurements z (E, 3) with covariances R (E, 3, 3) at
@@ -181,22 +185,23 @@ class INSDVLFilter:
         grid = step_grid(imu.t, start.t, t_meas)
         t_meas, z, R = t_meas[grid.keep], z[grid.keep], R[grid.keep]
         x, P, b = start, initial_covariance(self.cfg), np.zeros(6)
-        out = {k: [] for k in ("pos", "v_ned", "C", "b", "P", "status")}
+        out = {k: [] for k in ("pos", "v_ned", "C", "b", "P", "status", "nis")}
         lo = 0
         for j, hi in enumerate(grid.epoch_step):
             s, idx = slice(lo, hi + 1), grid.sample[lo:hi + 1]
             w = mechanize(x, grid.t[s], imu.acc[idx] - b[:3], imu.gyro[idx] - b[3:])
             P = self.propagate(P, *self.discretize(x, w))
             x = w.state()
-            P, status = self.update(x, P, b, z[j], R[j])
-            for key, val in (("pos", x.pos), ("v_ned", x.v), ("C", x.C), ("b", b.copy()), ("P", P), ("status", status)):
+            P, status, nis = self.update(x, P, b, z[j], R[j])
+            for key, val in (("pos", x.pos), ("v_ned", x.v), ("C", x.C), ("b", b.copy()), ("P", P), ("status", status),
+                             ("nis", nis)):
                 out[key].append(val)
             lo = hi + 1
         status = np.array(out["status"])
         bias = np.array(out["b"])
         return EKFResult(t=t_meas, pos=np.array(out["pos"]), v_ned=np.array(out["v_ned"]),
                          euler=dcm_to_euler(np.array(out["C"])), b_a=bias[:, :3], b_g=bias[:, 3:],
-                         P=np.array(out["P"]), status=status,
+                         P=np.array(out["P"]), status=status, nis=np.array(out["nis"]),
                          counts={s: int((status == s).sum()) for s in ("updated", "nan", "bad_R", "gated")})
 
 

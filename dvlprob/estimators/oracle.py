@@ -1,0 +1,44 @@
+"""The calibrated-LS oracle: least squares with the true beam error model of eq. (eqn:7) removed.
+
+It knows the bias b and scale factor s the beams were made with, so it is the best any
+calibration can do and the yardstick for learned sensor models:
+
+    v = (T^T T)^-1 T^T (v_beam - b) / (1 + s),    cov = sigma^2 (T^T T)^-1 / (1 + s)^2
+
+(the propagated LS covariance of eq. (eqn:99), the honest R for white beam noise sigma).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from dvlprob.config import DVLConfig
+from dvlprob.dvl import janus_matrix, least_squares
+from dvlprob.estimators.base import Estimator
+
+
+class CalibratedLS(Estimator):
+    name = "oracle"
+
+    def __init__(self, dvl: DVLConfig):
+        self.T = janus_matrix(dvl.beam_pitch_deg)
+        self.bias, self.scale = dvl.bias, dvl.scale_factor
+        self.R = (dvl.noise_std / (1.0 + self.scale)) ** 2 * np.linalg.inv(self.T.T @ self.T)
+
+    def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "CalibratedLS":
+        return self  # it is told the error model, it learns nothing
+
+    def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        v = least_squares(np.asarray(beams, dtype=float) - self.bias, self.T).velocity / (1.0 + self.scale)
+        return v, np.broadcast_to(self.R, (len(beams), 3, 3)).copy()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {"T": torch.from_numpy(self.T), "R": torch.from_numpy(self.R),
+                "bias": torch.tensor(self.bias), "scale": torch.tensor(self.scale)}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.T, self.R = state["T"].numpy(), state["R"].numpy()
+        self.bias, self.scale = float(state["bias"]), float(state["scale"])
