@@ -5,6 +5,7 @@ defaults:
   - dvl: janus
   - ekf: default
   - estimator: ls
+  - error_model: white
   - tracking: mlflow
   - _self_
 
