@@ -22,10 +22,16 @@ from dvlprob.earth import ned_displacement  # noqa: E402
 from dvlprob.figures import FIGSIZE, save  # noqa: E402
 from dvlprob.metrics import NAV_KEYS  # noqa: E402
 
-ESTIMATORS = ("ls", "beamsnet", "mogpr")
+ESTIMATORS = ("ls", "beamsnet", "mogpr", "mogpr_sensor")
 #: Estimator settings a kernel ablation varies; runs that differ in them get the ablation table.
 ABLATION_KEYS = ("kernels", "ard")
-LABELS = {"ls": "LS", "beamsnet": "BeamsNet", "mogpr": "MOGPR"}
+LABELS = {"ls": "LS", "beamsnet": "BeamsNet", "mogpr": "MOGPR", "mogpr_sensor": "MOGPRSensor"}
+#: Columns of the navigation table: (metric suffix or None for a separator, header, format).
+NAV_TABLE = [("velocity_rmse_norm", "v RMSE norm [m/s]", ".4f"), ("velocity_error_lowfreq_rmse_x", "low-freq. x [m/s]", ".4f"),
+             ("velocity_error_lowfreq_rmse_y", "low-freq. y [m/s]", ".4f"), ("dr_position_error_final_m", "DR final [m]", ".2f"),
+             ("ekf_rmse_v_north", "EKF v_N [m/s]", ".4f"), ("ekf_rmse_v_east", "EKF v_E [m/s]", ".4f"),
+             ("ekf_rmse_v_down", "EKF v_D [m/s]", ".4f"), ("position_error_final_m", "EKF final [m]", ".2f"),
+             ("nis_mean", "NIS", ".2f")]
 COLUMNS = {"v_north": "Velocity North [m/s]", "v_east": "Velocity East [m/s]", "v_down": "Velocity Down [m/s]",
            "roll_deg": "Roll [deg]", "pitch_deg": "Pitch [deg]", "yaw_deg": "Yaw [deg]"}
 #: Cohen & Klein, Tables res12 and res13: EKF RMSE per bias [m/s] and estimator, columns NAV_KEYS.
@@ -61,6 +67,13 @@ PAPER = {
 }
 
 
+NAVIGATION_NOTE = (
+    "Per ping: velocity RMSE against the target, RMS of the 30 s moving average of the error (what a "
+    "filter cannot average away) and the final error of DVL-only dead reckoning with the GT attitude. "
+    "Through the EKF: RMSE against GT, final horizontal position error and the mean NIS of the DVL "
+    "updates (3 for a consistent filter). A per-ping gain that costs navigation is not a gain.")
+
+
 def collect(uri: str, experiment: str) -> pd.DataFrame:
     """One row per configuration (the newest FINISHED child run per config key): run id,
     estimator, bias, and every logged metric."""
@@ -70,12 +83,33 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
         raise SystemExit(f"report: no finished runs in MLflow experiment {experiment!r} at {uri}")
     runs = runs[runs["tags.dvlprob.config_key"].notna()].sort_values("start_time", ascending=False)
     runs = runs.drop_duplicates("tags.dvlprob.config_key")
+    def param(name: str, default: str | None = None) -> pd.Series:
+        return runs[f"params.{name}"] if f"params.{name}" in runs else pd.Series(default, index=runs.index)
+
     out = pd.DataFrame({"run_id": runs["run_id"], "estimator": runs["params.estimator.name"],
                         "bias": runs["params.dvl.bias"].astype(float),
+                        "scale": param("dvl.scale_factor", "0.0").astype(float),
+                        "covariance": param("estimator.covariance"), "error_model": param("error_model.name", "white"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
+    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model"]].itertuples(index=False)]
     metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
+
+
+def label(estimator: str, covariance: str | None, error_model: str | None) -> str:
+    """A row's name: the estimator, ``(honest R)`` for LS with the propagated covariance, ``+ GM R``
+    with the Gauss-Markov error model."""
+    text = LABELS.get(estimator, estimator)
+    if estimator == "ls" and covariance == "propagated":
+        text += " (honest R)"
+    return text + (" + GM R" if error_model == "gauss_markov" else "")
+
+
+def ordered(block: pd.DataFrame) -> pd.DataFrame:
+    """Rows in the order LS, BeamsNet, MOGPR, MOGPRSensor, then anything else."""
+    rank = {e: i for i, e in enumerate(ESTIMATORS)}
+    return block.assign(_r=block["estimator"].map(lambda e: rank.get(e, len(rank)))).sort_values(["_r", "label"])
 
 
 def trajectories(runs: pd.DataFrame) -> list[str]:
@@ -88,20 +122,67 @@ def table(runs: pd.DataFrame, traj: str) -> str:
     head = "| Bias [m/s] | Method | " + " | ".join(COLUMNS[k] for k in NAV_KEYS) + " |"
     lines = [head, "|" + " --- |" * (len(NAV_KEYS) + 2)]
     for bias in sorted(runs["bias"].unique()):
-        block = runs[runs["bias"] == bias].set_index("estimator")
-        order = [e for e in ESTIMATORS if e in block.index] + [e for e in block.index if e not in ESTIMATORS]
-        values = {e: [block.loc[e, f"traj{traj}/ekf_rmse_{k}"] for k in NAV_KEYS] for e in order}
-        best = np.nanmin(np.array(list(values.values())), axis=0)
-        for e in order:
-            paper = PAPER.get(traj, {}).get(round(bias, 3), {}).get(e)
+        block = ordered(runs[runs["bias"] == bias])
+        values = block[[f"traj{traj}/ekf_rmse_{k}" for k in NAV_KEYS]].to_numpy()
+        best = np.nanmin(values, axis=0)
+        for (_, row), vals in zip(block.iterrows(), values):
+            paper = PAPER.get(traj, {}).get(round(bias, 3), {}).get(row["estimator"])
+            is_paper_row = row["label"] == LABELS.get(row["estimator"], row["estimator"])  # the paper's R policy
             cells = []
-            for j, x in enumerate(values[e]):
+            for j, x in enumerate(vals):
                 cell = f"**{x:.3f}**" if x == best[j] else f"{x:.3f}"
-                if paper is not None:
+                if paper is not None and is_paper_row:
                     cell += f" ({paper[j]:.3f}, {x - paper[j]:+.3f})"
                 cells.append(cell)
-            lines.append(f"| {bias:.3f} | {LABELS.get(e, e)} | " + " | ".join(cells) + " |")
+            lines.append(f"| {bias:.3f} | {row['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def navigation_table(runs: pd.DataFrame, traj: str) -> str:
+    """Every estimator judged twice, per ping and by the navigation it produces, each group of
+    runs with the same beams (scale factor, bias) closed by the calibrated-LS oracle and the
+    perfect-aiding floor measured on those beams."""
+    head = "| Scale | Bias [m/s] | Method | " + " | ".join(h for _, h, _ in NAV_TABLE) + " |"
+    lines = [head, "|" + " --- |" * (len(NAV_TABLE) + 3)]
+
+    def cells(row: pd.Series, prefix: str) -> str:
+        out = []
+        for key, _, fmt in NAV_TABLE:
+            value = row.get(f"traj{traj}/{prefix}{key}", np.nan)
+            out.append("" if pd.isna(value) else format(value, fmt))
+        return " | ".join(out)
+
+    for (scale, bias), block in runs.groupby(["scale", "bias"], sort=True):
+        block = ordered(block)
+        for _, row in block.iterrows():
+            lines.append(f"| {scale:g} | {bias:.3f} | {row['label']} | {cells(row, '')} |")
+        first = block.iloc[0]
+        lines.append(f"| {scale:g} | {bias:.3f} | *calibrated-LS oracle* | {cells(first, 'oracle_')} |")
+        floor = {f"traj{traj}/{k}": first.get(f"traj{traj}/floor_{k}", np.nan)
+                 for k in ("ekf_rmse_v_north", "ekf_rmse_v_east", "ekf_rmse_v_down", "position_error_final_m")}
+        lines.append(f"| {scale:g} | {bias:.3f} | *floor (perfect aiding)* | {cells(pd.Series(floor), '')} |")
+    return "\n".join(lines)
+
+
+def position_vs_scale(runs: pd.DataFrame, out: Path) -> Path:
+    """Final EKF position error against the scale factor per estimator (largest bias), with the
+    oracle and the floor, one panel per trajectory."""
+    trajs = trajectories(runs)
+    top = runs[runs["bias"] == runs["bias"].max()]
+    fig, axes = plt.subplots(1, len(trajs), figsize=(FIGSIZE[0], FIGSIZE[1] * 0.55), squeeze=False)
+    for ax, traj in zip(axes[0], trajs):
+        key = f"traj{traj}/position_error_final_m"
+        for name, group in top.groupby("label"):
+            group = group.sort_values("scale")
+            ax.plot(group["scale"], group[key], "o-", label=name)
+        ref = top.sort_values("scale").drop_duplicates("scale")
+        ax.plot(ref["scale"], ref[f"traj{traj}/oracle_position_error_final_m"], "k--", label="calibrated-LS oracle")
+        ax.plot(ref["scale"], ref[f"traj{traj}/floor_position_error_final_m"], "k:", label="floor")
+        ax.set(xlabel="scale factor [-]", ylabel="final position error [m]",
+               title=f"trajectory {traj}, bias {top['bias'].max():.3f} m/s")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    return save(fig, out / "position_vs_scale.png")
 
 
 def ablation_table(runs: pd.DataFrame, traj: str) -> str:
@@ -126,9 +207,9 @@ def artifact_csv(run_id: str, path: str) -> pd.DataFrame:
 def rmse_vs_bias(runs: pd.DataFrame, traj: str, path: Path) -> Path:
     """The paper's Fig. rmse: velocity RMSE (norm) against the added bias, per estimator."""
     fig, ax = plt.subplots(figsize=(FIGSIZE[0] * 0.7, FIGSIZE[1] * 0.6))
-    for e, group in runs.groupby("estimator"):
+    for name, group in runs[runs["scale"] == runs["scale"].min()].groupby("label"):
         group = group.sort_values("bias")
-        ax.plot(group["bias"], group[f"traj{traj}/velocity_rmse_norm"], "o-", label=LABELS.get(e, e))
+        ax.plot(group["bias"], group[f"traj{traj}/velocity_rmse_norm"], "o-", label=name)
     ax.set(xlabel="bias [m/s]", ylabel="velocity RMSE [m/s]", title=f"trajectory {traj}")
     ax.grid(alpha=0.3)
     ax.legend()
@@ -138,23 +219,23 @@ def rmse_vs_bias(runs: pd.DataFrame, traj: str, path: Path) -> Path:
 def r_std_and_tracks(runs: pd.DataFrame, traj: str, out: Path) -> tuple[Path, Path]:
     """The paper's Fig. mes_cov (R std against time per method, at the largest bias) and the
     north-east tracks of GT and each method's EKF."""
-    top = runs[runs["bias"] == runs["bias"].max()].set_index("estimator")
+    top = ordered(runs[(runs["bias"] == runs["bias"].max()) & (runs["scale"] == runs["scale"].min())])
     fig_r, axes = plt.subplots(3, 1, figsize=FIGSIZE, sharex=True)
     fig_t, ax_t = plt.subplots(figsize=(FIGSIZE[1], FIGSIZE[1]))
     gt_drawn = False
-    for e in [e for e in ESTIMATORS if e in top.index]:
-        r = artifact_csv(top.loc[e, "run_id"], f"R/R_traj{traj}.csv")
+    for _, row in top.iterrows():
+        r = artifact_csv(row["run_id"], f"R/R_traj{traj}.csv")
         for ax, axis in zip(axes, "xyz"):
-            ax.plot(r["t"], r[f"std_{axis}"], lw=0.9, label=LABELS[e])
+            ax.plot(r["t"], r[f"std_{axis}"], lw=0.9, label=row["label"])
             ax.set_ylabel(f"std {axis} [m/s]")
-        ekf = artifact_csv(top.loc[e, "run_id"], f"ekf/ekf_traj{traj}.csv")
+        ekf = artifact_csv(row["run_id"], f"ekf/ekf_traj{traj}.csv")
         ref = (ekf["gt_lat"].iloc[0], ekf["gt_lon"].iloc[0], ekf["alt"].iloc[0])
         if not gt_drawn:
             ne = ned_displacement(*ref, ekf["gt_lat"], ekf["gt_lon"], ekf["alt"])
             ax_t.plot(ne[:, 1], ne[:, 0], "k-", lw=2, label="GT")
             gt_drawn = True
         ne = ned_displacement(*ref, ekf["lat"], ekf["lon"], ekf["alt"])
-        ax_t.plot(ne[:, 1], ne[:, 0], lw=1, label=LABELS[e])
+        ax_t.plot(ne[:, 1], ne[:, 0], lw=1, label=row["label"])
     axes[0].legend()
     axes[-1].set_xlabel("t [s]")
     fig_r.suptitle(f"measurement-noise std, trajectory {traj}, bias {runs['bias'].max():.3f} m/s")
@@ -173,13 +254,20 @@ def write(uri: str, experiment: str, out: Path) -> Path:
             "EKF RMSE against GT at the 1 Hz epochs; each cell is `ours (paper, ours - paper)`, best per bias and "
             "column in bold. A-KIT IMU files are the documented reconstruction (`PROVENANCE.md`).")
     lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}", ""]
+    if not ablation and runs["scale"].nunique() > 1:
+        lines += [f"![final position error vs scale factor]({position_vs_scale(runs, out).name})", ""]
     for traj in trajectories(runs):
         if ablation:
             lines += [f"## Trajectory {traj}: kernel ablation", "", ablation_table(runs, traj), ""]
             continue
+        lines += [f"## Trajectory {traj}: per ping and through the EKF", "", NAVIGATION_NOTE, "",
+                  navigation_table(runs, traj), ""]
+        if f"traj{traj}/ekf_rmse_v_north" not in runs:
+            continue
         fig = rmse_vs_bias(runs, traj, out / f"rmse_vs_bias_traj{traj}.png")
         r_fig, track_fig = r_std_and_tracks(runs, traj, out)
-        lines += [f"## Trajectory {traj}", "", table(runs, traj), "",
+        paper_runs = runs[runs["scale"] == 0.0]
+        lines += [f"## Trajectory {traj}: the paper's table", "", table(paper_runs, traj) if len(paper_runs) else "", "",
                   f"![velocity RMSE vs bias]({fig.name})", f"![R std vs time]({r_fig.name})",
                   f"![north-east tracks]({track_fig.name})", ""]
     path = out / "report.md"

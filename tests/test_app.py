@@ -57,6 +57,17 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path):
     assert len(frame) == 59 and np.isfinite(frame[["v_north", "P_yaw_deg", "b_a_x"]].to_numpy()).all()
     r_trace = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
     np.testing.assert_allclose(r_trace["std_x"], 0.02)  # LS: the manufacturer's constant R
+    # navigation-grade metrics: noise-free beams with a common bias put a constant error on z
+    err = ekf["velocity_error"]
+    assert err["mean"]["z"] == pytest.approx(0.011 / np.cos(np.deg2rad(20)), rel=1e-9)
+    assert err["lowfreq_rmse"]["z"] == pytest.approx(err["mean"]["z"], rel=1e-9) and abs(err["mean"]["x"]) < 1e-9
+    assert ekf["dr_position_error_final_m"] < 1.0 and ekf["nis_mean"] > 0
+    # the oracle removes the bias exactly; the floor is the EKF fed the target itself
+    assert ekf["oracle"]["velocity_rmse"]["norm"] < 1e-9 and ekf["oracle"]["dr_position_error_final_m"] < 1.0
+    assert ekf["floor"]["ekf_rmse"]["v_north"] < ekf["ekf_rmse"]["v_north"]
+    assert run.data.metrics["traj3/velocity_error_mean_z"] == pytest.approx(err["mean"]["z"])
+    assert run.data.metrics["traj3/floor_ekf_rmse_v_north"] == pytest.approx(ekf["floor"]["ekf_rmse"]["v_north"])
+    assert run.data.metrics["traj3/oracle_position_error_final_m"] == pytest.approx(ekf["oracle"]["position_error_final_m"])
 
 
 def test_ls_run_on_akit(tmp_path, akit_root):
@@ -96,6 +107,7 @@ def test_console_entry_point_starts_the_app():
 @pytest.mark.parametrize("estimator,extra", [
     ("mogpr", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
     ("beamsnet", ["estimator.trainer.iterations=200", "estimator.trainer.lr=0.01", "estimator.trainer.patience=200"]),
+    ("mogpr_sensor", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
 ])
 def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
     dvlprob(tmp_path, *SMALL_SIM, f"estimator={estimator}", *extra)
@@ -107,3 +119,14 @@ def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
     run = logged_metrics(tmp_path)
     assert run.data.metrics["traj3/coverage_2sigma_x"] == pytest.approx(traj["coverage_2sigma"]["x"])
     assert "model.pt" in {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
+
+
+def test_gauss_markov_error_model_end_to_end(tmp_path):
+    """LS's errors are white, so the cross-validated Gauss-Markov inflation of its R is ~1."""
+    dvlprob(tmp_path, *SMALL_SIM, "error_model=gauss_markov", "error_model.folds=2", "estimator.covariance=propagated",
+            "tracking=off")
+    r = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
+    ls_sd = 0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20)))  # propagated LS std on x, eq. (eqn:99)
+    assert 1.0 <= r["std_x"].iloc[0] / ls_sd < 1.15
+    proc = dvlprob(tmp_path, *SMALL_SIM, "error_model=gauss_markov", "error_model.folds=5", "tracking=off", check=False)
+    assert proc.returncode == 2 and "error_model.folds" in proc.stdout + proc.stderr

@@ -72,13 +72,16 @@ def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "beam_pitch_deg must lie in (0, 90)" in proc.stdout + proc.stderr
 
 
-@pytest.mark.parametrize("name", ["paper", "kernel_ablation"])
+@pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration"])
 def test_experiment_configs_compose(name):
     proc = subprocess.run([sys.executable, "-m", "dvlprob", f"+experiment={name}", "--cfg", "hydra", "-p", "hydra.sweeper"],
                           cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     if name == "paper":
-        assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout and "ls,beamsnet,mogpr_sweep" in proc.stdout
+        assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout
+        assert "ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest" in proc.stdout
+    elif name == "calibration":
+        assert "0.0,0.005,0.01" in proc.stdout and "ls_honest,mogpr_sweep,mogpr_sensor_sweep,beamsnet" in proc.stdout
     else:
         assert "[rbf,matern32,rq]" in proc.stdout and "true,false" in proc.stdout
 

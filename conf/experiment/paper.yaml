@@ -1,6 +1,7 @@
 # @package _global_
 # The paper's sweep (section Performance): bias 0.001..0.011 m/s on all four beams, noise 0.02,
-# zero scale factor, LS / BeamsNet / MOGPR, train 1-11, test 12 and 13.
+# zero scale factor, LS / BeamsNet / MOGPR (the paper's rows) and MOGPRSensor with LS at the same
+# honest R policy beside it, train 1-11, test 12 and 13.
 #   make reproduce        (= python -m dvlprob +experiment=paper)
 # On a SLURM cluster, the same sweep with no code change (pip install hydra-submitit-launcher):
 #   python -m dvlprob +experiment=paper hydra/launcher=submitit_slurm hydra.launcher.partition=<p>
@@ -18,7 +19,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      estimator: ls,beamsnet,mogpr_sweep
+      estimator: ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest
       dvl.bias: 0.001,0.003,0.005,0.007,0.009,0.011
   launcher:
     n_jobs: 2
