@@ -1,9 +1,10 @@
-"""Time the INS/DVL EKF on one 400 s trajectory (40,000 IMU steps, ~400 DVL updates).
+"""Time the INS/DVL EKF on one 400 s trajectory (40,000 IMU steps, ~400 DVL updates), with the
+velocity update (loosely coupled) and the beam update (tightly coupled), side by side.
 
     .venv/bin/python benchmarks/ekf.py [--data PATH] [--repeats 5]
 
 Uses A-KIT trajectory 12 when found (DVLPROB_DATA or ../shared/data/A-KIT), else a simulated
-mission. Prints the median wall time and the ratio to real time (goal: >= 1000x).
+mission. Prints the median wall time and the ratio to real time of each (goal: >= 1000x).
 """
 
 from __future__ import annotations
@@ -18,10 +19,11 @@ import numpy as np
 from dvlprob.config import EKFConfig, SimConfig
 from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
-from dvlprob.dvl import simulate_beams
+from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.ins import NavState, first_epoch
+from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
 
 GOAL_REALTIME_RATIO = 1000.0
 
@@ -35,21 +37,26 @@ def main() -> None:
         traj, source = load_trajectory(args.data, 12), f"A-KIT trajectory 12 ({args.data})"
     else:
         traj, source = simulate_trajectory(12, SimConfig()), "simulated mission 12"
-    v, R = LeastSquares().predict(simulate_beams(traj.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng(0)))
+    beams = simulate_beams(traj.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng(0))
+    v, R = LeastSquares().predict(beams)
+    mount = DVLMount()
+    updates = {"velocity": velocity_updates(v, R, mount, beams),
+               "beams": beam_updates(beams, np.full(beams.shape, 0.02**2), janus_matrix(), mount)}
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
     ekf = INSDVLFilter(EKFConfig())
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        result = ekf.run(traj.imu, start, traj.dvl.t, v, R)
-        times.append(time.perf_counter() - t0)
-    duration = result.t[-1] - start.t
-    median = float(np.median(times))
     print(f"data: {source}")
-    print(f"IMU steps: {np.sum((traj.imu.t > start.t) & (traj.imu.t <= result.t[-1]))}, "
-          f"DVL updates: {result.counts['updated']}, trajectory: {duration:.1f} s")
-    print(f"EKF wall time: median {median:.3f} s, min {min(times):.3f} s over {args.repeats} runs")
-    print(f"ratio to real time: {duration / median:.0f}x (goal >= {GOAL_REALTIME_RATIO:.0f}x)")
+    for name, measurements in updates.items():
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            result = ekf.run(traj.imu, start, traj.dvl.t, measurements)
+            times.append(time.perf_counter() - t0)
+        duration = result.t[-1] - start.t
+        median = float(np.median(times))
+        print(f"[{name} update] IMU steps: {np.sum((traj.imu.t > start.t) & (traj.imu.t <= result.t[-1]))}, "
+              f"DVL updates: {result.counts['updated']}, beams used: {result.counts['beams_used']}, "
+              f"trajectory: {duration:.1f} s; wall time median {median:.3f} s, min {min(times):.3f} s over "
+              f"{args.repeats} runs; {duration / median:.0f}x real time (goal >= {GOAL_REALTIME_RATIO:.0f}x)")
 
 
 if __name__ == "__main__":

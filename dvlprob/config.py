@@ -54,8 +54,13 @@ class SimConfig:
     gt_samples: int = 400
     speed_min: float = 1.0
     speed_max: float = 2.5
-    #: Recorded-DVL white noise std [m/s] on top of the true body velocity (0: DVL file = truth).
+    #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
     dvl_noise_std: float = 0.0
+    #: Where the simulated DVL sits (body frame, m) and how it is turned (roll, pitch, yaw of
+    #: its frame, deg); the DVL file then holds ``C_b^d (v^b + w_ib^b x l)`` (the YAML ties
+    #: both to ``dvl.*``).
+    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     seed: int = 0
     imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
 
@@ -87,6 +92,21 @@ class DVLConfig:
     scale_factor: float = 0.0
     #: Beam white-noise std [m/s].
     noise_std: float = 0.02
+    #: Name of the missing-beam scenario (``conf/dropout``), for reports.
+    scenario: str = "none"
+    #: Missing-beam scenarios, applied to the synthesised beams (NaN), seeded like the noise and
+    #: identical across estimators: each beam of each ping missing independently with this
+    #: probability; 1-based beams missing throughout; ``[start_s, duration_s]`` all-beam outages.
+    missing_beam_prob: float = 0.0
+    dead_beams: List[int] = field(default_factory=list)
+    #: (typed Any: OmegaConf rejects the ints of ``dvl.outages=[[150,30]]`` in a List[List[float]];
+    #: ``drop_beams`` checks each outage)
+    outages: List[Any] = field(default_factory=list)
+    #: DVL position relative to the IMU in the body frame [m] and the DVL frame's roll, pitch,
+    #: yaw in the body frame [deg], used by both EKF updates and by the simulator. Zero until a
+    #: value is shown to improve the filter on the data (``python -m dvlprob calibrate``).
+    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 class LSCovariance(str, Enum):
@@ -126,6 +146,9 @@ class EKFConfig:
     covariance_interval_s: float = 0.1
     #: Chi-square innovation gate probability, e.g. 0.999; null disables it.
     gate_probability: Optional[float] = None
+    #: ``velocity`` (loosely coupled: the estimator's velocity) or ``beams`` (tightly coupled: one
+    #: scalar update per received beam, for estimators with ``predict_beams``).
+    update: str = "velocity"
 
 
 @dataclass

@@ -9,6 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dvlprob.rotations import euler_to_dcm
+
 #: Beam pitch of the Snapir's DVL [deg]: the value the same authors' BeamsNet code uses.
 DEFAULT_BEAM_PITCH_DEG = 20.0
 #: Fewest valid beams that determine a 3-D velocity.
@@ -99,3 +101,34 @@ def least_squares(beams: np.ndarray, T: np.ndarray, mask: np.ndarray | None = No
         rows = inverse.ravel() == p
         velocity[rows] = beams[rows][:, pattern] @ np.linalg.pinv(T[pattern]).T
     return LSSolution(velocity, int(np.isnan(velocity[:, 0]).sum()))
+
+
+def drop_beams(beams: np.ndarray, t: np.ndarray, missing_prob: float, dead_beams: list[int],
+               outages: list[list[float]], rng: np.random.Generator) -> np.ndarray:
+    """Missing beams as NaN: each beam of each ping independently with ``missing_prob``, the
+    1-based ``dead_beams`` throughout, and all beams during each ``[start_s, duration_s]`` outage
+    (times t (N,) [s], from the trajectory's start). ``(N, 4) -> (N, 4)``, a copy."""
+    if not 0.0 <= missing_prob <= 1.0:
+        raise ValueError(f"dvl.missing_beam_prob must lie in [0, 1], got {missing_prob}")
+    bad = [b for b in dead_beams if not 1 <= b <= beams.shape[1]]
+    if bad:
+        raise ValueError(f"dvl.dead_beams must be beam numbers 1-{beams.shape[1]}, got {list(dead_beams)}")
+    missing = rng.random(beams.shape) < missing_prob
+    missing[:, [b - 1 for b in dead_beams]] = True
+    for outage in outages:
+        if len(outage) != 2 or outage[1] <= 0:
+            raise ValueError(f"dvl.outages: each outage is [start_s, duration_s > 0], got {list(outage)}")
+        start = t[0] + outage[0]
+        missing[(t >= start) & (t < start + outage[1])] = True
+    return np.where(missing, np.nan, beams)
+
+
+def mounting_dcm(mounting_deg) -> np.ndarray:
+    """C_b^d, body to DVL frame, from the DVL frame's (roll, pitch, yaw) in the body frame [deg]."""
+    return euler_to_dcm(np.deg2rad(np.asarray(mounting_deg, dtype=float))).T
+
+
+def velocity_at_dvl(v_body: np.ndarray, w_ib: np.ndarray, lever_arm, C_bd: np.ndarray) -> np.ndarray:
+    """What the DVL measures: the velocity of its own point in its frame,
+    ``C_b^d (v^b + w_ib^b x l)``. ``(..., 3), (..., 3) -> (..., 3)``."""
+    return (np.asarray(v_body) + np.cross(w_ib, np.asarray(lever_arm, dtype=float))) @ C_bd.T

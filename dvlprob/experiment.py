@@ -13,35 +13,40 @@ import numpy as np
 import pandas as pd
 
 from dvlprob import figures, tracking
+from dvlprob.calibrate import check
 from dvlprob.config import Config, EKFConfig
 from dvlprob.data import Trajectory, load_split, resolve_root
 from dvlprob.data.context import Context, build_context
-from dvlprob.dvl import janus_matrix, simulate_beams
+from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
 from dvlprob.estimators import Estimator, build_estimator
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.estimators.oracle import CalibratedLS
 from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, dead_reckoning_error_final,
                              horizontal_error_final, navigation_rmse, nees, velocity_error_stats, velocity_rmse)
 from dvlprob.nav.ekf import PSI, V, EKFResult, INSDVLFilter
+from dvlprob.nav.measurements import DVLMount, Measurement, beam_updates, velocity_updates
 from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
 
 log = logging.getLogger(__name__)
-#: Random-stream tag of the beam noise, so it never shares a stream with the simulator's.
-BEAM_NOISE_STREAM = 1
+#: Random-stream tags of the beam noise and of the missing beams, so that they never share a
+#: stream with each other or with the simulator's.
+BEAM_NOISE_STREAM, MISSING_BEAM_STREAM = 1, 2
 #: R std of perfect aiding [m/s]: the EKF fed the target velocity itself (issue 8; the
 #: perfect-aiding column of A-KIT's PROVENANCE.md uses the same value).
 FLOOR_R_STD = 0.01
 
 
 def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:
-    """Beams of eq. (eqn:7) from the configured truth velocity, seeded by (seed, trajectory).
-
-    Returns beams (M, 4), the target velocity (M, 3) and the pings' context."""
+    """Beams of eq. (eqn:7) from the configured truth velocity, seeded by (seed, trajectory),
+    with the configured beams missing (NaN; their own stream, so the noise is the same with and
+    without them). Returns beams (M, 4), the target velocity (M, 3) and the pings' context."""
     v = traj.velocity(cfg.data.truth)
     rng = np.random.default_rng([BEAM_NOISE_STREAM, cfg.seed, traj.number])
     beams = simulate_beams(v, cfg.dvl.bias, cfg.dvl.scale_factor, cfg.dvl.noise_std, rng,
                            janus_matrix(cfg.dvl.beam_pitch_deg))
+    beams = drop_beams(beams, traj.dvl.t, cfg.dvl.missing_beam_prob, cfg.dvl.dead_beams, cfg.dvl.outages,
+                       np.random.default_rng([MISSING_BEAM_STREAM, cfg.seed, traj.number]))
     return beams, v, build_context(traj, beams)
 
 
@@ -53,25 +58,49 @@ def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
     return idx
 
 
-def filter_run(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
-    """Run the EKF with the estimator's velocity and covariance (adaptive R) from GT at the
-    first covered epoch, and score it against GT: RMSEs, final position error, NEES, mean NIS
-    of the DVL updates (3 dof) and what happened to each measurement."""
+def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, v_hat: np.ndarray, cov: np.ndarray,
+                     cfg: Config) -> list[Measurement]:
+    """The EKF's measurement per ping for ``ekf.update``: the estimator's velocity and covariance
+    (``velocity``), or its corrected beams and their variances (``beams``; an estimator without
+    ``predict_beams`` is used through the velocity update, with a warning)."""
+    mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
+    if cfg.ekf.update not in ("velocity", "beams"):
+        raise ValueError(f"ekf.update must be 'velocity' or 'beams', got {cfg.ekf.update!r}")
+    if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
+        corrected, variance = estimator.predict_beams(beams, context)
+        return beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount)
+    if cfg.ekf.update == "beams":
+        log.warning("ekf.update=beams: %s has no beam-level output; it is used through the velocity update",
+                    estimator.name)
+    return velocity_updates(v_hat, cov, mount, beams)
+
+
+def filter_run(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig,
+               mount: DVLMount = DVLMount()) -> tuple[EKFResult, dict[str, Any]]:
+    """``navigate`` with velocity updates: the estimator's velocity and covariance (adaptive R)."""
+    return navigate(traj, velocity_updates(v_hat, cov, mount), cfg)
+
+
+def navigate(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
+    """Run the EKF through one measurement model per DVL ping from GT at the first covered
+    epoch, and score it against GT: RMSEs, final position error, NEES, the mean NIS of the DVL
+    updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent filter)
+    and what happened to each measurement."""
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
-    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, v_hat, cov)
+    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements)
     gt, idx = traj.gt, gt_epochs(traj, res.t)
     err = np.concatenate([res.v_ned - gt.v_ned[idx],
                           attitude_error(euler_to_dcm(res.euler), euler_to_dcm(gt.euler[idx]))], axis=1)
     P6 = res.P[:, :6, :6]
     position, percent = horizontal_error_final(res.pos[:, 0], res.pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx])
-    updated = res.status == "updated"
+    used = np.isin(res.status, ("updated", "partial"))
     return res, {
         "ekf_rmse": navigation_rmse(res.v_ned, res.euler, gt.v_ned[idx], gt.euler[idx]),
         "position_error_final_m": position,
         "position_error_final_percent": percent,
         "nees_velocity": float(nees(err[:, V], P6[:, V, V]).mean()),
         "nees_attitude": float(nees(err[:, PSI], P6[:, PSI, PSI]).mean()),
-        "nis_mean": float(res.nis[updated].mean()) if updated.any() else float("nan"),
+        "nis_mean": float(3.0 * res.nis[used].sum() / res.dof[used].sum()) if used.any() else float("nan"),
         "ekf_measurements": res.counts,
     }
 
@@ -93,17 +122,20 @@ def score_velocity(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, v: np.n
             "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt)}
 
 
-def references(traj: Trajectory, beams: np.ndarray, v: np.ndarray, cfg: Config) -> dict[str, Any]:
+def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndarray, cfg: Config) -> dict[str, Any]:
     """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (true beam
-    error model removed, honest R) per ping and through the EKF, and the perfect-aiding
-    ``floor`` (the EKF fed the target velocity with R = FLOOR_R_STD^2 I)."""
-    oracle_v, oracle_cov = CalibratedLS(cfg.dvl).predict(beams)
+    error model removed, honest R) per ping and through the EKF with the run's update type, and
+    the perfect-aiding ``floor`` (the EKF fed the target velocity with R = FLOOR_R_STD^2 I)."""
+    oracle_model = CalibratedLS(cfg.dvl)
+    oracle_v, oracle_cov = oracle_model.predict(beams)
     oracle = score_velocity(traj, oracle_v, oracle_cov, v)
     floor: dict[str, Any] = {}
     if cfg.ekf.enabled:
-        nav = filter_run(traj, oracle_v, oracle_cov, cfg.ekf)[1]
+        nav = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), cfg.ekf)[1]
         oracle.update({k: nav[k] for k in ("ekf_rmse", "position_error_final_m", "nis_mean")})
-        nav = filter_run(traj, v, np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3)), cfg.ekf)[1]
+        mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
+        floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
+        nav = filter_run(traj, v, floor_R, cfg.ekf, mount)[1]
         floor = {k: nav[k] for k in ("ekf_rmse", "position_error_final_m")}
     return {"oracle": oracle, "floor": floor}
 
@@ -126,7 +158,7 @@ def ekf_frame(res: EKFResult, traj: Trajectory) -> pd.DataFrame:
     for i, axis in enumerate("xyz"):
         cols[f"b_a_{axis}"], cols[f"b_g_{axis}"] = res.b_a[:, i], res.b_g[:, i]
         cols[f"P_b_a_{axis}"], cols[f"P_b_g_{axis}"] = sd[:, 6 + i], sd[:, 9 + i]
-    cols["status"] = res.status
+    cols["status"], cols["beams"] = res.status, res.beams
     return pd.DataFrame(cols)
 
 
@@ -250,6 +282,10 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
             beams, v, context = synthesize_beams(traj, cfg)
             v_hat, cov = estimator.predict(beams, context)
             result = score_velocity(traj, v_hat, cov, v)
+            flags = check(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]
+            if flags:
+                log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", n, "; ".join(flags))
+            result["data_check_flags"] = len(flags)
             r_path = out_dir / f"R_traj{n}.csv"
             r_trace = r_frame(traj.dvl.t, cov)
             r_trace.to_csv(r_path, index=False)
@@ -257,7 +293,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                                                       out_dir / f"R_traj{n}.png")):
                 mlrun.log_artifact(path, "R")
             if cfg.ekf.enabled:
-                res, nav = filter_run(traj, v_hat, cov, cfg.ekf)
+                res, nav = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf)
                 result.update(nav, ins_rmse=ins_rmse(traj))
                 frame = ekf_frame(res, traj)
                 ekf_path = out_dir / f"ekf_traj{n}.csv"
@@ -265,7 +301,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                 for path in (ekf_path, figures.plot_ekf(frame, f"EKF errors, {estimator.name}, trajectory {n}",
                                                          out_dir / f"ekf_traj{n}.png")):
                     mlrun.log_artifact(path, "ekf")
-            result.update(references(traj, beams, v, cfg))
+            result.update(references(traj, beams, context, v, cfg))
             metrics["trajectories"][str(n)] = result
             metrics_path.write_text(json.dumps(metrics, indent=2))
             mlrun.log_metrics(flat_metrics(n, result))

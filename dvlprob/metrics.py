@@ -16,10 +16,11 @@ NAV_KEYS = ("v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg")
 
 def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     """Per-axis RMSE and the RMSE of the error norm, ``sqrt(mean ||v_hat - v||^2)`` [m/s],
-    over pings with a finite estimate. ``(N, 3), (N, 3) -> {"x", "y", "z", "norm"}``."""
+    over pings with a finite estimate (all NaN when there is none, e.g. two beams throughout).
+    ``(N, 3), (N, 3) -> {"x", "y", "z", "norm"}``."""
     ok = np.isfinite(estimate).all(axis=1)
     if not ok.any():
-        raise ValueError("no finite velocity estimate to score")
+        return {a: float("nan") for a in (*AXES, "norm")}
     err = estimate[ok] - reference[ok]
     out = {a: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, a in enumerate(AXES)}
     out["norm"] = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
@@ -30,6 +31,8 @@ def coverage_2sigma(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarray
     """Per axis, the fraction of pings whose error lies within 2 sigma of the estimator's own
     covariance (a calibrated Gaussian gives 0.954). ``(N, 3), (N, 3), (N, 3, 3)``."""
     ok = np.isfinite(estimate).all(axis=1)
+    if not ok.any():
+        return {a: float("nan") for a in AXES}
     err = np.abs(estimate[ok] - reference[ok])
     sd = np.sqrt(np.diagonal(cov[ok], axis1=1, axis2=2))
     return {a: float(np.mean(err[:, i] <= 2.0 * sd[:, i])) for i, a in enumerate(AXES)}

@@ -107,7 +107,8 @@ def test_console_entry_point_starts_the_app():
 @pytest.mark.parametrize("estimator,extra", [
     ("mogpr", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
     ("beamsnet", ["estimator.trainer.iterations=200", "estimator.trainer.lr=0.01", "estimator.trainer.patience=200"]),
-    ("mogpr_sensor", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
+    ("mogpr_sensor", ["estimator.trainer.iterations=5", "estimator.cache_rank=32", "ekf.update=beams",
+                      "dvl.missing_beam_prob=0.25", "dvl.outages=[[20,10]]"]),
 ])
 def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
     dvlprob(tmp_path, *SMALL_SIM, f"estimator={estimator}", *extra)

@@ -9,7 +9,8 @@ from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.experiment import filter_run, ins_rmse
 from dvlprob.metrics import NAV_KEYS, attitude_error
-from dvlprob.nav.ekf import INSDVLFilter, measurement_matrix
+from dvlprob.nav.ekf import INSDVLFilter
+from dvlprob.nav.measurements import DVLMount, velocity_updates
 from dvlprob.nav.ins import NavState, mechanize
 from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
 
@@ -62,15 +63,21 @@ def test_nees_detects_an_overconfident_filter():
     assert np.mean([m["nis_mean"] for m in runs]) > nees_band(3, updates)[1]
 
 
-def test_measurement_matrix_is_the_jacobian():
+@pytest.mark.parametrize("lever_arm,mounting_deg", [([0, 0, 0], [0, 0, 0]), ([-1.5, 0.2, -0.3], [0.5, -1.0, 45.0])])
+def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
-    H = measurement_matrix(C, v)
+    w = np.array([0.01, -0.02, 0.05])  # true body rate
+    mount = DVLMount.from_config(lever_arm, mounting_deg)
+    H = mount.jacobian(NavState(0.0, np.zeros(3), v, C))
 
-    def z_hat(dx):  # predicted body velocity of an estimate that is off from (C, v) by dx
-        return (rotvec_to_dcm(dx[3:6]) @ C).T @ (v + dx[:3])
+    def z_hat(dx):  # predicted DVL velocity of an estimate that is off from (C, v, b_g) by dx
+        estimate = NavState(0.0, np.zeros(3), v + dx[:3], rotvec_to_dcm(dx[3:6]) @ C)
+        return mount.velocity(estimate, w - dx[9:12])  # w_hat = w~ - b_hat = w - db_g
 
     J = np.column_stack([(z_hat(e) - z_hat(-e)) / 2e-7 for e in 1e-7 * np.eye(12)])
     np.testing.assert_allclose(H, J, atol=1e-7)
+    if not any(lever_arm):  # at the IMU, unrotated: the body velocity C^T v and H = [C^T, C^T [v x], 0, 0]
+        np.testing.assert_allclose(mount.velocity(NavState(0.0, np.zeros(3), v, C), w), C.T @ v)
 
 
 def test_transition_matches_the_nonlinear_ins():
@@ -116,7 +123,7 @@ def test_nan_velocities_and_bad_covariances_are_counted_skips():
     R[21, 0, 1] = 1e-3  # asymmetric
     R[22] = np.nan
     res, m = filter_run(traj, v, R, MATCHED)
-    assert m["ekf_measurements"] == {"updated": 52, "nan": 4, "bad_R": 3, "gated": 0}
+    assert m["ekf_measurements"] == {"updated": 52, "partial": 0, "nan": 4, "bad_R": 3, "gated": 0, "beams_used": 52 * 4}
     assert set(res.status[[4, 5, 6, 7]]) == {"nan"} and set(res.status[[19, 20, 21]]) == {"bad_R"}
     assert np.isfinite(res.v_ned).all() and np.isfinite(res.P).all()
 
@@ -145,4 +152,5 @@ def test_bad_imu_is_a_clear_error(damage):
     imu = type(traj.imu)(t=t, acc=acc, gyro=traj.imu.gyro)
     f = INSDVLFilter(MATCHED)
     with pytest.raises(ValueError, match=match):
-        f.run(imu, NavState.from_ground_truth(traj.gt, 0), traj.dvl.t, traj.dvl.v, np.tile(1e-4 * np.eye(3), (30, 1, 1)))
+        f.run(imu, NavState.from_ground_truth(traj.gt, 0), traj.dvl.t,
+              velocity_updates(traj.dvl.v, np.tile(1e-4 * np.eye(3), (30, 1, 1)), DVLMount()))

@@ -170,3 +170,17 @@ def test_bad_input_is_a_clear_error():
         MOGPRSensor().fit(np.zeros((10, 3)), np.zeros((10, 3)))
     with pytest.raises(RuntimeError, match="before fit"):
         MOGPRSensor().predict(np.ones((2, 4)))
+
+
+def test_beam_level_output_removes_the_systematic_error():
+    est = trained()
+    beams, v = toy(200, seed=11)
+    beams[:20, :2] = np.nan  # two beams: no velocity of its own, the last one is held
+    corrected, variance = est.predict_beams(beams)
+    T = janus_matrix()
+    truth = v @ T.T  # what the beams would read without the error model of eq. (eqn:7), less noise
+    ok = np.isfinite(beams)
+    np.testing.assert_array_equal(np.isfinite(corrected), ok)
+    resid = (corrected - truth)[ok]
+    assert abs(resid.mean()) < 2e-3 and np.std(resid) < 1.1 * 0.02
+    assert (variance >= est.noise_variance()).all() and np.isfinite(variance).all()

@@ -15,6 +15,8 @@ sim:
   speed_min: 1.0
   speed_max: 2.5
   dvl_noise_std: 0.0
+  lever_arm_m: ${dvl.lever_arm_m}
+  mounting_deg: ${dvl.mounting_deg}
   seed: 0
   imu_errors:
     enabled: true

@@ -3,3 +3,9 @@ beam_pitch_deg: 20.0
 bias: 0.011
 scale_factor: 0.0
 noise_std: 0.02
+scenario: none      # missing-beam scenario name (conf/dropout sets it with the keys below)
+missing_beam_prob: 0.0
+dead_beams: []      # 1-based beam numbers missing for the whole run, e.g. [1, 2]
+outages: []         # [[start_s, duration_s], ...] with all beams missing
+lever_arm_m: [0.0, 0.0, 0.0]    # DVL position from the IMU, body frame [m]
+mounting_deg: [0.0, 0.0, 0.0]   # DVL frame roll, pitch, yaw in the body frame [deg]

@@ -10,3 +10,4 @@ p0_accel_bias_ug: 100.0
 p0_gyro_bias_dph: 0.05
 covariance_interval_s: 0.1
 gate_probability: null
+update: velocity    # velocity (loosely coupled) | beams (tightly coupled, per received beam)

@@ -26,6 +26,7 @@ from dvlprob import earth
 from dvlprob.config import SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
+from dvlprob.dvl import mounting_dcm, velocity_at_dvl
 from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 
@@ -196,7 +197,8 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
     exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
     euler = exact["euler"].copy()
     euler[:, 2] = wrap_angle(euler[:, 2])
-    v_dvl = exact["v_body"] + cfg.dvl_noise_std * rng.standard_normal((cfg.gt_samples, 3))
+    v_dvl = velocity_at_dvl(exact["v_body"], exact["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
+    v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((cfg.gt_samples, 3))
     return Trajectory(
         number=number,
         imu=IMUData(t=t_half[2::2], acc=acc, gyro=gyro),

@@ -27,6 +27,7 @@ class LeastSquares(Estimator):
             self.R = r_std**2 * np.eye(3)
         else:
             self.R = beam_noise_std**2 * np.linalg.inv(self.T.T @ self.T)
+        self.beam_variance = beam_noise_std**2
         self.n_insufficient = 0
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "LeastSquares":
@@ -37,8 +38,16 @@ class LeastSquares(Estimator):
         self.n_insufficient = solution.n_insufficient
         return solution.velocity, np.broadcast_to(self.R, (len(beams), 3, 3)).copy()
 
+    def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Beam-level output for the tightly coupled update: the beams as they are (LS corrects
+        nothing) with the beam noise variance ``beam_noise_std^2``. ``(M, 4) -> (M, 4), (M, 4)``."""
+        beams = np.asarray(beams, dtype=float)
+        return beams.copy(), np.full(beams.shape, self.beam_variance)
+
     def state_dict(self) -> dict[str, torch.Tensor]:
-        return {"T": torch.from_numpy(self.T), "R": torch.from_numpy(self.R)}
+        return {"T": torch.from_numpy(self.T), "R": torch.from_numpy(self.R),
+                "beam_variance": torch.tensor(self.beam_variance)}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.T, self.R = state["T"].numpy(), state["R"].numpy()
+        self.beam_variance = float(state["beam_variance"])

@@ -33,6 +33,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import torch
 
 from dvlprob.config import MOGPRSensorConfig
@@ -139,6 +140,19 @@ class MOGPRSensor(Estimator):
                 break
             mu, _, dmu = self.systematic_error(v[active], variance=False)
         return v, cov
+
+    def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Beam-level output for the tightly coupled update: the beams less the learned systematic
+        error, ``b - mu_r(v_hat)``, with variance ``sigma_n^2 + var_r(v_hat)``. v_hat is this model's
+        velocity; a ping with fewer than 3 beams has none, so it takes the last one of its
+        trajectory (``context.trajectory``; mu_r changes slowly with v), or the training mean
+        velocity before the first. ``(M, 4) -> (M, 4), (M, 4)``."""
+        beams = np.asarray(beams, dtype=float)
+        v, _ = self.predict(beams)
+        groups = context.trajectory if context is not None else np.zeros(len(beams))
+        held = pd.DataFrame(v).groupby(groups).ffill().fillna(dict(enumerate(self.x_mean))).to_numpy()
+        mu, var, _ = self.systematic_error(held)
+        return beams - mu, self.noise_variance() + var
 
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings),

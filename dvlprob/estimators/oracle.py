@@ -26,7 +26,8 @@ class CalibratedLS(Estimator):
     def __init__(self, dvl: DVLConfig):
         self.T = janus_matrix(dvl.beam_pitch_deg)
         self.bias, self.scale = dvl.bias, dvl.scale_factor
-        self.R = (dvl.noise_std / (1.0 + self.scale)) ** 2 * np.linalg.inv(self.T.T @ self.T)
+        self.noise_variance = (dvl.noise_std / (1.0 + self.scale)) ** 2
+        self.R = self.noise_variance * np.linalg.inv(self.T.T @ self.T)
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "CalibratedLS":
         return self  # it is told the error model, it learns nothing
@@ -35,10 +36,18 @@ class CalibratedLS(Estimator):
         v = least_squares(np.asarray(beams, dtype=float) - self.bias, self.T).velocity / (1.0 + self.scale)
         return v, np.broadcast_to(self.R, (len(beams), 3, 3)).copy()
 
+    def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """The beams with the true error removed, ``(v_beam - b) / (1 + s) = T v + n / (1 + s)``,
+        and the noise variance. ``(M, 4) -> (M, 4), (M, 4)``."""
+        beams = (np.asarray(beams, dtype=float) - self.bias) / (1.0 + self.scale)
+        return beams, np.full(beams.shape, self.noise_variance)
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"T": torch.from_numpy(self.T), "R": torch.from_numpy(self.R),
-                "bias": torch.tensor(self.bias), "scale": torch.tensor(self.scale)}
+                "bias": torch.tensor(self.bias), "scale": torch.tensor(self.scale),
+                "noise_variance": torch.tensor(self.noise_variance)}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.T, self.R = state["T"].numpy(), state["R"].numpy()
         self.bias, self.scale = float(state["bias"]), float(state["scale"])
+        self.noise_variance = float(state["noise_variance"])

@@ -13,8 +13,9 @@ Sign convention (Groves 2013, ch. 14): every error is *estimate minus truth*,
         [  0            0            0         0       ]
     G = blockdiag(C_hat, C_hat, I, I),  w = [n_a, n_g, w_ba, w_bg] (white, spectral densities Q)
 
-DVL update: the measurement z is the estimator's body-frame velocity, the prediction
-``z_hat = C_hat^T v_hat^n``; to first order ``dz = z_hat - z = H dx - n_z`` with
+DVL update: a measurement model (``dvlprob.nav.measurements``: the DVL velocity, or the beams
+one by one) gives the prediction ``z_hat = h(x)`` and, to first order, ``dz = z_hat - z = H dx - n_z``;
+for the velocity of a DVL at the IMU with no mounting rotation
 
     H = [ C_hat^T,   C_hat^T [v_hat^n x],   0,   0 ]   (3 x 12)
 
@@ -36,10 +37,14 @@ from dvlprob.config import EKFConfig
 from dvlprob.data.akit import GAP_FACTOR
 from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, step_grid
+from dvlprob.nav.measurements import Measurement
 from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm, skew
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 
 N_STATES = 12
+#: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
+#: (``partial``), nothing usable (``nan``), an invalid R, rejected by the gate.
+STATUSES = ("updated", "partial", "nan", "bad_R", "gated")
 #: Relative asymmetry above which a measurement covariance R is rejected.
 SYMMETRY_TOLERANCE = 1e-9
 V, PSI, BA, BG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
@@ -73,14 +78,6 @@ def transition(F: np.ndarray, G: np.ndarray, Qc: np.ndarray, tau: np.ndarray) ->
     return Phi, Qd
 
 
-def measurement_matrix(C: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """H of the body-frame DVL velocity (see the module docstring). ``(3, 3), (3,) -> (3, 12)``."""
-    H = np.zeros((3, N_STATES))
-    H[:, V] = C.T
-    H[:, PSI] = C.T @ skew(v)
-    return H
-
-
 def noise_densities(cfg: EKFConfig) -> np.ndarray:
     """Qc = diag(VRW^2, ARW^2, accel and gyro bias random-walk^2), 12 x 12, SI units."""
     sd = [cfg.accel_vrw_ug_rthz * UG, cfg.gyro_arw_dpsh * DEG_PER_SQRT_HOUR,
@@ -98,8 +95,9 @@ def initial_covariance(cfg: EKFConfig) -> np.ndarray:
 class EKFResult:
     """The filter at each measurement epoch (after its update): t (E,), pos (E, 3), v_ned (E, 3),
     euler (E, 3) [rad], b_a (E, 3), b_g (E, 3), P (E, 12, 12), what happened to each
-    measurement: ``status`` (E,) in {"updated", "nan", "bad_R", "gated"}, and its normalised
-    innovation squared ``nis`` (E,), ``dz^T S^-1 dz`` (NaN where no innovation was formed)."""
+    measurement: ``status`` (E,) in ``STATUSES``, the beams it used ``beams`` (E,) (3 for a velocity
+    update), its normalised innovation squared ``nis`` (E,), ``dz^T S^-1 dz`` (NaN where no
+    innovation was formed) and the innovation's degrees of freedom ``dof`` (E,)."""
 
     t: np.ndarray
     pos: np.ndarray
@@ -109,7 +107,9 @@ class EKFResult:
     b_g: np.ndarray
     P: np.ndarray
     status: np.ndarray
+    beams: np.ndarray
     nis: np.ndarray
+    dof: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -130,7 +130,7 @@ class INSDVLFilter:
     def __init__(self, cfg: EKFConfig):
         self.cfg = cfg
         self.Qc = noise_densities(cfg)
-        self.gate = chi2.ppf(cfg.gate_probability, 3) if cfg.gate_probability else None
+        self.gate = {k: chi2.ppf(cfg.gate_probability, k) for k in range(1, 5)} if cfg.gate_probability else None
 
     def discretize(self, start: NavState, w: Window) -> tuple[np.ndarray, np.ndarray]:
         """Phi and Q_d over one INS window, in intervals of about ``covariance_interval_s``
@@ -155,19 +155,22 @@ class INSDVLFilter:
             P = Phi_k @ P @ Phi_k.T + Q_k
         return P
 
-    def update(self, x: NavState, P: np.ndarray, b: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, str, float]:
-        """Eqs. (gain), (postriori) in Joseph form, (dz), and the closed-loop feedback into
-        ``x`` and the accumulated IMU biases ``b`` (6,). Returns the new P, the status and the
-        normalised innovation squared (NaN when no innovation was formed)."""
-        if not np.isfinite(z).all():
+    def update(self, x: NavState, P: np.ndarray, b: np.ndarray, m: Measurement, w_ib: np.ndarray
+               ) -> tuple[np.ndarray, str, float]:
+        """Eqs. (gain), (postriori) in Joseph form, (dz) for the measurement model m at the IMU's
+        corrected rate w_ib (3,), and the closed-loop feedback into ``x`` and the accumulated IMU
+        biases ``b`` (6,). Returns the new P, the status and the normalised innovation squared
+        (NaN when no innovation was formed)."""
+        if not m.usable():
             return P, "nan", np.nan
+        R = m.R
         if not valid_covariance(R):
             return P, "bad_R", np.nan
-        H = measurement_matrix(x.C, x.v)
-        dz = x.C.T @ x.v - z
+        H = m.H(x)
+        dz = m.h(x, w_ib) - m.z
         S = H @ P @ H.T + R
         nis = float(dz @ np.linalg.solve(S, dz))
-        if self.gate is not None and nis > self.gate:
+        if self.gate is not None and nis > self.gate[len(dz)]:
             return P, "gated", nis
         K = np.linalg.solve(S, H @ P).T
         dx = K @ dz
@@ -176,33 +179,38 @@ class INSDVLFilter:
         x.v -= dx[V]
         x.C = rotvec_to_dcm(-dx[PSI]) @ x.C  # (I - [psi x]) C_hat, kept a rotation
         b -= dx[6:]
-        return 0.5 * (P + P.T), "updated", nis
+        return 0.5 * (P + P.T), ("updated" if m.beams >= 3 else "partial"), nis
 
-    def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, z: np.ndarray, R: np.ndarray) -> EKFResult:
-        """Filter from ``start`` through measurements z (E, 3) with covariances R (E, 3, 3) at
-        times t_meas (E,), which must lie after ``start.t`` and inside the IMU's coverage."""
+    def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement]) -> EKFResult:
+        """Filter from ``start`` through one measurement model per epoch at times t_meas (E,),
+        which must lie after ``start.t`` and inside the IMU's coverage (others are dropped)."""
         check_imu(imu)
         grid = step_grid(imu.t, start.t, t_meas)
-        t_meas, z, R = t_meas[grid.keep], z[grid.keep], R[grid.keep]
+        t_meas = t_meas[grid.keep]
+        measurements = [m for m, keep in zip(measurements, grid.keep) if keep]
         x, P, b = start, initial_covariance(self.cfg), np.zeros(6)
-        out = {k: [] for k in ("pos", "v_ned", "C", "b", "P", "status", "nis")}
+        out = {k: [] for k in ("pos", "v_ned", "C", "b", "P", "status", "beams", "nis", "dof")}
         lo = 0
         for j, hi in enumerate(grid.epoch_step):
             s, idx = slice(lo, hi + 1), grid.sample[lo:hi + 1]
             w = mechanize(x, grid.t[s], imu.acc[idx] - b[:3], imu.gyro[idx] - b[3:])
             P = self.propagate(P, *self.discretize(x, w))
             x = w.state()
-            P, status, nis = self.update(x, P, b, z[j], R[j])
+            m = measurements[j]
+            P, status, nis = self.update(x, P, b, m, imu.gyro[idx[-1]] - b[3:])
+            used = m.beams if status in ("updated", "partial") else 0
             for key, val in (("pos", x.pos), ("v_ned", x.v), ("C", x.C), ("b", b.copy()), ("P", P), ("status", status),
-                             ("nis", nis)):
+                             ("beams", used), ("nis", nis), ("dof", len(m.z))):
                 out[key].append(val)
             lo = hi + 1
         status = np.array(out["status"])
         bias = np.array(out["b"])
         return EKFResult(t=t_meas, pos=np.array(out["pos"]), v_ned=np.array(out["v_ned"]),
                          euler=dcm_to_euler(np.array(out["C"])), b_a=bias[:, :3], b_g=bias[:, 3:],
-                         P=np.array(out["P"]), status=status, nis=np.array(out["nis"]),
-                         counts={s: int((status == s).sum()) for s in ("updated", "nan", "bad_R", "gated")})
+                         P=np.array(out["P"]), status=status, beams=np.array(out["beams"]),
+                         nis=np.array(out["nis"]), dof=np.array(out["dof"]),
+                         counts={**{s: int((status == s).sum()) for s in STATUSES},
+                                 "beams_used": int(np.sum(out["beams"]))})
 
 
 def check_imu(imu: IMUData) -> None:
