@@ -8,13 +8,15 @@ import sys
 from pathlib import Path
 
 import hydra
+import numpy as np
+from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from dvlprob import experiment, tracking
-from dvlprob.config import register_configs
-from dvlprob.data import DataError
+from dvlprob import calibrate, experiment, tracking
+from dvlprob.config import Config, register_configs
+from dvlprob.data import DataError, load_trajectory, resolve_root
 
 log = logging.getLogger("dvlprob")
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
@@ -53,10 +55,52 @@ def job(cfg: DictConfig) -> None:
     print(f"metrics: {out_dir / 'metrics.json'}")
 
 
+def compose_config(overrides: list[str]) -> Config:
+    """The typed config of ``conf/`` with Hydra overrides, outside a Hydra job."""
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return OmegaConf.to_object(compose(config_name="config", overrides=overrides))
+
+
+def calibrate_command(overrides: list[str]) -> int:
+    """``dvlprob calibrate [overrides]``: lever arm, mounting and scale factor of the DVL from
+    the training trajectories (``data.train``) with GT, with standard errors."""
+    cfg = compose_config(overrides)
+    root = resolve_root(cfg.data)
+    trajs = [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in cfg.data.train]
+    print(f"DVL installation from trajectories {list(cfg.data.train)} of {root} (eq. (1) of dvlprob.calibrate):")
+    print(calibrate.calibrate(trajs).table())
+    return 0
+
+
+def check_data_command(overrides: list[str]) -> int:
+    """``dvlprob check-data [overrides]``: the consistency checks of every train and test
+    trajectory; the lever arm is ``dvl.lever_arm_m`` when set, else calibrated on the training ones."""
+    cfg = compose_config(overrides)
+    root = resolve_root(cfg.data)
+    trajs = {n: load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz)
+             for n in list(cfg.data.train) + list(cfg.data.test)}
+    lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
+    if not lever.any():
+        lever = calibrate.calibrate([trajs[n] for n in cfg.data.train]).lever_arm
+    print(f"lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}")
+    print(calibrate.check_table({n: calibrate.check(t, lever) for n, t in trajs.items()}))
+    return 0
+
+
+COMMANDS = {"calibrate": calibrate_command, "check-data": check_data_command}
+
+
 def main() -> None:
-    """``dvlprob report [...]`` writes the sweep report; anything else is a Hydra job."""
+    """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate`` and
+    ``dvlprob check-data`` take Hydra overrides; anything else is a Hydra job."""
     if len(sys.argv) > 1 and sys.argv[1] == "report":
         from dvlprob import report
 
         sys.exit(report.main(sys.argv[2:]))
+    if len(sys.argv) > 1 and sys.argv[1] in COMMANDS:
+        try:
+            sys.exit(COMMANDS[sys.argv[1]](sys.argv[2:]))
+        except (DataError, ValueError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(EXIT_BAD_INPUT)
     job()

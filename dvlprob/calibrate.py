@@ -1,0 +1,132 @@
+"""DVL installation calibration from trajectories with GT: lever arm, mounting and scale factor
+by linear least squares, and the per-trajectory data checks that say which trajectories to trust.
+
+The DVL measures its own point's velocity in its frame (``dvlprob.dvl.velocity_at_dvl``),
+``v_d = (1 + s) C_b^d (v^b + w x l)``. With C_b^d = I - [delta x] for a small mounting
+rotation delta and first order in (s, delta, l):
+
+    v_d - v^b = s v^b + [v^b x] delta + [w x] l                                        (1)
+
+linear in theta = (s, delta, l), 7 unknowns, 3 equations per GT epoch, with v^b = C_n^b v^n
+and the body rate w from consecutive GT attitudes (the reference, not the rebuilt IMU).
+Standard errors are ``sqrt(diag(sigma^2 (A^T A)^-1))`` with sigma^2 from the residuals; the
+residuals are correlated in time, so they are lower bounds.
+
+    python -m dvlprob calibrate data=akit        (training trajectories of the data config)
+    python -m dvlprob check-data data=akit       (every train and test trajectory)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dvlprob.data.trajectory import GroundTruth, Trajectory
+from dvlprob.metrics import attitude_error
+from dvlprob.nav.ins import dead_reckon
+from dvlprob.rotations import euler_to_dcm, skew
+
+PARAMETERS = ("scale", "mount_roll_deg", "mount_pitch_deg", "mount_yaw_deg", "lever_x_m", "lever_y_m", "lever_z_m")
+#: check-data thresholds, from PROVENANCE.md's consistency table of A-KIT: the clean test
+#: trajectories 12 and 13 have DVL-GT RMS <= 0.018 m/s (y), INS yaw drift <= 0.35 deg and gyro
+#: mismatch <= 0.08 deg/s; the flagged ones are several times that.
+MAX_DVL_GT_RMS = 0.05  # m/s, worst axis, after the lever arm (2.5x the clean trajectories')
+MAX_INS_ATTITUDE_DRIFT_DEG = 2.0  # deg, worst axis over the trajectory (PROVENANCE: 0.02-0.35 clean)
+MAX_RATE_RMS_DPS = 0.2  # deg/s, IMU gyro vs GT rate per interval, worst axis (PROVENANCE: <= 0.08 clean)
+
+
+def log_so3(C: np.ndarray) -> np.ndarray:
+    """Rotation vector of rotation matrices C (..., 3, 3) (angles below pi)."""
+    vee = 0.5 * np.stack([C[..., 2, 1] - C[..., 1, 2], C[..., 0, 2] - C[..., 2, 0], C[..., 1, 0] - C[..., 0, 1]], -1)
+    s = np.linalg.norm(vee, axis=-1, keepdims=True)
+    angle = np.arctan2(s, 0.5 * (np.trace(C, axis1=-2, axis2=-1)[..., None] - 1.0))
+    return np.where(s > 1e-12, vee * angle / np.where(s > 1e-12, s, 1.0), vee)
+
+
+def gt_body_rate(gt: GroundTruth) -> np.ndarray:
+    """Body rate w_nb^b at the GT epochs (M, 3) [rad/s] from consecutive attitudes: central
+    differences ``log(C_{k-1}^T C_{k+1}) / (t_{k+1} - t_{k-1})``, one-sided at the ends."""
+    C = euler_to_dcm(gt.euler)
+    lo = np.concatenate([[0], np.arange(len(C) - 2), [len(C) - 2]])
+    hi = np.concatenate([[1], np.arange(2, len(C)), [len(C) - 1]])
+    return log_so3(np.swapaxes(C[lo], -1, -2) @ C[hi]) / (gt.t[hi] - gt.t[lo])[:, None]
+
+
+def design(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (1) for one trajectory: A (3M, 7), y (3M,)."""
+    v_b, w = traj.gt.v_body, gt_body_rate(traj.gt)
+    A = np.concatenate([v_b[:, :, None], skew(v_b), skew(w)], axis=2)  # (M, 3, 7)
+    return A.reshape(-1, len(PARAMETERS)), (traj.dvl.v - v_b).reshape(-1)
+
+
+@dataclass
+class Calibration:
+    """theta (7,) and its standard errors (7,) in PARAMETERS order (angles in deg), and the RMS
+    of ``v_d - v^b`` per axis before and after eq. (1)."""
+
+    theta: np.ndarray
+    se: np.ndarray
+    rms_before: np.ndarray
+    rms_after: np.ndarray
+
+    @property
+    def lever_arm(self) -> np.ndarray:
+        return self.theta[4:]
+
+    def table(self) -> str:
+        rows = [f"{'parameter':>16} {'estimate':>10} {'std err':>9}"]
+        rows += [f"{p:>16} {x:10.4f} {e:9.4f}" for p, x, e in zip(PARAMETERS, self.theta, self.se)]
+        rows.append(f"residual RMS x/y/z [m/s]: before {' '.join(f'{r:.4f}' for r in self.rms_before)}, "
+                    f"after {' '.join(f'{r:.4f}' for r in self.rms_after)}")
+        return "\n".join(rows)
+
+
+def calibrate(trajectories: list[Trajectory]) -> Calibration:
+    """Least squares of eq. (1) over the given trajectories."""
+    parts = [design(t) for t in trajectories]
+    A, y = np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+    theta, *_ = np.linalg.lstsq(A, y, rcond=None)
+    r = y - A @ theta
+    sigma2 = r @ r / (len(y) - len(theta))
+    se = np.sqrt(np.diag(sigma2 * np.linalg.inv(A.T @ A)))
+    to_deg = np.r_[1.0, np.full(3, np.rad2deg(1.0)), np.ones(3)]
+    return Calibration(theta * to_deg, se * to_deg, np.sqrt(np.mean(y.reshape(-1, 3) ** 2, 0)),
+                       np.sqrt(np.mean(r.reshape(-1, 3) ** 2, 0)))
+
+
+def check(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
+    """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw and after the
+    lever arm; the worst attitude error of pure INS from the GT start; the RMS of the IMU gyro
+    (mean over each GT interval) against the GT-derived body rate; and the failed checks."""
+    w = gt_body_rate(traj.gt)
+    raw = traj.dvl.v - traj.gt.v_body
+    after = raw - np.cross(w, lever_arm)
+    idx, ins = dead_reckon(traj.imu, traj.gt)
+    drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
+    edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
+    rate = np.stack([traj.imu.gyro[a:b].mean(0) if b > a else np.full(3, np.nan) for a, b in zip(edges[:-1], edges[1:])])
+    C = euler_to_dcm(traj.gt.euler)
+    gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
+    rate_rms = np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))
+    result = {"dvl_gt_rms_raw": np.sqrt(np.mean(raw**2, 0)), "dvl_gt_rms_lever_arm": np.sqrt(np.mean(after**2, 0)),
+              "ins_attitude_drift_deg": drift, "imu_rate_rms_dps": rate_rms}
+    flags = []
+    if result["dvl_gt_rms_lever_arm"].max() > MAX_DVL_GT_RMS:
+        flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_lever_arm'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
+    if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:
+        flags.append(f"pure-INS attitude drift {drift.max():.2f} deg > {MAX_INS_ATTITUDE_DRIFT_DEG}")
+    if rate_rms.max() > MAX_RATE_RMS_DPS:
+        flags.append(f"IMU-GT rate RMS {rate_rms.max():.3f} deg/s > {MAX_RATE_RMS_DPS}")
+    result["flags"] = flags
+    return result
+
+
+def check_table(results: dict[int, dict[str, object]]) -> str:
+    rows = [f"{'traj':>5} {'dvl-gt raw x/y/z [m/s]':>24} {'after lever arm':>22} {'INS drift r/p/y [deg]':>22} "
+            f"{'IMU-GT rate [deg/s]':>20}  flags"]
+    for n, r in results.items():
+        cells = [" ".join(f"{x:.3f}" for x in r[k]) for k in ("dvl_gt_rms_raw", "dvl_gt_rms_lever_arm",
+                                                                 "ins_attitude_drift_deg", "imu_rate_rms_dps")]
+        rows.append(f"{n:>5} {cells[0]:>24} {cells[1]:>22} {cells[2]:>22} {cells[3]:>20}  {'; '.join(r['flags']) or 'ok'}")
+    return "\n".join(rows)

@@ -1,0 +1,71 @@
+"""DVL installation calibration and the data checks, on simulator ground truth and on A-KIT."""
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+
+from dvlprob import calibrate
+from dvlprob.config import SimConfig
+from dvlprob.data.akit import write_trajectory
+from dvlprob.data.sim import simulate_trajectory
+from tests.conftest import ROOT
+
+LEVER = np.array([-1.5, 0.0, -0.3])
+
+
+def turning_missions(numbers, **kw):
+    cfg = SimConfig(lever_arm_m=list(LEVER), dvl_noise_std=0.02, **kw)
+    return [simulate_trajectory(n, cfg) for n in numbers]
+
+
+def test_calibrate_recovers_lever_arm_mounting_and_scale():
+    cal = calibrate.calibrate(turning_missions(range(1, 5)))
+    np.testing.assert_allclose(cal.lever_arm, LEVER, atol=0.1)
+    assert (np.abs(cal.theta[:4]) < 3 * cal.se[:4] + 1e-3).all()  # no scale factor, no mounting rotation
+    assert cal.rms_after[1] < 0.5 * cal.rms_before[1]  # the lateral velocity is what the lever arm explains
+    turned = turning_missions([1, 2], mounting_deg=[0.0, 0.0, 1.0])
+    np.testing.assert_allclose(calibrate.calibrate(turned).theta[3], 1.0, atol=0.1)  # mounting yaw [deg]
+
+
+def test_log_so3_inverts_the_rotation_vector():
+    from dvlprob.rotations import rotvec_to_dcm
+
+    phi = np.array([[0.3, -0.2, 1.1], [1e-9, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(calibrate.log_so3(rotvec_to_dcm(phi)), phi, atol=1e-12)
+
+
+def test_check_data_flags_a_corrupted_trajectory(tmp_path):
+    """A copy of a clean simulated trajectory with a 0.5 deg/s gyro offset: the IMU checks flag
+    it and name the failed check; the clean one passes."""
+    clean, bad = turning_missions([1, 2])
+    gyro = bad.imu.gyro.copy()
+    gyro[:, 2] += np.deg2rad(0.5)
+    bad = dataclasses.replace(bad, imu=dataclasses.replace(bad.imu, gyro=gyro))
+    for traj in (clean, bad):
+        write_trajectory(tmp_path, traj)
+    proc = subprocess.run([sys.executable, "-m", "dvlprob", "check-data", "data=akit", f"data.root={tmp_path}",
+                           "data.train=[1]", "data.test=[2]", f"dvl.lever_arm_m=[{','.join(map(str, LEVER))}]"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
+    assert rows["1"].rstrip().endswith("ok")
+    assert "IMU-GT rate RMS" in rows["2"] and "pure-INS attitude drift" in rows["2"]
+    missing = subprocess.run([sys.executable, "-m", "dvlprob", "check-data", "data=akit", f"data.root={tmp_path}",
+                              "data.train=[1]", "data.test=[3]"], cwd=ROOT, capture_output=True, text=True)
+    assert missing.returncode == 2 and "Trajectory3" in missing.stderr
+
+
+def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_root):
+    proc = subprocess.run([sys.executable, "-m", "dvlprob", "calibrate", "data=akit", f"data.root={akit_root}"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lever_x = float(next(line.split()[1] for line in proc.stdout.splitlines() if line.strip().startswith("lever_x_m")))
+    assert -1.9 < lever_x < -1.2  # PROVENANCE.md: about 1.5 m behind the IMU
+    proc = subprocess.run([sys.executable, "-m", "dvlprob", "check-data", "data=akit", f"data.root={akit_root}",
+                           "data.train=[4]", "data.test=[12,13]", "dvl.lever_arm_m=[-1.5,0,-0.3]"],
+                          cwd=ROOT, capture_output=True, text=True)
+    rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
+    assert rows["12"].rstrip().endswith("ok") and rows["13"].rstrip().endswith("ok")
+    assert "pure-INS attitude drift" in rows["4"]  # PROVENANCE.md: the rebuilt IMU of 4 disagrees with GT
