@@ -20,7 +20,7 @@ import time
 import numpy as np
 import torch
 
-from benchmarks.mogpr_train import pings
+from mogpr_train import pings  # the same A-KIT pings (beside this script)
 from dvlprob.config import MOGPRConfig, MOGPRSensorConfig
 from dvlprob.estimators import MOGPR, MOGPRSensor
 

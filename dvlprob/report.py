@@ -84,26 +84,73 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
     runs = runs[runs["tags.dvlprob.config_key"].notna()].sort_values("start_time", ascending=False)
     runs = runs.drop_duplicates("tags.dvlprob.config_key")
     def param(name: str, default: str | None = None) -> pd.Series:
-        return runs[f"params.{name}"] if f"params.{name}" in runs else pd.Series(default, index=runs.index)
+        """A logged parameter; enum values logged as ``Class.value`` by older runs read as ``value``."""
+        if f"params.{name}" not in runs:
+            return pd.Series(default, index=runs.index)
+        return runs[f"params.{name}"].map(lambda v: v.split(".")[-1] if isinstance(v, str) and v[:1].isupper() else v)
 
     out = pd.DataFrame({"run_id": runs["run_id"], "estimator": runs["params.estimator.name"],
                         "bias": runs["params.dvl.bias"].astype(float),
                         "scale": param("dvl.scale_factor", "0.0").astype(float),
                         "covariance": param("estimator.covariance"), "error_model": param("error_model.name", "white"),
+                        "scenario": param("dvl.scenario", "none"), "update": param("ekf.update", "velocity"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
-    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model"]].itertuples(index=False)]
+    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update"]].itertuples(index=False)]
     metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
 
 
-def label(estimator: str, covariance: str | None, error_model: str | None) -> str:
+def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity") -> str:
     """A row's name: the estimator, ``(honest R)`` for LS with the propagated covariance, ``+ GM R``
-    with the Gauss-Markov error model."""
+    with the Gauss-Markov error model, ``[beams]`` with the tightly coupled update."""
     text = LABELS.get(estimator, estimator)
     if estimator == "ls" and covariance == "propagated":
         text += " (honest R)"
-    return text + (" + GM R" if error_model == "gauss_markov" else "")
+    text += " + GM R" if error_model == "gauss_markov" else ""
+    return text + (" [beams]" if update == "beams" else "")
+
+
+#: Columns of the dropout table: (metric suffix, header, format).
+DROPOUT_TABLE = [("ekf_rmse_v_north", "EKF v_N [m/s]", ".4f"), ("ekf_rmse_v_east", "EKF v_E [m/s]", ".4f"),
+                 ("ekf_rmse_v_down", "EKF v_D [m/s]", ".4f"), ("position_error_final_m", "final [m]", ".2f"),
+                 ("ekf_measurements_beams_used", "beams used", ".0f"), ("ekf_measurements_updated", "full", ".0f"),
+                 ("ekf_measurements_partial", "partial", ".0f"), ("ekf_measurements_nan", "skipped", ".0f")]
+
+
+def dropout_table(runs: pd.DataFrame, traj: str) -> str:
+    """EKF errors and measurement counts per missing-beam scenario, estimator and update type,
+    each scenario closed by pure INS (the ceiling: no DVL at all)."""
+    lines = ["| Scenario | Method | " + " | ".join(h for _, h, _ in DROPOUT_TABLE) + " |",
+             "|" + " --- |" * (len(DROPOUT_TABLE) + 2)]
+    for scenario, block in runs.groupby("scenario", sort=False):
+        for _, row in ordered(block).iterrows():
+            cells = [format(row.get(f"traj{traj}/{k}", np.nan), f) for k, _, f in DROPOUT_TABLE]
+            lines.append(f"| {scenario} | {row['label']} | " + " | ".join(cells) + " |")
+    ins = runs.iloc[0]
+    lines.append("| (any) | *pure INS* | " + " | ".join(
+        [f"{ins[f'traj{traj}/ins_rmse_{k}']:.4f}" for k in ("v_north", "v_east", "v_down")] + [""] * 5) + " |")
+    return "\n".join(lines)
+
+
+def dropout_figure(runs: pd.DataFrame, out: Path) -> Path:
+    """EKF v_N and final position error per missing-beam scenario for each estimator and update
+    type, with pure INS as the ceiling of v_N, one row of panels per trajectory."""
+    trajs, scenarios = trajectories(runs), list(dict.fromkeys(runs["scenario"]))
+    fig, axes = plt.subplots(len(trajs), 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.45 * len(trajs)), squeeze=False)
+    x = np.arange(len(scenarios))
+    for row, traj in zip(axes, trajs):
+        for name, group in runs.groupby("label"):
+            group = group.set_index("scenario").reindex(scenarios)
+            row[0].semilogy(x, group[f"traj{traj}/ekf_rmse_v_north"], "o-", label=name)
+            row[1].plot(x, group[f"traj{traj}/position_error_final_m"], "o-", label=name)
+        row[0].axhline(runs[f"traj{traj}/ins_rmse_v_north"].iloc[0], color="k", ls=":", label="pure INS")
+        for ax, ylabel in zip(row, ("EKF v_N RMSE [m/s]", "final position error [m]")):
+            ax.set_xticks(x, scenarios, rotation=30, fontsize=7)
+            ax.set(ylabel=ylabel, title=f"trajectory {traj}")
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    return save(fig, out / "dropout.png")
 
 
 def ordered(block: pd.DataFrame) -> pd.DataFrame:
@@ -256,9 +303,15 @@ def write(uri: str, experiment: str, out: Path) -> Path:
     lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}", ""]
     if not ablation and runs["scale"].nunique() > 1:
         lines += [f"![final position error vs scale factor]({position_vs_scale(runs, out).name})", ""]
+    dropout = runs["scenario"].nunique() > 1
+    if dropout:
+        lines += [f"![EKF v_N and final position per missing-beam scenario]({dropout_figure(runs, out).name})", ""]
     for traj in trajectories(runs):
         if ablation:
             lines += [f"## Trajectory {traj}: kernel ablation", "", ablation_table(runs, traj), ""]
+            continue
+        if dropout:
+            lines += [f"## Trajectory {traj}: missing beams", "", dropout_table(runs, traj), ""]
             continue
         lines += [f"## Trajectory {traj}: per ping and through the EKF", "", NAVIGATION_NOTE, "",
                   navigation_table(runs, traj), ""]

@@ -13,6 +13,7 @@ import hashlib
 import json
 import logging
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -37,7 +38,8 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
         for key, value in tree.items():
             out.update(flatten(value, f"{prefix}{key}."))
         return out
-    return {prefix[:-1]: (json.dumps(tree) if isinstance(tree, list) else str(tree))[:MAX_PARAM_LENGTH]}
+    value = tree.value if isinstance(tree, Enum) else tree  # "propagated", not "LSCovariance.propagated"
+    return {prefix[:-1]: (json.dumps(value) if isinstance(value, list) else str(value))[:MAX_PARAM_LENGTH]}
 
 
 def config_key(params: dict[str, Any]) -> str:

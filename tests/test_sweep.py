@@ -72,7 +72,7 @@ def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "beam_pitch_deg must lie in (0, 90)" in proc.stdout + proc.stderr
 
 
-@pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration"])
+@pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration", "dropout"])
 def test_experiment_configs_compose(name):
     proc = subprocess.run([sys.executable, "-m", "dvlprob", f"+experiment={name}", "--cfg", "hydra", "-p", "hydra.sweeper"],
                           cwd=ROOT, capture_output=True, text=True)
@@ -80,6 +80,8 @@ def test_experiment_configs_compose(name):
     if name == "paper":
         assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout
         assert "ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest" in proc.stdout
+    elif name == "dropout":
+        assert "none,p10,p25,dead3,dead12,outage30,p25_outage30" in proc.stdout and "velocity,beams" in proc.stdout
     elif name == "calibration":
         assert "0.0,0.005,0.01" in proc.stdout and "ls_honest,mogpr_sweep,mogpr_sensor_sweep,beamsnet" in proc.stdout
     else:
@@ -98,3 +100,16 @@ def test_kernel_ablation_report(tmp_path):
         kernels = r.data.params["estimator.kernels"]
         row = next(line for line in text.splitlines() if line.startswith(f"| {kernels} | True |"))
         assert f"{r.data.metrics['traj3/velocity_rmse_norm']:.4f}" in row
+
+
+def test_dropout_report_counts_partial_and_skipped_updates(tmp_path):
+    sweep(tmp_path, "estimator=ls_honest", "+dropout=none,dead12", "ekf.update=velocity,beams")
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    text = report.write(uri, "tiny", tmp_path / "report").read_text()
+    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line.strip("|").split("|")
+            for line in text.splitlines() if line.startswith("| dead12 |") or line.startswith("| none |")}
+    beams, velocity = rows[("dead12", "LS (honest R) [beams]")], rows[("dead12", "LS (honest R)")]
+    assert [c.strip() for c in beams[6:10]] == ["118", "0", "59", "0"]  # 2 beams x 59 partial updates
+    assert [c.strip() for c in velocity[6:10]] == ["0", "0", "0", "59"]  # no LS solution: all skipped
+    assert [c.strip() for c in rows[("none", "LS (honest R) [beams]")][6:10]] == ["236", "59", "0", "0"]
+    assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
