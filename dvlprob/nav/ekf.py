@@ -28,6 +28,7 @@ of F over each propagation interval and updated in Joseph form.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2
@@ -37,9 +38,11 @@ from dvlprob.config import EKFConfig
 from dvlprob.data.akit import GAP_FACTOR
 from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, step_grid
-from dvlprob.nav.measurements import Measurement
 from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm, skew
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
+
+if TYPE_CHECKING:  # the measurement models use this module's state layout
+    from dvlprob.nav.measurements import Measurement
 
 N_STATES = 12
 #: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams

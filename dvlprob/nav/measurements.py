@@ -25,11 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dvlprob.dvl import mounting_dcm, velocity_at_dvl
+from dvlprob.nav.ekf import BG, N_STATES, PSI, V
 from dvlprob.nav.ins import NavState
 from dvlprob.rotations import skew
-
-N_STATES = 12
-V, PSI, BG = slice(0, 3), slice(3, 6), slice(9, 12)
 
 
 @dataclass(frozen=True)
