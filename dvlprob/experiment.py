@@ -274,6 +274,11 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                             parent_run_id=parent_run_id) as mlrun:
         estimator, seconds = trained_estimator(cfg, params, root, train)
         metrics: dict[str, Any] = {"estimator": estimator.name, "train_seconds": seconds, "trajectories": {}}
+        if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
+            gm = estimator.model
+            metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))
+                                       for k in ("phi", "tau", "sigma", "inflation")}
+            mlrun.log_metrics({f"gauss_markov_{k}_{a}": x for k, d in metrics["gauss_markov"].items() for a, x in d.items()})
         model_path = out_dir / "model.pt"
         estimator.save(model_path)
         mlrun.log_artifact(model_path)

@@ -123,11 +123,16 @@ def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
 
 
 def test_gauss_markov_error_model_end_to_end(tmp_path):
-    """LS's errors are white, so the cross-validated Gauss-Markov inflation of its R is ~1."""
-    dvlprob(tmp_path, *SMALL_SIM, "error_model=gauss_markov", "error_model.folds=2", "estimator.covariance=propagated",
-            "tracking=off")
+    """LS's noise is white but it passes the common beam bias into z (eq. (eqn:99)): the
+    cross-validated Gauss-Markov model finds x and y white and z strongly correlated (a bias is
+    the extreme of correlation), and R is inflated by exactly its factor."""
+    longer = [*SMALL_SIM, "data.sim.duration_s=200", "data.sim.gt_samples=200"]
+    dvlprob(tmp_path, *longer, "error_model=gauss_markov", "error_model.folds=2", "estimator.covariance=propagated",
+            "dvl.bias=0.011", "tracking=off")
     r = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
+    gm = json.loads((tmp_path / "run" / "metrics.json").read_text())["gauss_markov"]
+    assert abs(gm["phi"]["x"]) < 0.2 and abs(gm["phi"]["y"]) < 0.2 and gm["phi"]["z"] > 0.5, gm["phi"]
     ls_sd = 0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20)))  # propagated LS std on x, eq. (eqn:99)
-    assert 1.0 <= r["std_x"].iloc[0] / ls_sd < 1.15
+    assert gm["inflation"]["x"] == pytest.approx((r["std_x"].iloc[0] / ls_sd) ** 2, rel=1e-6)
     proc = dvlprob(tmp_path, *SMALL_SIM, "error_model=gauss_markov", "error_model.folds=5", "tracking=off", check=False)
     assert proc.returncode == 2 and "error_model.folds" in proc.stdout + proc.stderr
