@@ -103,6 +103,19 @@ def least_squares(beams: np.ndarray, T: np.ndarray, mask: np.ndarray | None = No
     return LSSolution(velocity, int(np.isnan(velocity[:, 0]).sum()))
 
 
+def ls_covariance(beams: np.ndarray, T: np.ndarray, noise_std: float) -> np.ndarray:
+    """The LS error covariance of each ping for white beam noise, ``noise_std^2 (T_p^T T_p)^-1``
+    over the rows T_p of its received (finite) beams (eq. (eqn:99)); NaN with fewer than 3.
+    ``(N, 4) -> (N, 3, 3)``."""
+    valid = np.isfinite(np.asarray(beams, dtype=float))
+    cov = np.full((len(valid), T.shape[1], T.shape[1]), np.nan)
+    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        if pattern.sum() >= MIN_BEAMS:
+            cov[inverse.ravel() == p] = noise_std**2 * np.linalg.inv(T[pattern].T @ T[pattern])
+    return cov
+
+
 def drop_beams(beams: np.ndarray, t: np.ndarray, missing_prob: float, dead_beams: list[int],
                outages: list[list[float]], rng: np.random.Generator) -> np.ndarray:
     """Missing beams as NaN: each beam of each ping independently with ``missing_prob``, the

@@ -36,18 +36,21 @@ def test_missing_beam_scenarios():
             drop_beams(beams, t, *args, np.random.default_rng(0))
 
 
-def test_four_beam_update_equals_the_ls_velocity_update():
-    """LS is a sufficient statistic of four beams with white noise: updating with the beams
-    (R = sigma^2 I) and with the LS velocity (R = sigma^2 (T^T T)^-1) give the same filter."""
+@pytest.mark.parametrize("dead", [[], [3]])
+def test_beam_update_equals_the_ls_velocity_update(dead):
+    """LS is a sufficient statistic of 3 or 4 beams with white noise: updating with the beams
+    (R = sigma^2 I) and with the LS velocity (R = sigma^2 (T_p^T T_p)^-1 over the received
+    beams) give the same filter."""
     traj, beams = sim()
+    beams = drop_beams(beams, traj.dvl.t, 0.0, dead, [], np.random.default_rng(0))
     v, R = LeastSquares(covariance="propagated", beam_noise_std=SIGMA).predict(beams)
     res_v, m_v = filter_run(traj, v, R, MATCHED)
     res_b, m_b = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), MATCHED)
     np.testing.assert_allclose(res_b.v_ned, res_v.v_ned, atol=1e-9)
     np.testing.assert_allclose(res_b.P, res_v.P, rtol=1e-6, atol=1e-15)
-    assert m_b["ekf_measurements"]["beams_used"] == 4 * m_b["ekf_measurements"]["updated"]
-    # the beams' NIS is the velocity's plus the LS residual, which no state explains (1 dof)
-    residual = beams[1:] - v[1:] @ T.T
+    assert m_b["ekf_measurements"]["beams_used"] == (4 - len(dead)) * m_b["ekf_measurements"]["updated"]
+    # the beams' NIS is the velocity's plus the LS residual, which no state explains (4 - 3 dof)
+    residual = np.nan_to_num(beams[1:] - v[1:] @ T.T)
     np.testing.assert_allclose(res_b.nis, res_v.nis + np.sum(residual**2, 1) / SIGMA**2, rtol=1e-6)
 
 

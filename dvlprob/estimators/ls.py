@@ -8,25 +8,23 @@ import numpy as np
 import torch
 
 from dvlprob.config import DVL_MANUFACTURER_STD, LSCovariance
-from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, janus_matrix, least_squares
+from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, janus_matrix, least_squares, ls_covariance
 from dvlprob.estimators.base import Estimator
 
 
 class LeastSquares(Estimator):
     """``v = (T^T T)^-1 T^T v_beam``. Covariance: ``r_std^2 I`` (``constant``: the manufacturer's
-    0.02 m/s, paper Fig. mes_cov) or ``beam_noise_std^2 (T^T T)^-1`` (``propagated``: the exact
-    LS error covariance for white beam noise, eq. (eqn:99); beam bias is not in it). Pings with
-    fewer than 3 valid beams get NaN velocity."""
+    0.02 m/s, paper Fig. mes_cov) or ``beam_noise_std^2 (T_p^T T_p)^-1`` over the beams T_p each
+    ping received (``propagated``: the exact LS error covariance for white beam noise, eq.
+    (eqn:99); beam bias is not in it). Pings with fewer than 3 valid beams get NaN velocity."""
 
     name = "ls"
 
     def __init__(self, beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, r_std: float = DVL_MANUFACTURER_STD,
                  covariance: LSCovariance = LSCovariance.constant, beam_noise_std: float = DVL_MANUFACTURER_STD):
         self.T = janus_matrix(beam_pitch_deg)
-        if LSCovariance(covariance) is LSCovariance.constant:
-            self.R = r_std**2 * np.eye(3)
-        else:
-            self.R = beam_noise_std**2 * np.linalg.inv(self.T.T @ self.T)
+        self.propagated = LSCovariance(covariance) is LSCovariance.propagated
+        self.R = beam_noise_std**2 * np.linalg.inv(self.T.T @ self.T) if self.propagated else r_std**2 * np.eye(3)
         self.beam_variance = beam_noise_std**2
         self.n_insufficient = 0
 
@@ -36,6 +34,8 @@ class LeastSquares(Estimator):
     def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
         solution = least_squares(beams, self.T)
         self.n_insufficient = solution.n_insufficient
+        if self.propagated:
+            return solution.velocity, ls_covariance(beams, self.T, np.sqrt(self.beam_variance))
         return solution.velocity, np.broadcast_to(self.R, (len(beams), 3, 3)).copy()
 
     def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
@@ -46,8 +46,8 @@ class LeastSquares(Estimator):
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"T": torch.from_numpy(self.T), "R": torch.from_numpy(self.R),
-                "beam_variance": torch.tensor(self.beam_variance)}
+                "beam_variance": torch.tensor(self.beam_variance), "propagated": torch.tensor(self.propagated)}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.T, self.R = state["T"].numpy(), state["R"].numpy()
-        self.beam_variance = float(state["beam_variance"])
+        self.beam_variance, self.propagated = float(state["beam_variance"]), bool(state["propagated"])
