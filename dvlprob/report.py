@@ -118,13 +118,22 @@ DROPOUT_TABLE = [("ekf_rmse_v_north", "EKF v_N [m/s]", ".4f"), ("ekf_rmse_v_east
                  ("ekf_measurements_partial", "partial", ".0f"), ("ekf_measurements_nan", "skipped", ".0f")]
 
 
+#: Missing-beam scenarios (conf/dropout) from none to worst; others follow in name order.
+DROPOUT_ORDER = ("none", "p10", "p25", "dead3", "dead12", "outage30", "p25_outage30")
+
+
+def scenarios(runs: pd.DataFrame) -> list[str]:
+    present = set(runs["scenario"])
+    return [s for s in DROPOUT_ORDER if s in present] + sorted(present - set(DROPOUT_ORDER))
+
+
 def dropout_table(runs: pd.DataFrame, traj: str) -> str:
     """EKF errors and measurement counts per missing-beam scenario, estimator and update type,
     each scenario closed by pure INS (the ceiling: no DVL at all)."""
     lines = ["| Scenario | Method | " + " | ".join(h for _, h, _ in DROPOUT_TABLE) + " |",
              "|" + " --- |" * (len(DROPOUT_TABLE) + 2)]
-    for scenario, block in runs.groupby("scenario", sort=False):
-        for _, row in ordered(block).iterrows():
+    for scenario in scenarios(runs):
+        for _, row in ordered(runs[runs["scenario"] == scenario]).iterrows():
             cells = [format(row.get(f"traj{traj}/{k}", np.nan), f) for k, _, f in DROPOUT_TABLE]
             lines.append(f"| {scenario} | {row['label']} | " + " | ".join(cells) + " |")
     ins = runs.iloc[0]
@@ -136,17 +145,17 @@ def dropout_table(runs: pd.DataFrame, traj: str) -> str:
 def dropout_figure(runs: pd.DataFrame, out: Path) -> Path:
     """EKF v_N and final position error per missing-beam scenario for each estimator and update
     type, with pure INS as the ceiling of v_N, one row of panels per trajectory."""
-    trajs, scenarios = trajectories(runs), list(dict.fromkeys(runs["scenario"]))
+    trajs, order = trajectories(runs), scenarios(runs)
     fig, axes = plt.subplots(len(trajs), 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.45 * len(trajs)), squeeze=False)
-    x = np.arange(len(scenarios))
+    x = np.arange(len(order))
     for row, traj in zip(axes, trajs):
         for name, group in runs.groupby("label"):
-            group = group.set_index("scenario").reindex(scenarios)
+            group = group.set_index("scenario").reindex(order)
             row[0].semilogy(x, group[f"traj{traj}/ekf_rmse_v_north"], "o-", label=name)
-            row[1].plot(x, group[f"traj{traj}/position_error_final_m"], "o-", label=name)
+            row[1].semilogy(x, group[f"traj{traj}/position_error_final_m"], "o-", label=name)
         row[0].axhline(runs[f"traj{traj}/ins_rmse_v_north"].iloc[0], color="k", ls=":", label="pure INS")
         for ax, ylabel in zip(row, ("EKF v_N RMSE [m/s]", "final position error [m]")):
-            ax.set_xticks(x, scenarios, rotation=30, fontsize=7)
+            ax.set_xticks(x, order, rotation=30, fontsize=7)
             ax.set(ylabel=ylabel, title=f"trajectory {traj}")
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
