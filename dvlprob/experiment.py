@@ -238,8 +238,13 @@ def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: li
     key = model_key(params, root, estimator.prediction_settings)
     path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt" if cfg.cache_dir else None
     if path is not None and path.is_file():
-        log.info("trained model from cache %s", path)
-        return estimator.load(path), 0.0
+        try:
+            estimator.load(path)
+            log.info("trained model from cache %s", path)
+            return estimator, 0.0
+        except (KeyError, RuntimeError, ValueError) as e:  # saved by an older version of the model
+            log.warning("cached model %s does not load (%r): training again", path, e)
+            estimator = configured_estimator(cfg)
     pairs = [synthesize_beams(t, cfg) for t in train]
     start = time.perf_counter()
     estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import mlflow
+import torch
 import pytest
 
 from dvlprob import report
@@ -113,3 +114,13 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path):
     assert [c.strip() for c in velocity[6:10]] == ["0", "0", "0", "59"]  # no LS solution: all skipped
     assert [c.strip() for c in rows[("none", "LS (honest R) [beams]")][6:10]] == ["236", "59", "0", "0"]
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
+
+
+def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path):
+    """A file in cache_dir that no longer loads (saved by an older version) is replaced, not fatal."""
+    sweep(tmp_path, "estimator=ls_honest", "dvl.bias=0.011")
+    (path,) = (tmp_path / "cache").glob("ls-*.pt")
+    torch.save({"T": torch.eye(3)}, path)  # a state without the keys the current LS saves
+    proc = sweep(tmp_path, "estimator=ls_honest", "dvl.bias=0.011", "tracking.experiment=again")
+    assert "does not load" in proc.stdout + proc.stderr
+    assert "R" in torch.load(path, weights_only=True)  # rewritten by the current version
