@@ -5,7 +5,7 @@ Shapes: N pings, 4 beams, 3 velocity axes (DVL frame = body frame here).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -62,6 +62,15 @@ def simulate_beams(
     return (v * (1.0 + s)) @ T.T + b + noise_std * rng.standard_normal((v.shape[0], 4))
 
 
+def solvable_patterns(valid: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Each distinct pattern of valid beams (4,) with at least MIN_BEAMS of them, and which pings
+    (N,) have it: ``valid (N, 4) bool``."""
+    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        if pattern.sum() >= MIN_BEAMS:
+            yield pattern, inverse.ravel() == p
+
+
 class LSSolution(NamedTuple):
     """Least-squares DVL velocity: ``velocity`` (N, 3), NaN where fewer than 3 beams were valid,
     and ``n_insufficient``, how many such pings there were."""
@@ -94,11 +103,7 @@ def least_squares(beams: np.ndarray, T: np.ndarray, mask: np.ndarray | None = No
     if valid.all():  # the common case, without the pattern search
         return LSSolution(beams @ np.linalg.solve(T.T @ T, T.T).T, 0)
     velocity = np.full((beams.shape[0], T.shape[1]), np.nan)
-    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
-    for p, pattern in enumerate(patterns):
-        if pattern.sum() < MIN_BEAMS:
-            continue
-        rows = inverse.ravel() == p
+    for pattern, rows in solvable_patterns(valid):
         velocity[rows] = beams[rows][:, pattern] @ np.linalg.pinv(T[pattern]).T
     return LSSolution(velocity, int(np.isnan(velocity[:, 0]).sum()))
 
@@ -109,10 +114,8 @@ def ls_covariance(beams: np.ndarray, T: np.ndarray, noise_std: float) -> np.ndar
     ``(N, 4) -> (N, 3, 3)``."""
     valid = np.isfinite(np.asarray(beams, dtype=float))
     cov = np.full((len(valid), T.shape[1], T.shape[1]), np.nan)
-    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
-    for p, pattern in enumerate(patterns):
-        if pattern.sum() >= MIN_BEAMS:
-            cov[inverse.ravel() == p] = noise_std**2 * np.linalg.inv(T[pattern].T @ T[pattern])
+    for pattern, rows in solvable_patterns(valid):
+        cov[rows] = noise_std**2 * np.linalg.inv(T[pattern].T @ T[pattern])
     return cov
 
 
