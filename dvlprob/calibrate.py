@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dvlprob.data.trajectory import GroundTruth, Trajectory
+from dvlprob.dvl import velocity_at_dvl
 from dvlprob.metrics import attitude_error
 from dvlprob.nav.ins import dead_reckon
 from dvlprob.rotations import euler_to_dcm, skew
@@ -101,7 +102,7 @@ def check(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
     (mean over each GT interval) against the GT-derived body rate; and the failed checks."""
     w = gt_body_rate(traj.gt)
     raw = traj.dvl.v - traj.gt.v_body
-    after = raw - np.cross(w, lever_arm)
+    after = traj.dvl.v - velocity_at_dvl(traj.gt.v_body, w, lever_arm, np.eye(3))
     idx, ins = dead_reckon(traj.imu, traj.gt)
     drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
     edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
