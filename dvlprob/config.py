@@ -50,8 +50,9 @@ class SimConfig:
     n_trajectories: int = 13
     duration_s: float = 400.0
     imu_rate_hz: float = 100.0
-    #: GT/DVL samples per trajectory; A-KIT has 400 over 400 s (dt = 400/399 s).
-    gt_samples: int = 400
+    #: GT/DVL samples per trajectory; null: one per second of ``duration_s``, as A-KIT (400 over
+    #: 400 s, dt = 400/399 s), so that long missions (``duration_s``) keep the 1 Hz DVL.
+    gt_samples: Optional[int] = None
     speed_min: float = 1.0
     speed_max: float = 2.5
     #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
@@ -179,7 +180,13 @@ class GPConfig:
     max_lengthscale: Optional[float] = None
     #: ``shared`` (one sigma_n for all outputs) or ``per_task`` (gpytorch's default).
     noise: str = "per_task"
-    #: Train with the fast exact path (``fast``) or plain gpytorch autograd (``gpytorch``).
+    #: ``exact``, ``sparse`` (inducing points: SGPR, or SVGP with minibatches of
+    #: ``trainer.batch_size`` beyond memory), ``sgpr``/``svgp`` to force one, or ``auto`` (exact
+    #: up to ``gp.EXACT_MAX_N`` training pings, sparse above; the choice is logged).
+    inference: str = "auto"
+    #: Inducing points of sparse inference, initialised by k-means on the training inputs.
+    inducing: int = 512
+    #: Exact inference with the fast exact path (``fast``) or plain gpytorch autograd (``gpytorch``).
     engine: str = "fast"
     #: Rank of the precomputed prediction cache; 0 = exact variance (O(n^2) per ping).
     cache_rank: int = 256

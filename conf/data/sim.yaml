@@ -1,4 +1,4 @@
-# Built-in mission simulator: writes 13 Snapir-like missions in the A-KIT layout under
+# Built-in mission simulator: writes n_trajectories Snapir-like missions of duration_s each in the A-KIT layout under
 # root/sim-<config key>/ on first use, then reads them like A-KIT. Schema: dvlprob.config.SimConfig.
 name: sim
 root: runs/sim
@@ -11,7 +11,7 @@ sim:
   n_trajectories: 13
   duration_s: 400.0
   imu_rate_hz: 100.0
-  gt_samples: 400
+  gt_samples: null    # one GT/DVL sample per second of duration_s (A-KIT: 400 over 400 s)
   speed_min: 1.0
   speed_max: 2.5
   dvl_noise_std: 0.0

@@ -7,6 +7,8 @@ ard: true
 mean: zero          # zero (the paper) | ls (GP on the LS residual: falls back to LS off the data)
 noise: per_task     # per_task (gpytorch default) | shared (one sigma_n, the paper's parameter vector)
 covariance: predictive  # predictive (latent + noise) | latent (the paper's cov(f*))
+inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp
+inducing: 512       # inducing points of sparse inference (k-means initialised)
 engine: fast        # fast exact path | gpytorch (plain autograd, the reference)
 cache_rank: 256     # prediction cache rank; 0 = exact O(n^2) variance per ping
 subsample: 1

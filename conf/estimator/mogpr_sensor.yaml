@@ -7,6 +7,8 @@ kernels: [rbf, matern32, rq]
 ard: true
 max_lengthscale: null
 noise: shared       # shared (one sigma_n for the four beams) | per_task
+inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp
+inducing: 512       # inducing points of sparse inference (k-means initialised)
 engine: fast        # fast exact path | gpytorch (plain autograd, the reference)
 cache_rank: 256     # prediction cache rank; 0 = exact O(n^2) variance per ping
 subsample: 1

@@ -192,13 +192,14 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
     if cfg.imu_errors.quantization > 0:
         q = cfg.imu_errors.quantization
         acc, gyro = np.round(acc / q) * q, np.round(gyro / q) * q
-    t_gt = np.linspace(0.0, cfg.duration_s, cfg.gt_samples)
+    samples = cfg.gt_samples if cfg.gt_samples is not None else int(round(cfg.duration_s))
+    t_gt = np.linspace(0.0, cfg.duration_s, samples)
     pos = np.stack([np.interp(t_gt, t_half, truth["pos"][:, i]) for i in range(3)], -1)
     exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
     euler = exact["euler"].copy()
     euler[:, 2] = wrap_angle(euler[:, 2])
     v_dvl = velocity_at_dvl(exact["v_body"], exact["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
-    v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((cfg.gt_samples, 3))
+    v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((samples, 3))
     return Trajectory(
         number=number,
         imu=IMUData(t=t_half[2::2], acc=acc, gyro=gyro),

@@ -30,6 +30,7 @@ training velocities, it is conditionally unbiased wherever mu_r is right: no shr
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -40,9 +41,11 @@ from dvlprob.config import MOGPRSensorConfig
 from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
-from dvlprob.estimators.mogpr.cache import PosteriorCache
+from dvlprob.estimators.mogpr.cache import Posterior
 from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
 from dvlprob.estimators.training import History
+
+log = logging.getLogger(__name__)
 
 #: Standardisation keys saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std")
@@ -64,18 +67,19 @@ class MOGPRSensor(Estimator):
         self.progress = progress
         self.T = janus_matrix(self.cfg.beam_pitch_deg)
         self.history: History | None = None
-        self.cache: PosteriorCache | None = None
+        self.cache: Posterior | None = None
+        self.inference = "exact"  # resolved from cfg.inference by fit
 
     def _x(self, velocity: np.ndarray) -> torch.Tensor:
         return torch.as_tensor((velocity - self.x_mean) / self.x_std, dtype=gp.DTYPE)
 
-    def build_model(self, X: torch.Tensor, Y: torch.Tensor) -> MOGPRModel:
+    def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
         """The gpytorch model on standardised velocity X (n, 3) and residual Y (n, 4), its
         linear mean started at the ordinary least-squares fit of Y on [X, 1]."""
         H = torch.cat([X, torch.ones(len(X), 1, dtype=gp.DTYPE)], 1)
         beta = torch.linalg.lstsq(H, Y).solution.T  # (4, d + 1)
         mean = LinearMean(beta[:, :-1].contiguous(), beta[:, -1].contiguous())
-        return gp.build_model(X, Y, mean, self.cfg, "residual")
+        return gp.build_model(X, Y, mean, self.cfg, "residual", self.inference, inducing)
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "MOGPRSensor":
         """Train on pings with all four beams and a finite velocity (every ``subsample``-th)."""
@@ -93,9 +97,12 @@ class MOGPRSensor(Estimator):
         self.y_mean, self.y_std = residual.mean(0), unit_if_zero(residual.std(0))
         X = self._x(velocity)
         Y = torch.as_tensor((residual - self.y_mean) / self.y_std, dtype=gp.DTYPE)
+        self.inference = gp.inference_for(self.cfg, len(X))
+        log.info("mogpr_sensor: n = %d training pings -> %s inference (estimator.inference=%s)", len(X),
+                 self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
-        self.history = gp.train(self.model, self.cfg, progress=self.progress, desc="mogpr_sensor")
-        self.cache = gp.posterior(self.model, self.cfg, basis_mean=True)
+        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
+        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)
         return self
 
     def systematic_error(self, velocity: np.ndarray, variance: bool = True
@@ -155,17 +162,18 @@ class MOGPRSensor(Estimator):
         return beams - mu, self.noise_variance() + var
 
     def state_dict(self) -> dict[str, Any]:
-        return {**gp.model_state(self.model, self.cfg, self.prediction_settings),
+        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
+        self.inference = state["inference"]
         self.T = janus_matrix(self.cfg.beam_pitch_deg)
         for k in STATS:
             setattr(self, k, state[k].numpy())
-        self.model = self.build_model(state["X"], state["Y"])
+        self.model = self.build_model(state["X"], state["Y"], gp.saved_inducing(state))
         self.model.load_state_dict(state["model"])  # includes the GLS mean weights
-        self.cache = gp.posterior(self.model, self.cfg, basis_mean=True)  # the same GLS weights again
+        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)  # the same GLS weights again
 
 
 def unit_if_zero(std: np.ndarray) -> np.ndarray:

@@ -41,45 +41,28 @@ def cross_kernel(spec: KernelSpec, A: torch.Tensor, B: torch.Tensor) -> torch.Te
     return out
 
 
-class PosteriorCache:
-    """Everything prediction needs: training inputs X (n, d), kernel spec, the linear mean
-    (A (t, d), c (t,)), a = S_t^-1 (y_t - m(X)) (n, t), noise (t,), and either the Cholesky
-    factors of S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K.
+class Posterior:
+    """Prediction from support points: ``X`` (s, d) are the training inputs (exact) or the
+    inducing points (sparse), ``a`` (s, t) the weights of the mean, ``mean_A`` (t, d) and
+    ``mean_c`` (t,) the linear mean, ``noise`` (t,), and optionally the explicit-basis terms
+    ``basis_SinvH`` (s, t p) and ``basis_Minv`` (t, p, p) (see ``PosteriorCache``). Subclasses
+    give the variance reduction ``k*^T W_t k*`` for cross-covariances k* to the support points."""
 
-    ``basis_mean=True`` treats the linear mean as explicit basis functions h(x) = [x, 1] with a
-    vague prior (Rasmussen & Williams 2006, sec. 2.7, eqs. 2.41-2.42): the given mean is
-    replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
-    and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
-    ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates."""
+    X: torch.Tensor
+    spec: KernelSpec
+    noise: torch.Tensor
+    prior_var: float
+    mean_A: torch.Tensor
+    mean_c: torch.Tensor
+    a: torch.Tensor
+    basis_SinvH: torch.Tensor | None = None
+    basis_Minv: torch.Tensor | None = None
+    a_x: torch.Tensor | None = None  # [a, a x] and 1 / l^2 per term for mean Jacobians,
+    inv_l2: torch.Tensor | None = None  # built on first use
 
-    def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
-                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False):
-        self.X, self.spec, self.noise = X, spec, noise
-        n, t = Y.shape
-        K = cross_kernel(spec, X, X)
-        self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
-        eye = torch.eye(n, dtype=X.dtype)
-        levels = {float(s): None for s in noise}  # one factorisation per distinct noise level
-        for s in levels:
-            levels[s] = torch.linalg.cholesky(K + s * eye)
-        self.chol = [levels[float(s)] for s in noise]
-        self.basis_SinvH: torch.Tensor | None = None
-        if basis_mean:
-            H = torch.cat([X, torch.ones(n, 1, dtype=X.dtype)], 1)  # (n, p)
-            SinvH = [torch.cholesky_solve(H, L) for L in self.chol]
-            M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
-            beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
-            mean_A, mean_c = beta[:, :-1], beta[:, -1]
-            self.basis_SinvH, self.basis_Minv = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
-        self.mean_A, self.mean_c = mean_A, mean_c
-        R = Y - X @ mean_A.T - mean_c
-        self.a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(self.chol)], 1)
-        self.a_x: torch.Tensor | None = None  # [a, a x] and 1 / l^2 per term for mean Jacobians,
-        self.inv_l2: torch.Tensor | None = None  # built on first use
-        self.rank = min(rank, n)
-        if self.rank:
-            self.V, self.lam = top_eigenpairs(K, self.rank, seed)
-            self.chol = []  # the exact factors are not kept for the cached path
+    def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
+        """``k*^T W_t k*`` per output for cross-covariances Ks (m, s): ``(m, t)``."""
+        raise NotImplementedError
 
     def predict(self, Xs: torch.Tensor, predictive: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and variance per output at inputs Xs (m, d): ``(m, t), (m, t)``."""
@@ -91,17 +74,10 @@ class PosteriorCache:
     def latent_variance(self, Xs: torch.Tensor, Ks: torch.Tensor) -> torch.Tensor:
         """``k** - k*^T S_t^-1 k*`` (plus the basis term with ``basis_mean``) per output at
         inputs Xs (m, d) with cross-covariances Ks (m, n): ``(m, t)``."""
-        if self.rank:
-            c2 = (Ks @ self.V).square_()  # (m, q)
-            reduction = c2 @ torch.reciprocal(self.lam[:, None] + self.noise[None, :])  # (m, t)
-            tail = ((Ks * Ks).sum(1) - c2.sum(1)).clamp_min_(0.0)  # |k*|^2 outside the top-q space
-            reduction += tail[:, None] / (self.lam[-1] + self.noise[None, :])
-        else:
-            reduction = torch.stack([torch.linalg.solve_triangular(L, Ks.T, upper=False).square_().sum(0)
-                                     for L in self.chol], 1)
+        reduction = self.reduction(Ks)
         var = (self.prior_var - reduction).clamp_min_(0.0)
         if self.basis_SinvH is not None:
-            h = torch.cat([Xs, torch.ones(len(Xs), 1, dtype=Xs.dtype)], 1)  # (m, p)
+            h = basis(Xs)  # (m, p)
             rho = h[:, None, :] - (Ks @ self.basis_SinvH).reshape(len(Xs), -1, h.shape[1])  # (m, t, p)
             var += torch.einsum("mtp,tpq,mtq->mt", rho, self.basis_Minv, rho)
         return var
@@ -143,6 +119,58 @@ class PosteriorCache:
         jac = self.mean_A - (inner * self.inv_l2[None, :, None, :]).sum(1)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
         return mean, (self.latent_variance(Xs, Ks) if variance else None), jac
+
+
+class PosteriorCache(Posterior):
+    """The exact posterior: training inputs X (n, d), kernel spec, the linear mean
+    (A (t, d), c (t,)), a = S_t^-1 (y_t - m(X)) (n, t), noise (t,), and either the Cholesky
+    factors of S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K.
+
+    ``basis_mean=True`` treats the linear mean as explicit basis functions h(x) = [x, 1] with a
+    vague prior (Rasmussen & Williams 2006, sec. 2.7, eqs. 2.41-2.42): the given mean is
+    replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
+    and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
+    ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates."""
+
+    def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
+                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False):
+        self.X, self.spec, self.noise = X, spec, noise
+        n, t = Y.shape
+        K = cross_kernel(spec, X, X)
+        self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
+        eye = torch.eye(n, dtype=X.dtype)
+        levels = {float(s): None for s in noise}  # one factorisation per distinct noise level
+        for s in levels:
+            levels[s] = torch.linalg.cholesky(K + s * eye)
+        self.chol = [levels[float(s)] for s in noise]
+        if basis_mean:
+            H = basis(X)  # (n, p)
+            SinvH = [torch.cholesky_solve(H, L) for L in self.chol]
+            M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
+            beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
+            mean_A, mean_c = beta[:, :-1], beta[:, -1]
+            self.basis_SinvH, self.basis_Minv = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
+        self.mean_A, self.mean_c = mean_A, mean_c
+        R = Y - X @ mean_A.T - mean_c
+        self.a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(self.chol)], 1)
+        self.rank = min(rank, n)
+        if self.rank:
+            self.V, self.lam = top_eigenpairs(K, self.rank, seed)
+            self.chol = []  # the exact factors are not kept for the cached path
+
+    def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
+        if not self.rank:
+            return torch.stack([torch.linalg.solve_triangular(L, Ks.T, upper=False).square_().sum(0)
+                                for L in self.chol], 1)
+        c2 = (Ks @ self.V).square_()  # (m, q)
+        reduction = c2 @ torch.reciprocal(self.lam[:, None] + self.noise[None, :])  # (m, t)
+        tail = ((Ks * Ks).sum(1) - c2.sum(1)).clamp_min_(0.0)  # |k*|^2 outside the top-q space
+        return reduction + tail[:, None] / (self.lam[-1] + self.noise[None, :])
+
+
+def basis(X: torch.Tensor) -> torch.Tensor:
+    """The explicit basis functions h(x) = [x, 1] of the linear mean, ``(n, d + 1)``."""
+    return torch.cat([X, torch.ones(len(X), 1, dtype=X.dtype)], 1)
 
 
 def top_eigenpairs(K: torch.Tensor, q: int, seed: int, oversample: int = 16) -> tuple[torch.Tensor, torch.Tensor]:

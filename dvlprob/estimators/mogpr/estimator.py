@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import logging
+
 import numpy as np
 import torch
 
@@ -14,11 +16,13 @@ from dvlprob.config import MOGPRConfig
 from dvlprob.dvl import janus_matrix
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
-from dvlprob.estimators.mogpr.cache import PosteriorCache
+from dvlprob.estimators.mogpr.cache import Posterior
 from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
 from dvlprob.estimators.training import History
 
 #: Velocity axes, the outputs.
+log = logging.getLogger(__name__)
+
 N_OUTPUTS = 3
 #: Standardisation and mean-function arrays saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "mean_A", "mean_c")
@@ -35,7 +39,8 @@ class MOGPR(Estimator):
         self.cfg = cfg or MOGPRConfig()
         self.progress = progress
         self.history: History | None = None
-        self.cache: PosteriorCache | None = None
+        self.cache: Posterior | None = None
+        self.inference = "exact"  # resolved from cfg.inference by fit
 
     # -- standardisation and mean function ---------------------------------------------------
     def _standardize(self, beams: np.ndarray, velocity: np.ndarray) -> None:
@@ -57,27 +62,31 @@ class MOGPR(Estimator):
         return torch.as_tensor((beams - self.x_mean) / self.x_std, dtype=gp.DTYPE)
 
     # -- model ---------------------------------------------------------------------------------
-    def build_model(self, X: torch.Tensor, Y: torch.Tensor) -> MOGPRModel:
+    def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
         """The gpytorch model with the documented initial hyperparameters (``gp.INIT``)."""
         mean = LinearMean(torch.as_tensor(self.mean_A, dtype=gp.DTYPE), torch.as_tensor(self.mean_c, dtype=gp.DTYPE))
-        return gp.build_model(X, Y, mean, self.cfg, INIT_FOR_MEAN[self.cfg.mean])
+        return gp.build_model(X, Y, mean, self.cfg, INIT_FOR_MEAN[self.cfg.mean], self.inference, inducing)
 
     # -- Estimator interface ----------------------------------------------------------------------
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "MOGPR":
-        """Train the hyperparameters on (beams (N, 4), velocity (N, 3)) by Adam on the exact NLL."""
+        """Train the hyperparameters on (beams (N, 4), velocity (N, 3)) by Adam on the exact NLL
+        or the sparse bound (``estimator.inference``)."""
         beams, velocity = beams[:: self.cfg.subsample], velocity[:: self.cfg.subsample]
         ok = np.isfinite(beams).all(1) & np.isfinite(velocity).all(1)
         beams, velocity = beams[ok], velocity[ok]
         self._standardize(beams, velocity)
         X = self._x(beams)
         Y = torch.as_tensor((velocity - self.y_mean) / self.y_std, dtype=gp.DTYPE)
+        self.inference = gp.inference_for(self.cfg, len(X))
+        log.info("mogpr: n = %d training pings -> %s inference (estimator.inference=%s)", len(X), self.inference,
+                 self.cfg.inference)
         self.model = self.build_model(X, Y)
-        self.history = gp.train(self.model, self.cfg, progress=self.progress, desc="mogpr")
+        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr")
         self.build_cache()
         return self
 
     def build_cache(self) -> None:
-        self.cache = gp.posterior(self.model, self.cfg)
+        self.cache = gp.posterior(self.model, self.cfg, self.inference)
 
     def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Mean (M, 3) and diagonal covariance (M, 3, 3) [m/s, (m/s)^2]; NaN beams give NaN."""
@@ -99,14 +108,15 @@ class MOGPR(Estimator):
         return mean, cov
 
     def state_dict(self) -> dict[str, Any]:
-        return {**gp.model_state(self.model, self.cfg, self.prediction_settings),
+        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
+        self.inference = state["inference"]
         for k in STATS:
             setattr(self, k, state[k].numpy())
-        self.model = self.build_model(state["X"], state["Y"])
+        self.model = self.build_model(state["X"], state["Y"], gp.saved_inducing(state))
         self.model.load_state_dict(state["model"])
         self.build_cache()
 

@@ -30,25 +30,25 @@ class Workspace:
     float64) costs ~0.1 s in page faults, more than the arithmetic done in it. One forward and
     its backward use a workspace at a time."""
 
-    def __init__(self, n: int, dtype: torch.dtype = torch.float64):
-        self.n, self.dtype, self.buffers = n, dtype, {}
+    def __init__(self, n: int, dtype: torch.dtype = torch.float64, cols: int | None = None):
+        self.shape, self.dtype, self.buffers = (n, n if cols is None else cols), dtype, {}
 
     def __call__(self, name: str) -> torch.Tensor:
         if name not in self.buffers:
-            self.buffers[name] = torch.empty(self.n, self.n, dtype=self.dtype)
+            self.buffers[name] = torch.empty(self.shape, dtype=self.dtype)
         return self.buffers[name]
 
 
-def sq_dist(Z: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """Squared Euclidean distances between the rows of Z (n, d) into ``out`` (n, n), >= 0."""
-    sq = (Z * Z).sum(1)
-    torch.addmm(sq[:, None], Z, Z.T, alpha=-2.0, out=out)
-    return out.add_(sq[None, :]).clamp_min_(0.0)
+def sq_dist(A: torch.Tensor, B: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances between the rows of A (n, d) and B (m, d) into ``out`` (n, m), >= 0."""
+    torch.addmm((A * A).sum(1)[:, None], A, B.T, alpha=-2.0, out=out)
+    return out.add_((B * B).sum(1)[None, :]).clamp_min_(0.0)
 
 
-def pair_sq_sum(A: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
-    """``sum_ij A_ij (x_im - x_jm)^2`` per input dimension m, for symmetric A. ``-> (d,)``."""
-    return 2.0 * ((X * X) * A.sum(1, keepdim=True) - X * (A @ X)).sum(0)
+def pair_sq_sum(A: torch.Tensor, X1: torch.Tensor, X2: torch.Tensor) -> torch.Tensor:
+    """``sum_ij A_ij (x1_im - x2_jm)^2`` per input dimension m, for A (n1, n2). ``-> (d,)``."""
+    return ((X1 * X1) * A.sum(1, keepdim=True)).sum(0) + ((X2 * X2) * A.sum(0)[:, None]).sum(0) \
+        - 2.0 * (X1 * (A @ X2)).sum(0)
 
 
 def dot(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
@@ -57,7 +57,7 @@ def dot(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
 
 
 class KernelTerm:
-    """One ``s * c(X, X)`` term: forward adds it into K and keeps what backward needs in its
+    """One ``s * c(X1, X2)`` term: forward adds it into K and keeps what backward needs in its
     workspace buffers (prefixed by the term's index)."""
 
     def __init__(self, kind: str, index: int, ws: Workspace):
@@ -66,8 +66,9 @@ class KernelTerm:
     def buf(self, name: str) -> torch.Tensor:
         return self.ws(self.key + name)
 
-    def forward(self, X: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None, K: torch.Tensor) -> None:
-        r2 = sq_dist(X / ls, self.buf("a"))
+    def forward(self, X1: torch.Tensor, X2: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None,
+                K: torch.Tensor) -> None:
+        r2 = sq_dist(X1 / ls, X2 / ls, self.buf("a"))
         if self.kind == "rbf":
             E = r2.mul_(-0.5).exp_()  # E = exp(-r^2 / 2), kept in "a"
             K.add_(E, alpha=s)
@@ -80,10 +81,11 @@ class KernelTerm:
             P = torch.log(u, out=self.buf("b")).mul_(-alpha).exp_()  # P = u^-alpha, kept in "b"
             K.add_(P, alpha=s)
 
-    def backward(self, X: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None,
+    def backward(self, X1: torch.Tensor, X2: torch.Tensor, ls: torch.Tensor, s: float, alpha: float | None,
                  W: torch.Tensor, A: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """Gradients of ``sum_ij W_ij K_ij`` w.r.t. lengthscale (shape of ls), s and alpha;
-        ``A`` is scratch space."""
+        """Gradients of ``sum_ij W_ij K_ij`` w.r.t. lengthscale (shape of ls), s and alpha. ``A``
+        is scratch space; it is left holding ``-2 W * dK/dr^2``, from which the gradients w.r.t.
+        the inputs follow (``CrossKernel``)."""
         g_alpha = None
         if self.kind == "rbf":
             torch.mul(W, self.buf("a"), out=A)
@@ -97,13 +99,13 @@ class KernelTerm:
             u = self.buf("a")
             torch.mul(W, self.buf("b"), out=A)
             g_s = A.sum()
-            log_u = torch.log(u, out=self.buf("b"))  # P is not needed after this point
+            log_u = torch.log(u, out=self.ws("log_u"))  # scratch shared by the terms: backward keeps P
             dot_log = dot(A, log_u)
             A.div_(u)
             # dK/dalpha = s u^-alpha (1 - 1/u - log u)
             g_alpha = s * (g_s - A.sum() - dot_log)
             A.mul_(s)  # dK/dl_m = s u^(-alpha-1) d_m^2 / l_m^3
-        g_ls = pair_sq_sum(A, X) / ls.reshape(-1) ** 3
+        g_ls = pair_sq_sum(A, X1, X2) / ls.reshape(-1) ** 3
         g_ls = g_ls.sum().reshape(ls.shape) if ls.numel() == 1 else g_ls.reshape(ls.shape)
         return g_ls, g_s, g_alpha
 
@@ -125,7 +127,7 @@ class ExactNLL(torch.autograd.Function):
             alpha = float(hyper[i + 2]) if kind == "rq" else None
             i += 3 if kind == "rq" else 2
             term = KernelTerm(kind, j, ws)
-            term.forward(X, ls, s, alpha, K)
+            term.forward(X, X, ls, s, alpha, K)
             terms.append(term)
             params.append((ls, s, alpha, hyper[i - 1].shape))
         groups = [(0, R)] if shared else [(j, R[:, j:j + 1]) for j in range(t)]
@@ -158,6 +160,43 @@ class ExactNLL(torch.autograd.Function):
         g_noise = (g_noise / t).expand(t) if ctx.shared else g_noise  # noise (t,) was expanded from one value
         grads = []
         for term, (ls, s, alpha, last_shape) in zip(ctx.terms, ctx.params):
-            g_ls, g_s, g_alpha = term.backward(X, ls, s, alpha, W, S_inv)
+            g_ls, g_s, g_alpha = term.backward(X, X, ls, s, alpha, W, S_inv)
             grads += [grad * g_ls, grad * g_s] + ([grad * g_alpha.reshape(last_shape)] if term.kind == "rq" else [])
         return (None, None, grad * g_noise, None, None, None, *grads)
+
+
+class CrossKernel(torch.autograd.Function):
+    """``K = sum_k s_k c_k(X1, X2)`` (n1, n2) with analytic gradients w.r.t. X2 and the
+    hyperparameters (X1 is data: no gradient), the terms of ``ExactNLL`` on two input sets; for
+    the sparse bound's K_nm. ``hyper`` as in ``ExactNLL``; ``ws`` has (n1, n2) buffers.
+
+    With ``A = -2 G * dK/dr^2`` for the incoming gradient G (``KernelTerm.backward``) and
+    ``r^2 = sum_m (x1_m - x2_m)^2 / l_m^2``: ``dL/dx2_jm = ((A^T X1)_jm - (A^T 1)_j x2_jm) / l_m^2``."""
+
+    @staticmethod
+    def forward(ctx, X1, X2, kinds: tuple[str, ...], ws: Workspace, *hyper):
+        K = torch.zeros(X1.shape[0], X2.shape[0], dtype=X1.dtype)
+        terms, params, i = [], [], 0
+        for j, kind in enumerate(kinds):
+            ls, s = hyper[i], float(hyper[i + 1])
+            alpha = float(hyper[i + 2]) if kind == "rq" else None
+            i += 3 if kind == "rq" else 2
+            term = KernelTerm(kind, j, ws)
+            term.forward(X1, X2, ls, s, alpha, K)
+            terms.append(term)
+            params.append((ls, s, alpha, hyper[i - 1].shape))
+        ctx.terms, ctx.params, ctx.ws = terms, params, ws
+        ctx.save_for_backward(X1, X2)
+        return K
+
+    @staticmethod
+    def backward(ctx, G):
+        X1, X2 = ctx.saved_tensors
+        A = ctx.ws("A")
+        grads, g_X2 = [], torch.zeros_like(X2) if ctx.needs_input_grad[1] else None
+        for term, (ls, s, alpha, last_shape) in zip(ctx.terms, ctx.params):
+            g_ls, g_s, g_alpha = term.backward(X1, X2, ls, s, alpha, G, A)
+            grads += [g_ls, g_s] + ([g_alpha.reshape(last_shape)] if term.kind == "rq" else [])
+            if g_X2 is not None:
+                g_X2 += (A.T @ X1 - A.sum(0)[:, None] * X2) / ls.reshape(1, -1) ** 2
+        return (None, g_X2, None, None, *grads)

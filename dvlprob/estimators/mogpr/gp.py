@@ -1,7 +1,8 @@
-"""The exact multitask GP that both MOGPR estimators train: standardised inputs X (n, d) to
-outputs Y (n, t), B = I (eq. (Kronecker)), the configured sum of ARD kernels, a linear mean
-held fixed during training, hyperparameters by Adam on the exact NLL (fast path or plain
-gpytorch), and the precomputed posterior (eqs. (mean_gpr), (cov_gpr)) for prediction.
+"""The multitask GP that both MOGPR estimators train: standardised inputs X (n, d) to outputs
+Y (n, t), B = I (eq. (Kronecker)), the configured sum of ARD kernels, a linear mean held fixed
+during training, hyperparameters by Adam on the exact NLL (fast path or plain gpytorch) or on
+a sparse bound (``sparse.py``), and the precomputed posterior (eqs. (mean_gpr), (cov_gpr)) for
+prediction.
 
 The estimators own what their inputs and outputs mean; this module only fits and predicts.
 """
@@ -12,9 +13,11 @@ import gpytorch
 import torch
 
 from dvlprob.config import GPConfig
-from dvlprob.estimators.mogpr.cache import KernelSpec, PosteriorCache
+from dvlprob.estimators.mogpr import sparse, svgp
+from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, PosteriorCache
 from dvlprob.estimators.mogpr.fast import ExactNLL, Workspace
-from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel, data_kernel, likelihood, noise_variances, scale_kernels
+from dvlprob.estimators.mogpr.model import (LinearMean, MOGPRModel, data_kernel, flat_hyperparameters,
+                                            kernel_hyperparameters, likelihood, noise_variances, scale_kernels)
 from dvlprob.estimators.training import History, fit
 
 DTYPE = torch.float64
@@ -33,12 +36,43 @@ INIT = {
     "residual": {"long": (1.0, 0.1), "short": (1.0, 0.1), "noise": 0.5},
 }
 INIT_RQ_ALPHA = 1.0  # the paper's RQ exponent
+#: ``inference=auto`` is exact up to this many training pings, sparse above: the paper's split
+#: (4,400) stays exact; the fast exact path trains the paper's MOGPR at n = 4,400 in ~270 s on
+#: the 2-core machine, and its cost grows as n^3 (n = 5,000: ~6.5 min).
+EXACT_MAX_N = 5000
+#: ``inference=sparse`` is SGPR while its n x m cross-covariances fit, SVGP with minibatches
+#: beyond: SGPR's autograd keeps ~12 n x m float64 tensors (measured peak 5.1 GB at
+#: n = 50,000, m = 1,024: n m = 5.1e7), so n m <= 1.5e8 stays under ~15 GB of the 24 GiB machine.
+SGPR_MAX_NM = 150_000_000
+INFERENCE = ("auto", "exact", "sparse", "sgpr", "svgp")
 
 
-def build_model(X: torch.Tensor, Y: torch.Tensor, mean: LinearMean, cfg: GPConfig, init: str) -> MOGPRModel:
-    """The gpytorch model on X (n, d), Y (n, t) with the initial hyperparameters ``INIT[init]``."""
+def inference_for(cfg: GPConfig, n: int) -> str:
+    """The inference a model on n training pings uses: ``exact``, ``sgpr`` or ``svgp``
+    (``estimator.inference``: ``auto`` picks by ``EXACT_MAX_N``, ``sparse`` by ``SGPR_MAX_NM``)."""
+    if cfg.inference not in INFERENCE:
+        raise ValueError(f"estimator.inference must be one of {list(INFERENCE)}, got {cfg.inference!r}")
+    choice = cfg.inference
+    if choice == "auto":
+        choice = "exact" if n <= EXACT_MAX_N else "sparse"
+    if choice == "sparse":
+        choice = "sgpr" if n * min(cfg.inducing, n) <= SGPR_MAX_NM else "svgp"
+    if choice != "exact" and cfg.inducing < 1:
+        raise ValueError(f"estimator.inducing must be >= 1 for sparse inference, got {cfg.inducing}")
+    return choice
+
+
+def build_model(X: torch.Tensor, Y: torch.Tensor, mean: LinearMean, cfg: GPConfig, init: str,
+                inference: str = "exact", inducing: torch.Tensor | None = None) -> MOGPRModel:
+    """The gpytorch model on X (n, d), Y (n, t) with the initial hyperparameters ``INIT[init]``;
+    a sparse ``inference`` adds inducing points (``inducing``, else k-means on X)."""
     kernel = data_kernel(list(cfg.kernels), cfg.ard, X.shape[1], cfg.max_lengthscale)
-    model = MOGPRModel(X, Y, likelihood(cfg.noise, Y.shape[1]), kernel, mean).to(DTYPE)
+    if inference != "exact" and inducing is None:
+        inducing = sparse.kmeans(X, cfg.inducing, cfg.trainer.seed)
+    model = MOGPRModel(X, Y, likelihood(cfg.noise, Y.shape[1]), kernel, mean,
+                       inducing if inference == "sgpr" else None).to(DTYPE)
+    if inference == "svgp":  # the variational model shares the kernel, likelihood and mean
+        model.svgp = svgp.SVGPModel(model, inducing)
     start = INIT[init]
     with torch.no_grad():
         v = float((Y - mean(X)).var(0).mean())
@@ -60,25 +94,13 @@ def build_model(X: torch.Tensor, Y: torch.Tensor, mean: LinearMean, cfg: GPConfi
     return model
 
 
-def kernel_hyperparameters(model: MOGPRModel, kernels: list[str]) -> list[tuple[str, torch.Tensor, torch.Tensor, torch.Tensor | None]]:
-    """(kind, lengthscale (1, d), outputscale, alpha or None) per kernel term, differentiable."""
-    out = []
-    for name, term in zip(kernels, scale_kernels(model.kernel)):
-        base = term.base_kernel
-        out.append((name, base.lengthscale, term.outputscale, base.alpha if name == "rq" else None))
-    return out
-
-
 def fast_nll(model: MOGPRModel, kernels: list[str], workspace: Workspace | None = None) -> torch.Tensor:
     """gpytorch's training loss ``-mll = NLL / (n t)`` through the fast exact path."""
     X, Y = model.train_inputs[0], model.train_targets
     R = Y - model.mean_module(X)
-    hyper: list[torch.Tensor] = []
-    for kind, ls, s, alpha in kernel_hyperparameters(model, kernels):
-        hyper += [ls, s] + ([alpha] if kind == "rq" else [])
     ws = workspace if workspace is not None else Workspace(X.shape[0], X.dtype)
     return ExactNLL.apply(X, R, noise_variances(model.likelihood), not model.likelihood.has_task_noise,
-                          tuple(kernels), ws, *hyper) / Y.numel()
+                          tuple(kernels), ws, *flat_hyperparameters(model, kernels)) / Y.numel()
 
 
 def gpytorch_loss(model: MOGPRModel) -> torch.Tensor:
@@ -88,9 +110,16 @@ def gpytorch_loss(model: MOGPRModel) -> torch.Tensor:
         return -mll(model(*model.train_inputs), model.train_targets)
 
 
-def train(model: MOGPRModel, cfg: GPConfig, progress: bool = False, desc: str = "gp") -> History:
-    """Adam on the exact NLL with the configured engine; the n x n buffers are freed after."""
-    if cfg.engine == "fast":
+def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: bool = False,
+          desc: str = "gp") -> History:
+    """Adam on the exact NLL with the configured engine, or on the sparse bound of ``inference``;
+    the n x n (n x m) buffers are freed after."""
+    if inference == "svgp":
+        return svgp.train_svgp(model.svgp, model.train_inputs[0], model.train_targets, cfg.trainer, progress, desc)
+    if inference == "sgpr":
+        ws = Workspace(model.train_inputs[0].shape[0], DTYPE, cols=model.inducing_points.shape[0])
+        loss = lambda _: sparse.sgpr_loss(model, list(cfg.kernels), ws)  # noqa: E731
+    elif cfg.engine == "fast":
         ws = Workspace(model.train_inputs[0].shape[0], DTYPE)
         loss = lambda _: fast_nll(model, list(cfg.kernels), ws)  # noqa: E731
     elif cfg.engine == "gpytorch":
@@ -107,26 +136,47 @@ def kernel_spec(model: MOGPRModel, kernels: list[str]) -> KernelSpec:
                 for k, ls, s, a in kernel_hyperparameters(model, kernels)]
 
 
-def posterior(model: MOGPRModel, cfg: GPConfig, basis_mean: bool = False) -> PosteriorCache:
-    """The prediction cache of a trained model (rank ``cfg.cache_rank``). ``basis_mean``: the
-    linear mean is re-estimated by generalised least squares under the trained kernel and
-    written back into ``model.mean_module``."""
+def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_mean: bool = False) -> Posterior:
+    """The prediction cache of a trained model (exact: rank ``cfg.cache_rank``; sparse: on its
+    inducing points). ``basis_mean``: the linear mean is re-estimated by generalised least
+    squares under the trained (approximate) kernel and written back into ``model.mean_module``;
+    SVGP keeps its initial mean (at the sizes it is for, the GLS weights' standard error,
+    ~sigma_n / sqrt(n), is negligible) and has no basis term in its variance."""
     X, Y = model.train_inputs[0], model.train_targets
     mean = model.mean_module
     with torch.no_grad():
-        cache = PosteriorCache(X, Y, kernel_spec(model, list(cfg.kernels)),
-                               noise_variances(model.likelihood).detach().clone(), mean.A, mean.c,
-                               cfg.cache_rank, seed=cfg.trainer.seed, basis_mean=basis_mean)
+        spec, noise = kernel_spec(model, list(cfg.kernels)), noise_variances(model.likelihood).detach().clone()
+        if inference == "exact":
+            cache = PosteriorCache(X, Y, spec, noise, mean.A, mean.c, cfg.cache_rank, seed=cfg.trainer.seed,
+                                   basis_mean=basis_mean)
+        elif inference == "sgpr":
+            cache = sparse.SparsePosterior.sgpr(X, Y, model.inducing_points.detach().clone(), spec, noise,
+                                                mean.A, mean.c, basis_mean=basis_mean)
+        elif inference == "svgp":
+            cache = sparse.SparsePosterior.svgp(model.svgp, spec, noise, mean.A, mean.c)
+        else:
+            raise ValueError(f"no posterior for inference {inference!r}")
         mean.A.copy_(cache.mean_A)
         mean.c.copy_(cache.mean_c)
     return cache
 
 
-def model_state(model: MOGPRModel, cfg: GPConfig, prediction_settings: tuple[str, ...]) -> dict:
-    """What a trained model is: its trained config fields, training data and gpytorch state."""
+def model_state(model: MOGPRModel, cfg: GPConfig, prediction_settings: tuple[str, ...], inference: str) -> dict:
+    """What a trained model is: its trained config fields, the inference it was trained with,
+    training data and gpytorch state (with the inducing points of a sparse model)."""
     trained = {k: v for k, v in vars(cfg).items() if k != "trainer" and k not in prediction_settings}
-    return {"config": {k: (list(v) if k == "kernels" else v) for k, v in trained.items()},
+    return {"config": {k: (list(v) if k == "kernels" else v) for k, v in trained.items()}, "inference": inference,
             "X": model.train_inputs[0], "Y": model.train_targets, "model": model.state_dict()}
+
+
+#: Where a saved model keeps its inducing points, per sparse inference.
+INDUCING_KEYS = {"sgpr": "inducing_points", "svgp": "svgp.variational_strategy.base_variational_strategy.inducing_points"}
+
+
+def saved_inducing(state: dict) -> torch.Tensor | None:
+    """The inducing points of a model saved by ``model_state`` (None for an exact model)."""
+    key = INDUCING_KEYS.get(state["inference"])
+    return None if key is None else state["model"][key]
 
 
 def restore_config(cfg: GPConfig, state: dict) -> None:

@@ -74,16 +74,38 @@ def noise_variances(lik: gpytorch.likelihoods.MultitaskGaussianLikelihood) -> to
     return total + lik.task_noises if lik.has_task_noise else total
 
 
+def kernel_hyperparameters(model: MOGPRModel, kernels: list[str]) -> list[tuple[str, torch.Tensor, torch.Tensor, torch.Tensor | None]]:
+    """(kind, lengthscale (1, d), outputscale, alpha or None) per kernel term, differentiable."""
+    out = []
+    for name, term in zip(kernels, scale_kernels(model.kernel)):
+        base = term.base_kernel
+        out.append((name, base.lengthscale, term.outputscale, base.alpha if name == "rq" else None))
+    return out
+
+
+def flat_hyperparameters(model: MOGPRModel, kernels: list[str]) -> list[torch.Tensor]:
+    """lengthscale, outputscale[, alpha] per kernel term, in the order ``fast.ExactNLL`` and
+    ``fast.CrossKernel`` take them."""
+    hyper: list[torch.Tensor] = []
+    for kind, ls, s, alpha in kernel_hyperparameters(model, kernels):
+        hyper += [ls, s] + ([alpha] if kind == "rq" else [])
+    return hyper
+
+
 class MOGPRModel(gpytorch.models.ExactGP):
     """Exact multitask GP with the task covariance (IndexKernel) fixed to the identity, eq.
     (Kronecker) with B = I; t = ``train_y.shape[-1]``.
 
-    ``forward(x (m, d)) -> MultitaskMultivariateNormal`` of shape (m, t).
+    ``forward(x (m, d)) -> MultitaskMultivariateNormal`` of shape (m, t). ``inducing_points``
+    (m, d), trained with the hyperparameters, make it a sparse model (``sparse.py``); the exact
+    ``forward`` stays the reference.
     """
 
     def __init__(self, train_x: torch.Tensor, train_y: torch.Tensor, lik: gpytorch.likelihoods.Likelihood,
-                 kernel: gpytorch.kernels.Kernel, mean: gpytorch.means.Mean):
+                 kernel: gpytorch.kernels.Kernel, mean: gpytorch.means.Mean, inducing_points: torch.Tensor | None = None):
         super().__init__(train_x, train_y, lik)
+        if inducing_points is not None:
+            self.inducing_points = torch.nn.Parameter(inducing_points.clone())
         t = train_y.shape[-1]
         self.mean_module = mean
         self.covar_module = gpytorch.kernels.MultitaskKernel(kernel, num_tasks=t, rank=1)
