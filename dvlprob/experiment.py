@@ -278,7 +278,9 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                                                              "error_model": cfg.error_model.name},
                             parent_run_id=parent_run_id) as mlrun:
         estimator, seconds = trained_estimator(cfg, params, root, train)
-        metrics: dict[str, Any] = {"estimator": estimator.name, "train_seconds": seconds, "trajectories": {}}
+        metrics: dict[str, Any] = {"estimator": estimator.name, "train_seconds": seconds, "model": estimator.describe(),
+                                   "trajectories": {}}
+        mlrun.set_tags({f"model_{k}": str(v) for k, v in metrics["model"].items()})
         if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
             gm = estimator.model
             metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))

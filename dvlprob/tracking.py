@@ -69,6 +69,10 @@ class Run:
         if self.active:
             mlflow.log_metrics(metrics)
 
+    def set_tags(self, tags: dict[str, Any]) -> None:
+        if self.active:
+            mlflow.set_tags(tags)
+
     def log_artifact(self, path: Path | str, folder: str | None = None) -> None:
         if self.active:
             mlflow.log_artifact(str(path), artifact_path=folder)

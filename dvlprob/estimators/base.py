@@ -37,6 +37,10 @@ class Estimator(ABC):
     @abstractmethod
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None: ...
 
+    def describe(self) -> dict[str, Any]:
+        """What the trained model is, beyond its config (for metrics.json and MLflow tags)."""
+        return {}
+
     def save(self, path: Path | str) -> None:
         torch.save(self.state_dict(), path)
 

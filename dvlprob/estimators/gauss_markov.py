@@ -119,6 +119,9 @@ class GaussMarkovR(Estimator):
         f = np.sqrt(self.model.inflation)
         return v, R * f[None, :, None] * f[None, None, :]
 
+    def describe(self) -> dict[str, Any]:
+        return self.base.describe()
+
     def state_dict(self) -> dict[str, Any]:
         return {"base": self.base.state_dict(), "sigma": torch.as_tensor(self.model.sigma),
                 "phi": torch.as_tensor(self.model.phi), "dt": self.dt}

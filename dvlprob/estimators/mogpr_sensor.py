@@ -161,6 +161,9 @@ class MOGPRSensor(Estimator):
         mu, var, _ = self.systematic_error(held)
         return beams - mu, self.noise_variance() + var
 
+    def describe(self) -> dict[str, Any]:
+        return gp.describe(self.model, self.inference)
+
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}

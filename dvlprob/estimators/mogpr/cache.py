@@ -57,16 +57,56 @@ class Posterior:
     a: torch.Tensor
     basis_SinvH: torch.Tensor | None = None
     basis_Minv: torch.Tensor | None = None
-    a_x: torch.Tensor | None = None  # [a, a x] and 1 / l^2 per term for mean Jacobians,
-    inv_l2: torch.Tensor | None = None  # built on first use
+    inv_l: torch.Tensor | None = None  # 1 / l per term (terms, d), the support points scaled by it
+    Xl: torch.Tensor | None = None  # (terms, s, d) and their squared norms (terms, 1, s),
+    Xl_sq: torch.Tensor | None = None  # built on first use
+    a_x: torch.Tensor | None = None  # [a, a x] for mean Jacobians, built on first use
 
     def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
         """``k*^T W_t k*`` per output for cross-covariances Ks (m, s): ``(m, t)``."""
         raise NotImplementedError
 
+    def sq_dists(self, Xs: torch.Tensor) -> torch.Tensor:
+        """Scaled squared distances ``r_k^2 = |(x* - x_j) / l_k|^2`` from inputs Xs (m, d) to the
+        support points, every kernel term in one batched product: ``(terms, m, s)``."""
+        if self.Xl is None:
+            d = self.X.shape[1]
+            self.inv_l = torch.stack([ls.reshape(-1).expand(d) for _, ls, _, _ in self.spec]).reciprocal()
+            self.Xl = self.X[None] * self.inv_l[:, None, :]
+            self.Xl_sq = self.Xl.square().sum(-1)[:, None, :]
+        xl = Xs[None] * self.inv_l[:, None, :]  # (terms, m, d)
+        r2 = torch.baddbmm(self.Xl_sq + xl.square().sum(-1, keepdim=True), xl, self.Xl.transpose(1, 2), alpha=-2.0)
+        return r2.clamp_min_(0.0)
+
+    def kernel_terms(self, Xs: torch.Tensor, slopes: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Each term's cross-covariance ``s_k c_k(x*, x_j)`` (terms, m, s) and, with ``slopes``,
+        ``w_k = -2 s_k dc_k / dr^2``: s exp(-r^2/2) (RBF), 3 s exp(-sqrt3 r) (Matern 3/2),
+        s (1 + r^2 / (2 alpha))^(-alpha-1) (RQ)."""
+        r2 = self.sq_dists(Xs)
+        k = torch.empty_like(r2)
+        w = torch.empty_like(r2) if slopes else None
+        for i, (kind, _, s, alpha) in enumerate(self.spec):
+            if kind == "rbf":
+                torch.exp(r2[i].mul_(-0.5), out=k[i]).mul_(s)
+                if slopes:
+                    w[i] = k[i]
+            elif kind == "matern32":
+                r = r2[i].sqrt_().mul_(SQRT3)
+                e = torch.exp(-r).mul_(s)
+                torch.mul(r.add_(1.0), e, out=k[i])
+                if slopes:
+                    torch.mul(e, 3.0, out=w[i])
+            else:
+                u = r2[i].div_(2.0 * alpha).add_(1.0)
+                log_u = torch.log(u)
+                torch.exp(log_u * -alpha, out=k[i]).mul_(s)  # exp(-alpha log u): faster than pow
+                if slopes:
+                    torch.div(k[i], u, out=w[i])
+        return k, w
+
     def predict(self, Xs: torch.Tensor, predictive: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and variance per output at inputs Xs (m, d): ``(m, t), (m, t)``."""
-        Ks = cross_kernel(self.spec, Xs, self.X)  # (m, n)
+        Ks = self.kernel_terms(Xs)[0].sum(0)  # (m, s)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
         var = self.latent_variance(Xs, Ks)
         return mean, var + self.noise if predictive else var
@@ -87,36 +127,19 @@ class Posterior:
         """Latent mean (m, t), latent variance (m, t) (None unless ``variance``) and the mean's
         Jacobian d mean_t / d x (m, t, d) at inputs Xs (m, d).
 
-        Each kernel term k has ``dc_k(x*, x_j)/dx* = -w_k(r) (x* - x_j) / l_k^2`` with
-        w = s exp(-r^2/2) (RBF), 3 s exp(-sqrt3 r) (Matern 3/2), s (1 + r^2 / (2 alpha))^(-alpha-1)
-        (RQ), so ``sum_j w_kj a_jt (x* - x_j) = x* (w_k a)_t - (w_k [a_t x_j])``: all terms in one
-        product with the precomputed ``[a, a x]`` (n, t + t d)."""
+        Each kernel term k has ``dc_k(x*, x_j)/dx* = -w_k(r) (x* - x_j) / l_k^2`` (w from
+        ``kernel_terms``), so ``sum_j w_kj a_jt (x* - x_j) = x* (w_k a)_t - (w_k [a_t x_j])``: all
+        terms in one product with the precomputed ``[a, a x]`` (s, t + t d)."""
         if self.a_x is None:
             n = self.a.shape[0]
             self.a_x = torch.cat([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, -1)], 1)
-            self.inv_l2 = torch.stack([ls.reshape(-1).expand(self.X.shape[1]) for _, ls, _, _ in self.spec]) ** -2
         m, d, t = Xs.shape[0], Xs.shape[1], self.a.shape[1]
-        D2 = (Xs[:, None, :] - self.X[None, :, :]).square_()  # (m, n, d)
-        r2 = (D2 @ self.inv_l2.T).permute(0, 2, 1).contiguous()  # (m, terms, n)
-        k, w = torch.empty_like(r2), torch.empty_like(r2)
-        for i, (kind, _, s, alpha) in enumerate(self.spec):
-            if kind == "rbf":
-                torch.exp(r2[:, i].mul(-0.5), out=k[:, i]).mul_(s)
-                w[:, i] = k[:, i]
-            elif kind == "matern32":
-                r = r2[:, i].sqrt().mul_(SQRT3)
-                torch.exp(-r, out=w[:, i]).mul_(s)
-                torch.mul(r.add_(1.0), w[:, i], out=k[:, i])
-                w[:, i].mul_(3.0)
-            else:
-                u = r2[:, i].div(2.0 * alpha).add_(1.0)
-                torch.exp(torch.log(u).mul_(-alpha - 1.0), out=w[:, i]).mul_(s)  # faster than pow
-                torch.mul(w[:, i], u, out=k[:, i])
-        Ks = k.sum(1)  # (m, n)
-        G = w @ self.a_x  # (m, terms, t + t d)
-        # sum over terms of inv_l2_k * (x* (w_k a) - (w_k a x)), per output t and input d
+        k, w = self.kernel_terms(Xs, slopes=True)
+        Ks = k.sum(0)  # (m, s)
+        G = (w @ self.a_x).transpose(0, 1)  # (m, terms, t + t d)
+        # sum over terms of 1/l_k^2 * (x* (w_k a) - (w_k a x)), per output t and input d
         inner = Xs[:, None, None, :] * G[:, :, :t, None] - G[:, :, t:].reshape(m, -1, t, d)
-        jac = self.mean_A - (inner * self.inv_l2[None, :, None, :]).sum(1)
+        jac = self.mean_A - (inner * self.inv_l.square()[None, :, None, :]).sum(1)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
         return mean, (self.latent_variance(Xs, Ks) if variance else None), jac
 

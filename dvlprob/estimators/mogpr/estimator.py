@@ -107,6 +107,9 @@ class MOGPR(Estimator):
         cov[:, idx, idx] = var
         return mean, cov
 
+    def describe(self) -> dict[str, Any]:
+        return gp.describe(self.model, self.inference)
+
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}

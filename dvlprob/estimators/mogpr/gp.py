@@ -169,6 +169,20 @@ def model_state(model: MOGPRModel, cfg: GPConfig, prediction_settings: tuple[str
             "X": model.train_inputs[0], "Y": model.train_targets, "model": model.state_dict()}
 
 
+def describe(model: MOGPRModel, inference: str) -> dict:
+    """The inference a trained model used, its training size and its number of inducing points."""
+    inducing = inducing_points_of(model, inference)
+    return {"inference": inference, "n_train": int(model.train_inputs[0].shape[0]),
+            "inducing": None if inducing is None else int(inducing.shape[0])}
+
+
+def inducing_points_of(model: MOGPRModel, inference: str) -> torch.Tensor | None:
+    """The inducing points of a sparse model (None for an exact one)."""
+    if inference == "sgpr":
+        return model.inducing_points
+    return model.svgp.base_strategy.inducing_points if inference == "svgp" else None
+
+
 #: Where a saved model keeps its inducing points, per sparse inference.
 INDUCING_KEYS = {"sgpr": "inducing_points", "svgp": "svgp.variational_strategy.base_variational_strategy.inducing_points"}
 
