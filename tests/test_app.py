@@ -122,6 +122,19 @@ def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
     assert "model.pt" in {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
 
 
+def test_sparse_inference_end_to_end(tmp_path):
+    """estimator.inference=sparse trains SGPR on the given inducing points; the resolved choice is in
+    metrics.json and the MLflow tags; an unknown inference is exit 2 naming the key."""
+    dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr_sensor", "estimator.inference=sparse", "estimator.inducing=16",
+            "estimator.trainer.iterations=5", "ekf.enabled=false")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["model"] == {"inference": "sgpr", "n_train": 120, "inducing": 16}
+    assert metrics["trajectories"]["3"]["velocity_rmse"]["norm"] < 0.1
+    assert logged_metrics(tmp_path).data.tags["model_inference"] == "sgpr"
+    proc = dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr", "estimator.inference=nystrom", "tracking=off", check=False)
+    assert proc.returncode == 2 and "estimator.inference" in proc.stdout + proc.stderr
+
+
 def test_gauss_markov_error_model_end_to_end(tmp_path):
     """LS's noise is white but it passes the common beam bias into z (eq. (eqn:99)): the
     cross-validated Gauss-Markov model finds x and y white and z strongly correlated (a bias is

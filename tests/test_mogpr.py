@@ -25,7 +25,7 @@ def model_for(cfg, n=60, perturb=0.3):
     beams, v = toy(n)
     est = MOGPR(cfg)
     est._standardize(beams, v)
-    model = est.build_model(est._x(beams), torch.as_tensor((v - est.y_mean) / est.y_std))
+    model = est.build_model(torch.as_tensor(est._x(beams)), torch.as_tensor((v - est.y_mean) / est.y_std))
     with torch.no_grad():  # away from the initial values, so every gradient is generic
         g = torch.Generator().manual_seed(1)
         for p in model.parameters():
@@ -61,7 +61,7 @@ def reference_prediction(est, beams):
     model = est.model
     model.eval()
     with torch.no_grad(), gpytorch.settings.max_cholesky_size(10**7), gpytorch.settings.fast_pred_var(False):
-        f = model(est._x(beams))
+        f = model(torch.as_tensor(est._x(beams)))
         y = model.likelihood(f)
     scale = est.y_std**2
     return f.mean.numpy() * est.y_std + est.y_mean, f.variance.numpy() * scale, y.variance.numpy() * scale

@@ -49,29 +49,30 @@ def test_basis_mean_posterior_is_the_gp_with_a_vague_linear_prior():
     b2 = 1e6
     kern = lambda A, B: cross_kernel(spec, A, B) + b2 * (A @ B.T + 1.0)  # noqa: E731
     for t in range(4):
-        S = kern(X, X) + cache.noise[t] * torch.eye(len(X), dtype=X.dtype)
+        S = kern(X, X) + float(cache.noise[t]) * torch.eye(len(X), dtype=X.dtype)
         Ks = kern(Xs, X)
         mean = Ks @ torch.linalg.solve(S, Y[:, t])
         var = torch.diagonal(kern(Xs, Xs)) - (Ks * torch.linalg.solve(S, Ks.T).T).sum(1)
-        m, v = cache.predict(Xs, predictive=False)
-        np.testing.assert_allclose(m[:, t].numpy(), mean.numpy(), rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(v[:, t].numpy(), var.numpy(), rtol=1e-3, atol=1e-6)
+        m, v = cache.predict(Xs.numpy(), predictive=False)
+        np.testing.assert_allclose(m[:, t], mean.numpy(), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(v[:, t], var.numpy(), rtol=1e-3, atol=1e-6)
 
 
 def test_mean_jacobian_matches_finite_differences_and_the_plain_posterior():
     est = trained(n=200, iterations=20, kernels=["rbf", "matern32", "rq"])
     cache = est.cache
-    Xs = torch.as_tensor(np.random.default_rng(4).normal(size=(6, 3)))
+    Xs = np.random.default_rng(4).normal(size=(6, 3))
     mean, var, jac = cache.predict_with_jacobian(Xs)
     m_ref, v_ref = cache.predict(Xs, predictive=False)
-    np.testing.assert_allclose(mean.numpy(), m_ref.numpy(), rtol=1e-12)
-    np.testing.assert_allclose(var.numpy(), v_ref.numpy(), rtol=1e-10)
+    np.testing.assert_allclose(mean, m_ref, rtol=1e-12)
+    np.testing.assert_allclose(cache.mean(Xs), m_ref, rtol=1e-12)
+    np.testing.assert_allclose(var, v_ref, rtol=1e-10)
     h = 1e-6
     for d in range(3):
-        e = torch.zeros(3, dtype=Xs.dtype)
+        e = np.zeros(3)
         e[d] = h
         fd = (cache.predict(Xs + e, False)[0] - cache.predict(Xs - e, False)[0]) / (2 * h)
-        np.testing.assert_allclose(jac[:, :, d].numpy(), fd.numpy(), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(jac[:, :, d], fd, rtol=1e-5, atol=1e-7)
 
 
 def test_fast_nll_matches_gpytorch_on_the_sensor_model():
@@ -100,8 +101,8 @@ def test_recovers_a_known_bias_and_scale_factor_on_the_simulator():
     # the scale factor along x, where the missions' speeds vary (their v_z spans a few cm/s, so
     # the z column is not identifiable from them), within 3 standard errors of the GLS slope
     cache = est.cache
-    slope = cache.mean_A[:, 0].numpy() * est.y_std / est.x_std[0]
-    se = np.sqrt(cache.basis_Minv[:, 0, 0].numpy()) * est.y_std / est.x_std[0]
+    slope = cache.mean_A[:, 0] * est.y_std / est.x_std[0]
+    se = np.sqrt(cache.basis_Minv[:, 0, 0]) * est.y_std / est.x_std[0]
     assert (np.abs(slope - SCALE * T[:, 0]) < 3 * se).all() and (se < 2e-3).all(), (slope, SCALE * T[:, 0], se)
     assert (np.abs(np.median(jac, axis=0)[:, 0] - slope) < se).all()  # the kernel adds little to it
     v_hat, cov = est.predict(test_beams)

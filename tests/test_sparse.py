@@ -59,12 +59,12 @@ def test_sgpr_with_the_training_inputs_as_inducing_points_is_the_exact_gp(noise)
     assert float(bound.detach()) == pytest.approx(float(exact.detach()), rel=1e-5)
     for a, b in zip(g_bound, g_exact):
         np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-8)
-    Xs = torch.randn(9, 3, generator=torch.Generator().manual_seed(5), dtype=DT) * 1.5
+    Xs = np.random.default_rng(5).normal(size=(9, 3)) * 1.5
     for basis_mean in (False, True):
         e = gp.posterior(copy.deepcopy(mdl), cfg, "exact", basis_mean=basis_mean)
         s = gp.posterior(copy.deepcopy(mdl), cfg, "sgpr", basis_mean=basis_mean)
         for a, b in zip(s.predict_with_jacobian(Xs), e.predict_with_jacobian(Xs)):
-            np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-5, atol=1e-9)
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9)
 
 
 @pytest.mark.parametrize("noise", ["shared", "per_task"])
@@ -75,10 +75,10 @@ def test_sgpr_bound_and_posterior_match_gpytorch_inducing_point_kernel(noise):
     X, Y = data(80, seed=1)
     Z = sparse.kmeans(X, 12, seed=0) + 0.05
     mdl, cfg = model(X, Y, noise, "sgpr", inducing=Z, m=12)
-    ours = float(sparse.sgpr_loss(mdl, KERNELS))
+    ours = float(sparse.sgpr_loss(mdl, KERNELS).detach())
     post = gp.posterior(copy.deepcopy(mdl), cfg, "sgpr")
     Xs = torch.randn(7, 3, generator=torch.Generator().manual_seed(2), dtype=DT)
-    mean, var = post.predict(Xs, predictive=False)
+    mean, var = post.predict(Xs.numpy(), predictive=False)
     noise_t = noise_variances(mdl.likelihood).detach()
     R = (Y - mdl.mean_module(X)).detach()
     spec = post.spec
@@ -104,8 +104,8 @@ def test_sgpr_bound_and_posterior_match_gpytorch_inducing_point_kernel(noise):
         with torch.no_grad(), gpytorch.settings.sgpr_diagonal_correction(False):
             pred = ref(Xs)
         lin = (Xs @ mdl.mean_module.A.T + mdl.mean_module.c)[:, j]
-        np.testing.assert_allclose(mean[:, j].numpy(), (pred.mean + lin).numpy(), rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(var[:, j].numpy(), (pred.variance + resid).numpy(), rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(mean[:, j], (pred.mean + lin).numpy(), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(var[:, j], (pred.variance + resid).numpy(), rtol=1e-5, atol=1e-9)
     assert ours == pytest.approx(-total / 4, rel=1e-8)
 
 
@@ -143,9 +143,9 @@ def test_svgp_posterior_cache_is_gpytorchs_prediction():
     mdl.svgp.eval()
     with torch.no_grad():
         ref = mdl.svgp(Xs)
-    mean, var = post.predict(Xs, predictive=False)
-    np.testing.assert_allclose(mean.numpy(), ref.mean.numpy(), rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(var.numpy(), ref.variance.numpy(), rtol=1e-5, atol=1e-9)
+    mean, var = post.predict(Xs.numpy(), predictive=False)
+    np.testing.assert_allclose(mean, ref.mean.numpy(), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(var, ref.variance.numpy(), rtol=1e-5, atol=1e-9)
 
 
 def toy(n, seed=0):

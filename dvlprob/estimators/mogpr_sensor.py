@@ -18,9 +18,11 @@ Prediction solves (1) for v by weighted Gauss-Newton from the LS solution, eq. (
     S = diag(sigma_n^2 + var_r(v_LS)),   J = T + d mu_r / d v,
     v <- v + (J^T S^-1 J)^-1 J^T S^-1 (b - T v - mu_r(v))
 
-over the received (finite) beams only, and returns ``cov = (J^T S^-1 J)^-1`` with J at the last
-iterate. S is evaluated once, at the LS start: the steps (a few cm/s) change var_r, which is
-far below sigma_n^2, by a negligible amount, and each evaluation costs a pass over the cache.
+over the received (finite) beams only, and returns ``cov = (J^T S^-1 J)^-1``. J and S are
+evaluated once, at the LS start, and the gain is held (the chord, or simplified Gauss-Newton,
+iteration): the steps (a few cm/s) change d mu_r / d v and var_r, which is far below
+sigma_n^2, by a negligible amount, so the iteration converges to the same solution (its rate
+is the change of J over a step), and each further pass evaluates only mu_r.
 ``var_r`` is the GP's latent variance of the systematic error (eq. (cov_gpr)), so the
 covariance carries the model's own uncertainty besides the beam noise; the uncertainty of the
 GLS mean weights (O(sigma_n^2 / n)) is left out. With fewer than 3 beams the velocity is NaN.
@@ -70,8 +72,8 @@ class MOGPRSensor(Estimator):
         self.cache: Posterior | None = None
         self.inference = "exact"  # resolved from cfg.inference by fit
 
-    def _x(self, velocity: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor((velocity - self.x_mean) / self.x_std, dtype=gp.DTYPE)
+    def _x(self, velocity: np.ndarray) -> np.ndarray:
+        return (velocity - self.x_mean) / self.x_std
 
     def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
         """The gpytorch model on standardised velocity X (n, 3) and residual Y (n, 4), its
@@ -95,7 +97,7 @@ class MOGPRSensor(Estimator):
         velocity, residual = velocity[ok], beams[ok] - velocity[ok] @ T.T
         self.x_mean, self.x_std = velocity.mean(0), unit_if_zero(velocity.std(0))
         self.y_mean, self.y_std = residual.mean(0), unit_if_zero(residual.std(0))
-        X = self._x(velocity)
+        X = torch.as_tensor(self._x(velocity), dtype=gp.DTYPE)
         Y = torch.as_tensor((residual - self.y_mean) / self.y_std, dtype=gp.DTYPE)
         self.inference = gp.inference_for(self.cfg, len(X))
         log.info("mogpr_sensor: n = %d training pings -> %s inference (estimator.inference=%s)", len(X),
@@ -105,20 +107,23 @@ class MOGPRSensor(Estimator):
         self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)
         return self
 
-    def systematic_error(self, velocity: np.ndarray, variance: bool = True
-                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    def systematic_error(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The learned beam error at velocities (M, 3): mean mu_r (M, 4), latent variance
-        var_r (M, 4) [(m/s)^2] (None unless ``variance``) and Jacobian d mu_r / d v (M, 4, 3)."""
+        var_r (M, 4) [(m/s)^2] and Jacobian d mu_r / d v (M, 4, 3)."""
         if self.cache is None:
             raise RuntimeError("MOGPRSensor used before fit or load")
-        with torch.no_grad():
-            mean, var, jac = self.cache.predict_with_jacobian(self._x(velocity), variance)
-        return (mean.numpy() * self.y_std + self.y_mean, None if var is None else var.numpy() * self.y_std**2,
-                jac.numpy() * (self.y_std[:, None] / self.x_std[None, :]))
+        mean, var, jac = self.cache.predict_with_jacobian(self._x(velocity))
+        return mean * self.y_std + self.y_mean, var * self.y_std**2, jac * (self.y_std[:, None] / self.x_std[None, :])
+
+    def systematic_mean(self, velocity: np.ndarray) -> np.ndarray:
+        """mu_r at velocities (M, 3), ``(M, 4)`` [m/s]: the mean alone, one pass over the cache."""
+        if self.cache is None:
+            raise RuntimeError("MOGPRSensor used before fit or load")
+        return self.cache.mean(self._x(velocity)) * self.y_std + self.y_mean
 
     def noise_variance(self) -> np.ndarray:
         """sigma_n^2 per beam, (4,) [(m/s)^2]."""
-        return self.cache.noise.numpy() * self.y_std**2
+        return self.cache.noise * self.y_std**2
 
     def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton solution of eq. (1) per ping and its covariance (see the module docstring)."""
@@ -134,18 +139,19 @@ class MOGPRSensor(Estimator):
             return v, cov
         b = np.where(valid, beams, 0.0)
         mu, var, dmu = self.systematic_error(v[active])
-        W = np.zeros_like(b)  # S^-1 on received beams, 0 on missing ones, evaluated at the start
-        W[active] = valid[active] / (self.noise_variance() + var)
+        W = valid[active] / (self.noise_variance() + var)  # S^-1 on received beams, 0 on missing ones
+        J = T[None] + dmu  # (m, 4, 3)
+        JtW = np.swapaxes(J, 1, 2) * W[:, None, :]
+        cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
+        gain = cov[active] @ JtW  # (m, 3, 4), held for the chord iteration
         for _ in range(self.cfg.gn_max_iterations):
-            J = T[None] + dmu  # (m, 4, 3)
-            JtW = np.swapaxes(J, 1, 2) * W[active, None, :]
-            cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
-            step = np.einsum("mij,mj->mi", cov[active], np.einsum("mij,mj->mi", JtW, b[active] - v[active] @ T.T - mu))
+            step = np.einsum("mij,mj->mi", gain, b[active] - v[active] @ T.T - mu)
             v[active] += step
-            active = active[np.abs(step).max(1) > self.cfg.gn_tolerance]
+            moving = np.abs(step).max(1) > self.cfg.gn_tolerance
+            active, gain = active[moving], gain[moving]
             if active.size == 0:
                 break
-            mu, _, dmu = self.systematic_error(v[active], variance=False)
+            mu = self.systematic_mean(v[active])
         return v, cov
 
     def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ O(n q) per ping.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from dvlprob.estimators.mogpr.fast import SQRT3
@@ -42,112 +43,119 @@ def cross_kernel(spec: KernelSpec, A: torch.Tensor, B: torch.Tensor) -> torch.Te
 
 
 class Posterior:
-    """Prediction from support points: ``X`` (s, d) are the training inputs (exact) or the
-    inducing points (sparse), ``a`` (s, t) the weights of the mean, ``mean_A`` (t, d) and
-    ``mean_c`` (t,) the linear mean, ``noise`` (t,), and optionally the explicit-basis terms
-    ``basis_SinvH`` (s, t p) and ``basis_Minv`` (t, p, p) (see ``PosteriorCache``). Subclasses
-    give the variance reduction ``k*^T W_t k*`` for cross-covariances k* to the support points."""
+    """Prediction from support points, in numpy (a ping's few dozen small operations cost ~1-4 us
+    each in numpy and 5-20 us in torch; batches use the same BLAS products): ``X`` (s, d) are
+    the training inputs (exact) or the inducing points (sparse), ``a`` (s, t) the weights of
+    the mean, ``mean_A`` (t, d) and ``mean_c`` (t,) the linear mean, ``noise`` (t,), and
+    optionally the explicit-basis terms ``basis_SinvH`` (s, t p) and ``basis_Minv`` (t, p, p)
+    (see ``PosteriorCache``). Subclasses compute these in torch, pass them to ``__init__`` and
+    give the variance reduction ``k*^T W_t k*`` for cross-covariances k* to the support points.
+    Inputs and outputs of the prediction methods are float64 numpy arrays."""
 
-    X: torch.Tensor
-    spec: KernelSpec
-    noise: torch.Tensor
-    prior_var: float
-    mean_A: torch.Tensor
-    mean_c: torch.Tensor
-    a: torch.Tensor
-    basis_SinvH: torch.Tensor | None = None
-    basis_Minv: torch.Tensor | None = None
-    inv_l: torch.Tensor | None = None  # 1 / l per term (terms, d), the support points scaled by it
-    Xl: torch.Tensor | None = None  # (terms, s, d) and their squared norms (terms, 1, s),
-    Xl_sq: torch.Tensor | None = None  # built on first use
-    a_x: torch.Tensor | None = None  # [a, a x] for mean Jacobians, built on first use
+    def __init__(self, X: torch.Tensor, spec: KernelSpec, noise: torch.Tensor, mean_A: torch.Tensor,
+                 mean_c: torch.Tensor, a: torch.Tensor, basis_SinvH: torch.Tensor | None = None,
+                 basis_Minv: torch.Tensor | None = None):
+        self.spec = spec
+        self.X, self.noise, self.mean_A, self.mean_c, self.a = (numpy(v) for v in (X, noise, mean_A, mean_c, a))
+        self.basis_SinvH = None if basis_SinvH is None else numpy(basis_SinvH)
+        self.basis_Minv = None if basis_Minv is None else numpy(basis_Minv)
+        self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
+        d = self.X.shape[1]
+        self.inv_l = np.stack([np.broadcast_to(numpy(ls).reshape(-1), (d,)) for _, ls, _, _ in spec]) ** -1.0  # (terms, d)
+        self.Xl = self.X[None] * self.inv_l[:, None, :]  # support points scaled per term (terms, s, d)
+        self.XlT = np.ascontiguousarray(self.Xl.transpose(0, 2, 1))
+        self.Xl_sq = (self.Xl ** 2).sum(-1)[:, None, :]  # (terms, 1, s)
+        n = self.a.shape[0]
+        self.a_x = np.concatenate([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, -1)], 1)  # [a, a x]
 
-    def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
+    def reduction(self, Ks: np.ndarray) -> np.ndarray:
         """``k*^T W_t k*`` per output for cross-covariances Ks (m, s): ``(m, t)``."""
         raise NotImplementedError
 
-    def sq_dists(self, Xs: torch.Tensor) -> torch.Tensor:
+    def sq_dists(self, Xs: np.ndarray) -> np.ndarray:
         """Scaled squared distances ``r_k^2 = |(x* - x_j) / l_k|^2`` from inputs Xs (m, d) to the
         support points, every kernel term in one batched product: ``(terms, m, s)``."""
-        if self.Xl is None:
-            d = self.X.shape[1]
-            self.inv_l = torch.stack([ls.reshape(-1).expand(d) for _, ls, _, _ in self.spec]).reciprocal()
-            self.Xl = self.X[None] * self.inv_l[:, None, :]
-            self.Xl_sq = self.Xl.square().sum(-1)[:, None, :]
         xl = Xs[None] * self.inv_l[:, None, :]  # (terms, m, d)
-        r2 = torch.baddbmm(self.Xl_sq + xl.square().sum(-1, keepdim=True), xl, self.Xl.transpose(1, 2), alpha=-2.0)
-        return r2.clamp_min_(0.0)
+        r2 = np.matmul(xl, self.XlT)
+        r2 *= -2.0
+        r2 += self.Xl_sq
+        r2 += (xl * xl).sum(-1, keepdims=True)
+        return np.maximum(r2, 0.0, out=r2)
 
-    def kernel_terms(self, Xs: torch.Tensor, slopes: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def kernel_terms(self, Xs: np.ndarray, slopes: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """Each term's cross-covariance ``s_k c_k(x*, x_j)`` (terms, m, s) and, with ``slopes``,
         ``w_k = -2 s_k dc_k / dr^2``: s exp(-r^2/2) (RBF), 3 s exp(-sqrt3 r) (Matern 3/2),
         s (1 + r^2 / (2 alpha))^(-alpha-1) (RQ)."""
         r2 = self.sq_dists(Xs)
-        k = torch.empty_like(r2)
-        w = torch.empty_like(r2) if slopes else None
+        k = np.empty_like(r2)
+        w = np.empty_like(r2) if slopes else None
         for i, (kind, _, s, alpha) in enumerate(self.spec):
             if kind == "rbf":
-                torch.exp(r2[i].mul_(-0.5), out=k[i]).mul_(s)
+                np.exp(r2[i] * -0.5, out=k[i])
+                k[i] *= s
                 if slopes:
                     w[i] = k[i]
             elif kind == "matern32":
-                r = r2[i].sqrt_().mul_(SQRT3)
-                e = torch.exp(-r).mul_(s)
-                torch.mul(r.add_(1.0), e, out=k[i])
+                r = np.sqrt(r2[i], out=r2[i])
+                r *= SQRT3
+                e = np.exp(-r)
+                e *= s
+                np.multiply(r + 1.0, e, out=k[i])
                 if slopes:
-                    torch.mul(e, 3.0, out=w[i])
+                    np.multiply(e, 3.0, out=w[i])
             else:
-                u = r2[i].div_(2.0 * alpha).add_(1.0)
-                log_u = torch.log(u)
-                torch.exp(log_u * -alpha, out=k[i]).mul_(s)  # exp(-alpha log u): faster than pow
+                u = r2[i]
+                u *= 1.0 / (2.0 * alpha)
+                u += 1.0
+                np.exp(np.log(u) * -alpha, out=k[i])  # u^-alpha, faster than power
+                k[i] *= s
                 if slopes:
-                    torch.div(k[i], u, out=w[i])
+                    np.divide(k[i], u, out=w[i])
         return k, w
 
-    def predict(self, Xs: torch.Tensor, predictive: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def mean(self, Xs: np.ndarray) -> np.ndarray:
+        """Latent mean per output at inputs Xs (m, d), without the variance: ``(m, t)``."""
+        return Xs @ self.mean_A.T + self.mean_c + self.kernel_terms(Xs)[0].sum(0) @ self.a
+
+    def predict(self, Xs: np.ndarray, predictive: bool) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance per output at inputs Xs (m, d): ``(m, t), (m, t)``."""
         Ks = self.kernel_terms(Xs)[0].sum(0)  # (m, s)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
         var = self.latent_variance(Xs, Ks)
         return mean, var + self.noise if predictive else var
 
-    def latent_variance(self, Xs: torch.Tensor, Ks: torch.Tensor) -> torch.Tensor:
+    def latent_variance(self, Xs: np.ndarray, Ks: np.ndarray) -> np.ndarray:
         """``k** - k*^T S_t^-1 k*`` (plus the basis term with ``basis_mean``) per output at
-        inputs Xs (m, d) with cross-covariances Ks (m, n): ``(m, t)``."""
-        reduction = self.reduction(Ks)
-        var = (self.prior_var - reduction).clamp_min_(0.0)
+        inputs Xs (m, d) with cross-covariances Ks (m, s): ``(m, t)``."""
+        var = np.maximum(self.prior_var - self.reduction(Ks), 0.0)
         if self.basis_SinvH is not None:
             h = basis(Xs)  # (m, p)
             rho = h[:, None, :] - (Ks @ self.basis_SinvH).reshape(len(Xs), -1, h.shape[1])  # (m, t, p)
-            var += torch.einsum("mtp,tpq,mtq->mt", rho, self.basis_Minv, rho)
+            var += (rho[:, :, :, None] * self.basis_Minv[None] * rho[:, :, None, :]).sum((2, 3))
         return var
 
-    def predict_with_jacobian(self, Xs: torch.Tensor, variance: bool = True
-                              ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
-        """Latent mean (m, t), latent variance (m, t) (None unless ``variance``) and the mean's
-        Jacobian d mean_t / d x (m, t, d) at inputs Xs (m, d).
+    def predict_with_jacobian(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Latent mean (m, t), latent variance (m, t) and the mean's Jacobian d mean_t / d x
+        (m, t, d) at inputs Xs (m, d).
 
         Each kernel term k has ``dc_k(x*, x_j)/dx* = -w_k(r) (x* - x_j) / l_k^2`` (w from
         ``kernel_terms``), so ``sum_j w_kj a_jt (x* - x_j) = x* (w_k a)_t - (w_k [a_t x_j])``: all
         terms in one product with the precomputed ``[a, a x]`` (s, t + t d)."""
-        if self.a_x is None:
-            n = self.a.shape[0]
-            self.a_x = torch.cat([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, -1)], 1)
         m, d, t = Xs.shape[0], Xs.shape[1], self.a.shape[1]
         k, w = self.kernel_terms(Xs, slopes=True)
         Ks = k.sum(0)  # (m, s)
-        G = (w @ self.a_x).transpose(0, 1)  # (m, terms, t + t d)
+        G = (w @ self.a_x).transpose(1, 0, 2)  # (m, terms, t + t d)
         # sum over terms of 1/l_k^2 * (x* (w_k a) - (w_k a x)), per output t and input d
         inner = Xs[:, None, None, :] * G[:, :, :t, None] - G[:, :, t:].reshape(m, -1, t, d)
-        jac = self.mean_A - (inner * self.inv_l.square()[None, :, None, :]).sum(1)
+        jac = self.mean_A - (inner * (self.inv_l ** 2)[None, :, None, :]).sum(1)
         mean = Xs @ self.mean_A.T + self.mean_c + Ks @ self.a
-        return mean, (self.latent_variance(Xs, Ks) if variance else None), jac
+        return mean, self.latent_variance(Xs, Ks), jac
 
 
 class PosteriorCache(Posterior):
     """The exact posterior: training inputs X (n, d), kernel spec, the linear mean
-    (A (t, d), c (t,)), a = S_t^-1 (y_t - m(X)) (n, t), noise (t,), and either the Cholesky
-    factors of S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K.
+    (A (t, d), c (t,)), a = S_t^-1 (y_t - m(X)) (n, t), noise (t,), and either the inverse
+    Cholesky factors of S_t (``rank=0``, exact) or the top-``rank`` eigenpairs of K.
 
     ``basis_mean=True`` treats the linear mean as explicit basis functions h(x) = [x, 1] with a
     vague prior (Rasmussen & Williams 2006, sec. 2.7, eqs. 2.41-2.42): the given mean is
@@ -157,43 +165,52 @@ class PosteriorCache(Posterior):
 
     def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
                  mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False):
-        self.X, self.spec, self.noise = X, spec, noise
         n, t = Y.shape
         K = cross_kernel(spec, X, X)
-        self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
         eye = torch.eye(n, dtype=X.dtype)
         levels = {float(s): None for s in noise}  # one factorisation per distinct noise level
         for s in levels:
             levels[s] = torch.linalg.cholesky(K + s * eye)
-        self.chol = [levels[float(s)] for s in noise]
+        chol = [levels[float(s)] for s in noise]
+        SinvH = M = None
         if basis_mean:
             H = basis(X)  # (n, p)
-            SinvH = [torch.cholesky_solve(H, L) for L in self.chol]
+            SinvH = [torch.cholesky_solve(H, L) for L in chol]
             M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
             beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
             mean_A, mean_c = beta[:, :-1], beta[:, -1]
-            self.basis_SinvH, self.basis_Minv = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
-        self.mean_A, self.mean_c = mean_A, mean_c
+            SinvH, M = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
         R = Y - X @ mean_A.T - mean_c
-        self.a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(self.chol)], 1)
+        a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(chol)], 1)
+        super().__init__(X, spec, noise, mean_A, mean_c, a, SinvH, M)
         self.rank = min(rank, n)
         if self.rank:
-            self.V, self.lam = top_eigenpairs(K, self.rank, seed)
-            self.chol = []  # the exact factors are not kept for the cached path
+            V, lam = top_eigenpairs(K, self.rank, seed)
+            self.V, self.lam = numpy(V), numpy(lam)
+            self.inv_lam_noise = 1.0 / (self.lam[:, None] + self.noise[None, :])  # (q, t)
+        else:  # L_t^-1, so that k*^T S_t^-1 k* = |L_t^-1 k*|^2 is one product per ping
+            inverses = {s: numpy(torch.linalg.solve_triangular(L, eye, upper=False)) for s, L in levels.items()}
+            self.chol_inv = [inverses[float(s)] for s in noise]
 
-    def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
+    def reduction(self, Ks: np.ndarray) -> np.ndarray:
         if not self.rank:
-            return torch.stack([torch.linalg.solve_triangular(L, Ks.T, upper=False).square_().sum(0)
-                                for L in self.chol], 1)
-        c2 = (Ks @ self.V).square_()  # (m, q)
-        reduction = c2 @ torch.reciprocal(self.lam[:, None] + self.noise[None, :])  # (m, t)
-        tail = ((Ks * Ks).sum(1) - c2.sum(1)).clamp_min_(0.0)  # |k*|^2 outside the top-q space
-        return reduction + tail[:, None] / (self.lam[-1] + self.noise[None, :])
+            return np.stack([((Ks @ Linv.T) ** 2).sum(1) for Linv in self.chol_inv], 1)
+        c2 = (Ks @ self.V) ** 2  # (m, q)
+        tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)  # |k*|^2 outside the top-q space
+        return c2 @ self.inv_lam_noise + tail[:, None] / (self.lam[-1] + self.noise[None, :])
 
 
-def basis(X: torch.Tensor) -> torch.Tensor:
-    """The explicit basis functions h(x) = [x, 1] of the linear mean, ``(n, d + 1)``."""
-    return torch.cat([X, torch.ones(len(X), 1, dtype=X.dtype)], 1)
+def numpy(x: torch.Tensor | np.ndarray) -> np.ndarray:
+    """A float64 numpy copy of a tensor or array."""
+    return np.array(x.detach() if isinstance(x, torch.Tensor) else x, dtype=np.float64)
+
+
+def basis(X: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:
+    """The explicit basis functions h(x) = [x, 1] of the linear mean, ``(n, d + 1)``, for a
+    tensor (training) or an array (prediction)."""
+    if isinstance(X, torch.Tensor):
+        return torch.cat([X, torch.ones(len(X), 1, dtype=X.dtype)], 1)
+    return np.concatenate([X, np.ones((len(X), 1))], 1)
 
 
 def top_eigenpairs(K: torch.Tensor, q: int, seed: int, oversample: int = 16) -> tuple[torch.Tensor, torch.Tensor]:

@@ -58,8 +58,8 @@ class MOGPR(Estimator):
         else:
             raise ValueError(f"estimator.mean must be 'zero' or 'ls', got {self.cfg.mean!r}")
 
-    def _x(self, beams: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor((beams - self.x_mean) / self.x_std, dtype=gp.DTYPE)
+    def _x(self, beams: np.ndarray) -> np.ndarray:
+        return (beams - self.x_mean) / self.x_std
 
     # -- model ---------------------------------------------------------------------------------
     def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
@@ -75,7 +75,7 @@ class MOGPR(Estimator):
         ok = np.isfinite(beams).all(1) & np.isfinite(velocity).all(1)
         beams, velocity = beams[ok], velocity[ok]
         self._standardize(beams, velocity)
-        X = self._x(beams)
+        X = torch.as_tensor(self._x(beams), dtype=gp.DTYPE)
         Y = torch.as_tensor((velocity - self.y_mean) / self.y_std, dtype=gp.DTYPE)
         self.inference = gp.inference_for(self.cfg, len(X))
         log.info("mogpr: n = %d training pings -> %s inference (estimator.inference=%s)", len(X), self.inference,
@@ -98,10 +98,9 @@ class MOGPR(Estimator):
         ok = np.isfinite(beams).all(1)
         mean, var = np.full((len(beams), N_OUTPUTS), np.nan), np.full((len(beams), N_OUTPUTS), np.nan)
         if ok.any():
-            with torch.no_grad():
-                m, v = self.cache.predict(self._x(beams[ok]), self.cfg.covariance == "predictive")
-            mean[ok] = m.numpy() * self.y_std + self.y_mean
-            var[ok] = v.numpy() * self.y_std**2
+            m, v = self.cache.predict(self._x(beams[ok]), self.cfg.covariance == "predictive")
+            mean[ok] = m * self.y_std + self.y_mean
+            var[ok] = v * self.y_std**2
         cov = np.zeros((len(beams), N_OUTPUTS, N_OUTPUTS))
         idx = np.arange(N_OUTPUTS)
         cov[:, idx, idx] = var

@@ -156,8 +156,8 @@ def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_
             cache = sparse.SparsePosterior.svgp(model.svgp, spec, noise, mean.A, mean.c)
         else:
             raise ValueError(f"no posterior for inference {inference!r}")
-        mean.A.copy_(cache.mean_A)
-        mean.c.copy_(cache.mean_c)
+        mean.A.copy_(torch.as_tensor(cache.mean_A))
+        mean.c.copy_(torch.as_tensor(cache.mean_c))
     return cache
 
 

@@ -33,10 +33,11 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
 
-from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, basis, cross_kernel
+from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, basis, cross_kernel, numpy
 from dvlprob.estimators.mogpr.fast import CrossKernel, Workspace
 from dvlprob.estimators.mogpr.model import MOGPRModel, flat_hyperparameters, noise_variances
 
@@ -115,15 +116,13 @@ class SparsePosterior(Posterior):
     def __init__(self, Z: torch.Tensor, spec: KernelSpec, noise: torch.Tensor, mean_A: torch.Tensor,
                  mean_c: torch.Tensor, a: torch.Tensor, G: torch.Tensor, w: torch.Tensor,
                  basis_SinvH: torch.Tensor | None = None, basis_Minv: torch.Tensor | None = None):
-        self.X, self.spec, self.noise, self.mean_A, self.mean_c, self.a = Z, spec, noise, mean_A, mean_c, a
-        self.G, self.w = G, w
-        self.basis_SinvH, self.basis_Minv = basis_SinvH, basis_Minv
-        self.prior_var = sum(s for _, _, s, _ in spec)
+        super().__init__(Z, spec, noise, mean_A, mean_c, a, basis_SinvH, basis_Minv)
+        self.G, self.w = numpy(G), numpy(w)
 
-    def reduction(self, Ks: torch.Tensor) -> torch.Tensor:
-        if self.G.dim() == 2:
-            return (Ks @ self.G).square_() @ self.w
-        return ((Ks @ self.G).square_() * self.w.T[:, None, :]).sum(-1).T  # (t, m*, q) -> (m*, t)
+    def reduction(self, Ks: np.ndarray) -> np.ndarray:
+        if self.G.ndim == 2:
+            return (Ks @ self.G) ** 2 @ self.w
+        return (((Ks @ self.G) ** 2) * self.w.T[:, None, :]).sum(-1).T  # (t, m*, q) -> (m*, t)
 
     @classmethod
     def sgpr(cls, X: torch.Tensor, Y: torch.Tensor, Z: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
