@@ -12,13 +12,15 @@ Data: the built-in simulator's long missions (13 trajectories of ``--duration`` 
 12-13 test), beams with the paper's bias 0.011 m/s and noise 0.02 m/s, so no private data is
 needed to reach n = 50,000. Smaller n are nested random subsets of the training pings. The exact
 model runs where its training buffers fit in memory (``exact_gib``); above that the row says how
-much it would need. Each model trains with the configured defaults (50 Adam iterations).
+much it would need. Each model trains with the configured defaults (50 Adam iterations). Rows
+print the process's peak resident memory so far (rows run in increasing n per estimator).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import resource
 import time
 from pathlib import Path
 
@@ -84,6 +86,7 @@ def evaluate(name: str, inference: str, m: int | None, beams, v, tests: dict[str
         row.update({(k if i == 0 else f"{label}_{k}"): x for k, x in scores(est, b, vt).items()})
     first = next(iter(tests.values()))[0]
     row["latency_median_ms"], row["latency_p95_ms"] = latency_ms(est, first[:LATENCY_PINGS])
+    row["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / GIB  # the process's peak so far
     return row
 
 
@@ -93,7 +96,8 @@ def show(row: dict) -> None:
         return
     print(f"{row['estimator']:>12} n={row['n']:>6} {row['inference']:>5} m={row['m']!s:>5}  train {row['train_s']:8.1f} s  "
           f"RMSE {row['rmse_norm']:.5f}  2-sigma coverage {row['coverage_min']:.3f}-{row['coverage_max']:.3f}  "
-          f"predict median {row['latency_median_ms']:.2f} ms, p95 {row['latency_p95_ms']:.2f} ms", flush=True)
+          f"predict median {row['latency_median_ms']:.2f} ms, p95 {row['latency_p95_ms']:.2f} ms  "
+          f"peak RSS so far {row['peak_rss_gib']:.1f} GiB", flush=True)
 
 
 def figure(rows: list[dict], path: Path) -> None:

@@ -41,8 +41,9 @@ INIT_RQ_ALPHA = 1.0  # the paper's RQ exponent
 #: the 2-core machine, and its cost grows as n^3 (n = 5,000: ~6.5 min).
 EXACT_MAX_N = 5000
 #: ``inference=sparse`` is SGPR while its n x m cross-covariances fit, SVGP with minibatches
-#: beyond: SGPR's autograd keeps ~12 n x m float64 tensors (measured peak 5.1 GB at
-#: n = 50,000, m = 1,024: n m = 5.1e7), so n m <= 1.5e8 stays under ~15 GB of the 24 GiB machine.
+#: beyond: SGPR's autograd keeps ~12 n x m float64 tensors (measured process peak 5.1 GiB at
+#: n = 50,000, m = 1,024: n m = 5.1e7, benchmarks/mogpr_scale.py), so n m <= 1.5e8 stays under
+#: ~15 GiB of the 24 GiB machine.
 SGPR_MAX_NM = 150_000_000
 INFERENCE = ("auto", "exact", "sparse", "sgpr", "svgp")
 
