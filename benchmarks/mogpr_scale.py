@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mogpr_sensor import latency_ms  # the same one-ping timing (beside this script)
+from mogpr_train import pings  # the same A-KIT pings as the other benchmarks
 from dvlprob.config import MOGPRConfig, MOGPRSensorConfig, SimConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
@@ -54,15 +56,6 @@ def missions(duration: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.nda
     beams = [simulate_beams(t.dvl.v, 0.011, 0.0, 0.02, np.random.default_rng([seed, t.number])) for t in trajs]
     v = [t.dvl.v for t in trajs]
     return np.concatenate(beams[:11]), np.concatenate(v[:11]), np.concatenate(beams[11:]), np.concatenate(v[11:])
-
-
-def latency_ms(est, beams: np.ndarray) -> tuple[float, float]:
-    times = []
-    for b in beams:
-        t0 = time.perf_counter()
-        est.predict(b[None])
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times)), 1e3 * float(np.percentile(times, 95))
 
 
 def scores(est, beams: np.ndarray, v: np.ndarray) -> dict:
@@ -178,8 +171,6 @@ def main() -> None:
 
 
 def akit(args: argparse.Namespace) -> None:
-    from mogpr_train import pings  # the same A-KIT pings as the other benchmarks (beside this script)
-
     beams, v = pings(str(args.akit), range(1, 12))
     tests = {f"traj{k}": pings(str(args.akit), [k]) for k in (12, 13)}
     print(f"A-KIT: n = {len(beams)} training pings (1-11), bias 0.011, noise 0.02; float64, "

@@ -110,6 +110,23 @@ class KernelTerm:
         return g_ls, g_s, g_alpha
 
 
+def add_terms(X1: torch.Tensor, X2: torch.Tensor, kinds: tuple[str, ...], ws: Workspace,
+              hyper: tuple[torch.Tensor, ...], K: torch.Tensor) -> tuple[list[KernelTerm], list[tuple]]:
+    """Add every kernel term ``s_k c_k(X1, X2)`` into K; ``hyper`` holds per kind (lengthscale,
+    outputscale, [alpha for rq]). Returns the terms (their backward state is in ``ws``) and per
+    term (lengthscale, s, alpha, shape of its last hyperparameter), for the backward passes."""
+    terms, params, i = [], [], 0
+    for j, kind in enumerate(kinds):
+        ls, s = hyper[i], float(hyper[i + 1])
+        alpha = float(hyper[i + 2]) if kind == "rq" else None
+        i += 3 if kind == "rq" else 2
+        term = KernelTerm(kind, j, ws)
+        term.forward(X1, X2, ls, s, alpha, K)
+        terms.append(term)
+        params.append((ls, s, alpha, hyper[i - 1].shape))
+    return terms, params
+
+
 class ExactNLL(torch.autograd.Function):
     """``NLL(X, R, noise, shared, kinds, workspace, hyper...)``: X (n, d) inputs, R (n, t)
     residual targets, noise (t,) total noise variance per output (``shared``: only noise[0] is
@@ -120,16 +137,8 @@ class ExactNLL(torch.autograd.Function):
     @staticmethod
     def forward(ctx, X, R, noise, shared: bool, kinds: tuple[str, ...], ws: Workspace, *hyper):
         n, t = R.shape
-        terms, params, i = [], [], 0
         K = ws("K").zero_()
-        for j, kind in enumerate(kinds):
-            ls, s = hyper[i], float(hyper[i + 1])
-            alpha = float(hyper[i + 2]) if kind == "rq" else None
-            i += 3 if kind == "rq" else 2
-            term = KernelTerm(kind, j, ws)
-            term.forward(X, X, ls, s, alpha, K)
-            terms.append(term)
-            params.append((ls, s, alpha, hyper[i - 1].shape))
+        terms, params = add_terms(X, X, kinds, ws, hyper, K)
         groups = [(0, R)] if shared else [(j, R[:, j:j + 1]) for j in range(t)]
         chols, alphas, nll = [], [], 0.5 * n * t * math.log(2 * math.pi)
         for j, cols in groups:
@@ -176,15 +185,7 @@ class CrossKernel(torch.autograd.Function):
     @staticmethod
     def forward(ctx, X1, X2, kinds: tuple[str, ...], ws: Workspace, *hyper):
         K = torch.zeros(X1.shape[0], X2.shape[0], dtype=X1.dtype)
-        terms, params, i = [], [], 0
-        for j, kind in enumerate(kinds):
-            ls, s = hyper[i], float(hyper[i + 1])
-            alpha = float(hyper[i + 2]) if kind == "rq" else None
-            i += 3 if kind == "rq" else 2
-            term = KernelTerm(kind, j, ws)
-            term.forward(X1, X2, ls, s, alpha, K)
-            terms.append(term)
-            params.append((ls, s, alpha, hyper[i - 1].shape))
+        terms, params = add_terms(X1, X2, kinds, ws, hyper, K)
         ctx.terms, ctx.params, ctx.ws = terms, params, ws
         ctx.save_for_backward(X1, X2)
         return K

@@ -38,7 +38,7 @@ INIT = {
 INIT_RQ_ALPHA = 1.0  # the paper's RQ exponent
 #: ``inference=auto`` is exact up to this many training pings, sparse above: the paper's split
 #: (4,400) stays exact; the fast exact path trains the paper's MOGPR at n = 4,400 in 270-300 s on
-#: the 2-core machine, and its cost grows as n^3 (n = 5,000: ~6.5 min).
+#: the 2-core machine, and its cost grows as n^3 (n = 5,000: ~7 min).
 EXACT_MAX_N = 5000
 #: ``inference=sparse`` is SGPR while its n x m cross-covariances fit, SVGP with minibatches
 #: beyond: SGPR's autograd keeps ~12 n x m float64 tensors (measured process peak 5.1 GiB at
