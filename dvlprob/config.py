@@ -150,6 +150,15 @@ class EKFConfig:
     #: ``velocity`` (loosely coupled: the estimator's velocity) or ``beams`` (tightly coupled: one
     #: scalar update per received beam, for estimators with ``predict_beams``).
     update: str = "velocity"
+    #: The motion constraint (``dvlprob.nav.measurements.MotionConstraint``: body lateral and
+    #: vertical velocity ~ 0) on pings whose DVL update has fewer than 3 beams, so that what the
+    #: beams leave unobserved does not drift like pure INS. Off: such pings propagate only.
+    motion_constraint: bool = True
+    #: Std [m/s] and correlation time [s] of the body velocity's y and z on the Snapir's training
+    #: trajectories 1-11 (GT; ``python -m dvlprob calibrate data=akit`` prints them): RMS 0.234 /
+    #: 0.051 m/s, tau 28.5 / 3.8 s (integral of the autocorrelation to its first zero).
+    constraint_std_mps: List[float] = field(default_factory=lambda: [0.234, 0.051])
+    constraint_time_s: List[float] = field(default_factory=lambda: [28.5, 3.8])
 
 
 @dataclass

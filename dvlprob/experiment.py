@@ -24,7 +24,8 @@ from dvlprob.estimators.oracle import CalibratedLS
 from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, dead_reckoning_error_final,
                              horizontal_error_final, navigation_rmse, nees, velocity_error_stats, velocity_rmse)
 from dvlprob.nav.ekf import PSI, V, EKFResult, INSDVLFilter
-from dvlprob.nav.measurements import DVLMount, Measurement, beam_updates, velocity_updates
+from dvlprob.nav.measurements import (DVLMount, Measurement, MotionConstraint, beam_updates, constrain,
+                                     velocity_updates)
 from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
 
@@ -83,10 +84,15 @@ def filter_run(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFCon
 
 def navigate(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig) -> tuple[EKFResult, dict[str, Any]]:
     """Run the EKF through one measurement model per DVL ping from GT at the first covered
-    epoch, and score it against GT: RMSEs, final position error, NEES, the mean NIS of the DVL
-    updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent filter)
-    and what happened to each measurement."""
+    epoch (with the motion constraint below pings of fewer than 3 beams when
+    ``ekf.motion_constraint``), and score it against GT: RMSEs, final position error, NEES, the
+    mean NIS of the DVL updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a
+    consistent filter) and what happened to each measurement."""
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
+    if cfg.motion_constraint:
+        constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
+                                                      float(np.median(np.diff(traj.dvl.t))))
+        measurements = constrain(measurements, constraint)
     res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements)
     gt, idx = traj.gt, gt_epochs(traj, res.t)
     err = np.concatenate([res.v_ned - gt.v_ned[idx],

@@ -115,7 +115,8 @@ def label(estimator: str, covariance: str | None, error_model: str | None, updat
 DROPOUT_TABLE = [("ekf_rmse_v_north", "EKF v_N [m/s]", ".4f"), ("ekf_rmse_v_east", "EKF v_E [m/s]", ".4f"),
                  ("ekf_rmse_v_down", "EKF v_D [m/s]", ".4f"), ("position_error_final_m", "final [m]", ".2f"),
                  ("ekf_measurements_beams_used", "beams used", ".0f"), ("ekf_measurements_updated", "full", ".0f"),
-                 ("ekf_measurements_partial", "partial", ".0f"), ("ekf_measurements_nan", "skipped", ".0f")]
+                 ("ekf_measurements_partial", "partial", ".0f"),
+                 ("ekf_measurements_constraint", "constraint only", ".0f"), ("ekf_measurements_nan", "skipped", ".0f")]
 
 
 #: Missing-beam scenarios (conf/dropout) from none to worst; others follow in name order.

@@ -1,18 +1,24 @@
 """Beam-level DVL measurements: missing-beam scenarios, the tightly coupled update against the
 velocity update it must equal with four beams, partial updates and outages, the lever arm."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from dvlprob.config import SimConfig
+from dvlprob.config import EKFConfig, IMUErrorConfig, SimConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import filter_run, navigate
+from dvlprob.data.akit import load_trajectory
+from dvlprob.experiment import filter_run, ins_rmse, navigate
 from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
 from tests.test_ekf import MATCHED
 
 SIGMA = 0.02
+#: A tactical-grade IMU (Groves 2013, Table 4.1: gyro bias 1-10 deg/h, accel bias 1-10 mg),
+#: whose pure INS drifts within minutes.
+TACTICAL = IMUErrorConfig(gyro_bias_dph=1.0, accel_bias_ug=1000.0)
 T = janus_matrix()
 
 
@@ -57,7 +63,8 @@ def test_beam_update_equals_the_ls_velocity_update(dead):
 def test_partial_updates_and_an_outage():
     traj, beams = sim()
     two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [[60.0, 30.0]], np.random.default_rng(0))
-    res, m = navigate(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), MATCHED)
+    unconstrained = dataclasses.replace(MATCHED, motion_constraint=False)
+    res, m = navigate(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), unconstrained)
     counts = m["ekf_measurements"]
     outage = (traj.dvl.t[1:] >= 60.0) & (traj.dvl.t[1:] < 90.0)  # the epochs after the first
     assert counts["nan"] == outage.sum() and counts["partial"] == len(res.t) - outage.sum()
@@ -68,8 +75,46 @@ def test_partial_updates_and_an_outage():
     assert np.isfinite(res.v_ned).all()
     # the velocity update has no LS solution from two beams: zero updates
     v, R = LeastSquares(covariance="propagated").predict(two)
-    counts_v = filter_run(traj, v, R, MATCHED)[1]["ekf_measurements"]
+    counts_v = filter_run(traj, v, R, unconstrained)[1]["ekf_measurements"]
     assert counts_v["updated"] == 0 and counts_v["nan"] == len(res.t)
+    # with the motion constraint, the outage's pings update with it alone, the others below the beams
+    counts_c = navigate(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), MATCHED)[1]["ekf_measurements"]
+    assert counts_c["constraint"] == outage.sum() and counts_c["partial"] == counts["partial"] and counts_c["nan"] == 0
+    counts_v = filter_run(traj, v, R, MATCHED)[1]["ekf_measurements"]
+    assert counts_v["updated"] == 0 and counts_v["constraint"] == len(res.t)
+
+
+def test_motion_constraint_observes_what_two_beams_leave_out():
+    """Beams 3 and 4 alone leave the body's lateral velocity unobserved; on a mission with few
+    turns it drifts like pure INS unless the motion constraint (the simulator's sway and heave
+    are its error) holds it."""
+    traj, beams = sim(seconds=400.0, imu_errors=TACTICAL)
+    two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [], np.random.default_rng(0))
+    updates = beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount())
+    cfg = dataclasses.replace(MATCHED, p0_accel_bias_ug=TACTICAL.accel_bias_ug, p0_gyro_bias_dph=TACTICAL.gyro_bias_dph)
+    off = navigate(traj, updates, dataclasses.replace(cfg, motion_constraint=False))[1]
+    on = navigate(traj, updates, cfg)[1]
+    full = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), cfg)[1]
+    # measured: on / off = 0.77, 0.66, 0.63 on v_N, v_E, v_D and 0.69 in final position (the
+    # mission's turns make the unobserved direction rotate, so some of it is observed anyway)
+    for k in ("v_north", "v_east", "v_down"):
+        assert on["ekf_rmse"][k] < 0.85 * off["ekf_rmse"][k], k
+        assert full["ekf_rmse"][k] < on["ekf_rmse"][k], k  # the constraint is weaker than two more beams
+    assert on["position_error_final_m"] < 0.85 * off["position_error_final_m"]
+
+
+def test_two_beams_on_akit_trajectory_12_stay_far_below_pure_ins(akit_root):
+    """Issue 9's dead-beam case on the straight trajectory 12: beams 1 and 2 missing throughout,
+    LS's beams (honest R) through the beam update keep v_N and v_E below 0.2 x pure INS."""
+    traj = load_trajectory(akit_root, 12)
+    beams = simulate_beams(traj.dvl.v, 0.011, 0.0, SIGMA, np.random.default_rng(0))
+    two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [], np.random.default_rng(0))
+    ls = LeastSquares(covariance="propagated", beam_noise_std=SIGMA)
+    m = navigate(traj, beam_updates(*ls.predict_beams(two), T, DVLMount()), EKFConfig())[1]
+    ins = ins_rmse(traj)
+    for k in ("v_north", "v_east"):  # measured: 0.03 x and 0.03 x
+        assert m["ekf_rmse"][k] < 0.2 * ins[k], k
+    assert m["ekf_measurements"]["partial"] == len(traj.dvl.t) - 2 and m["ekf_measurements"]["beams_used"] == 2 * (len(traj.dvl.t) - 2)
 
 
 def test_lever_arm_compensation_on_a_turning_mission():

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -10,7 +12,7 @@ from dvlprob.estimators import LeastSquares
 from dvlprob.experiment import filter_run, ins_rmse
 from dvlprob.metrics import NAV_KEYS, attitude_error
 from dvlprob.nav.ekf import INSDVLFilter
-from dvlprob.nav.measurements import DVLMount, velocity_updates
+from dvlprob.nav.measurements import DVLMount, MotionConstraint, velocity_updates
 from dvlprob.nav.ins import NavState, mechanize
 from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
 
@@ -78,6 +80,11 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     np.testing.assert_allclose(H, J, atol=1e-7)
     if not any(lever_arm):  # at the IMU, unrotated: the body velocity C^T v and H = [C^T, C^T [v x], 0, 0]
         np.testing.assert_allclose(mount.velocity(NavState(0.0, np.zeros(3), v, C), w), C.T @ v)
+        # the motion constraint is the body velocity's y and z there
+        constraint, x = MotionConstraint.from_statistics([0.2, 0.05], [30.0, 4.0], 1.0), NavState(0.0, np.zeros(3), v, C)
+        np.testing.assert_allclose(constraint.h(x, w), (C.T @ v)[1:])
+        np.testing.assert_allclose(constraint.H(x), J[1:], atol=1e-7)
+        np.testing.assert_allclose(np.diag(constraint.R), [2 * 0.2**2 * 30.0, 2 * 0.05**2 * 4.0])
 
 
 def test_transition_matches_the_nonlinear_ins():
@@ -115,16 +122,20 @@ def test_akit_trajectory_12_ekf_beats_dead_reckoning(akit_root):
     assert max(ekf[k] for k in NAV_KEYS[:3]) < 0.03 and min(ins[k] for k in NAV_KEYS[:2]) > 0.3
 
 
-def test_nan_velocities_and_bad_covariances_are_counted_skips():
+@pytest.mark.parametrize("constraint", [False, True])
+def test_nan_velocities_and_bad_covariances_are_counted_skips(constraint):
+    """NaN velocities are skipped, or, with the motion constraint, updated with it alone."""
     traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60))
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))
     v[5:9] = np.nan  # too few beams
     R[20] = np.diag([1e-4, -1e-4, 1e-4])  # indefinite
     R[21, 0, 1] = 1e-3  # asymmetric
     R[22] = np.nan
-    res, m = filter_run(traj, v, R, MATCHED)
-    assert m["ekf_measurements"] == {"updated": 52, "partial": 0, "nan": 4, "bad_R": 3, "gated": 0, "beams_used": 52 * 4}
-    assert set(res.status[[4, 5, 6, 7]]) == {"nan"} and set(res.status[[19, 20, 21]]) == {"bad_R"}
+    res, m = filter_run(traj, v, R, dataclasses.replace(MATCHED, motion_constraint=constraint))
+    nan = "constraint" if constraint else "nan"
+    assert m["ekf_measurements"] == {"updated": 52, "partial": 0, "constraint": 0, "nan": 0, "bad_R": 3, "gated": 0,
+                                     nan: 4, "beams_used": 52 * 4}
+    assert set(res.status[[4, 5, 6, 7]]) == {nan} and set(res.status[[19, 20, 21]]) == {"bad_R"}
     assert np.isfinite(res.v_ned).all() and np.isfinite(res.P).all()
 
 

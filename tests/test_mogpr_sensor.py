@@ -185,3 +185,26 @@ def test_beam_level_output_removes_the_systematic_error():
     resid = (corrected - truth)[ok]
     assert abs(resid.mean()) < 2e-3 and np.std(resid) < 1.1 * 0.02
     assert (variance >= est.noise_variance()).all() and np.isfinite(variance).all()
+
+
+def test_a_beam_dead_in_the_training_data_is_left_out(tmp_path):
+    """Beam 3 never returns while training: the model learns the other three (their pings with
+    all three count) and matches calibrated LS on them; beam 3 at prediction is not used, since
+    its error is unknown; save/load keeps which beams were learned."""
+    beams, v = toy(300)
+    beams[:, 2] = np.nan
+    beams[::7, 0] = np.nan  # and some pings of beam 1 missing: they leave the training set
+    est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=30))).fit(beams, v)
+    np.testing.assert_array_equal(est.trained, [True, True, False, True])
+    assert est.model.train_targets.shape == (300 - len(range(0, 300, 7)), 3)
+    test, v_test = toy(200, seed=9)
+    v_hat, cov = est.predict(test)  # beam 3 received but not used
+    np.testing.assert_allclose(v_hat, est.predict(np.where(np.arange(4) == 2, np.nan, test))[0], atol=1e-12)
+    rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
+    assert rmse(v_hat - v_test) < 1.1 * rmse(oracle(test, [0, 1, 3]) - v_test)
+    corrected, variance = est.predict_beams(test)
+    assert np.isnan(corrected[:, 2]).all() and np.isnan(variance[:, 2]).all() and np.isfinite(corrected[:, [0, 1, 3]]).all()
+    est.save(tmp_path / "sensor.pt")
+    loaded = MOGPRSensor().load(tmp_path / "sensor.pt")
+    np.testing.assert_array_equal(loaded.trained, est.trained)
+    np.testing.assert_allclose(loaded.predict(test)[0], v_hat, rtol=1e-10)

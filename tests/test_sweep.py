@@ -110,9 +110,10 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path):
     rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line.strip("|").split("|")
             for line in text.splitlines() if line.startswith("| dead12 |") or line.startswith("| none |")}
     beams, velocity = rows[("dead12", "LS (honest R) [beams]")], rows[("dead12", "LS (honest R)")]
-    assert [c.strip() for c in beams[6:10]] == ["118", "0", "59", "0"]  # 2 beams x 59 partial updates
-    assert [c.strip() for c in velocity[6:10]] == ["0", "0", "0", "59"]  # no LS solution: all skipped
-    assert [c.strip() for c in rows[("none", "LS (honest R) [beams]")][6:10]] == ["236", "59", "0", "0"]
+    assert [c.strip() for c in beams[6:11]] == ["118", "0", "59", "0", "0"]  # 2 beams x 59 partial updates
+    # no LS solution: no DVL update, the motion constraint alone on every ping
+    assert [c.strip() for c in velocity[6:11]] == ["0", "0", "0", "59", "0"]
+    assert [c.strip() for c in rows[("none", "LS (honest R) [beams]")][6:11]] == ["236", "59", "0", "0", "0"]
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
 
 

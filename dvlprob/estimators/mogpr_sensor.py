@@ -50,7 +50,7 @@ from dvlprob.estimators.training import History
 log = logging.getLogger(__name__)
 
 #: Standardisation keys saved with a model.
-STATS = ("x_mean", "x_std", "y_mean", "y_std")
+STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained")
 
 
 class MOGPRSensor(Estimator):
@@ -71,6 +71,7 @@ class MOGPRSensor(Estimator):
         self.history: History | None = None
         self.cache: Posterior | None = None
         self.inference = "exact"  # resolved from cfg.inference by fit
+        self.trained = np.ones(self.T.shape[0], dtype=bool)  # the beams the model has learned
 
     def _x(self, velocity: np.ndarray) -> np.ndarray:
         return (velocity - self.x_mean) / self.x_std
@@ -84,17 +85,23 @@ class MOGPRSensor(Estimator):
         return gp.build_model(X, Y, mean, self.cfg, "residual", self.inference, inducing)
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "MOGPRSensor":
-        """Train on pings with all four beams and a finite velocity (every ``subsample``-th)."""
+        """Train on every ``subsample``-th ping with a finite velocity and all of its trained beams.
+        A beam with no return in the training data (a dead beam) is left out of the model (its
+        error is unknown, so it is not used at prediction either); the others are its outputs."""
         beams = np.asarray(beams, dtype=float)[:: self.cfg.subsample]
         velocity = np.asarray(velocity, dtype=float)[:: self.cfg.subsample]
         T = self.T
         if beams.ndim != 2 or beams.shape[1] != T.shape[0] or velocity.shape != (len(beams), T.shape[1]):
             raise ValueError(f"MOGPRSensor.fit: beams must be (N, {T.shape[0]}) and velocity (N, {T.shape[1]}), "
                              f"got {beams.shape} and {velocity.shape}")
-        ok = np.isfinite(beams).all(1) & np.isfinite(velocity).all(1)
+        self.trained = np.isfinite(beams).any(0)
+        if not self.trained.all():
+            log.warning("mogpr_sensor: beam(s) %s have no return in the training data and are left out",
+                        (np.flatnonzero(~self.trained) + 1).tolist())
+        ok = np.isfinite(beams[:, self.trained]).all(1) & np.isfinite(velocity).all(1)
         if ok.sum() < 2:
-            raise ValueError("MOGPRSensor.fit: fewer than 2 pings with four finite beams and a finite velocity")
-        velocity, residual = velocity[ok], beams[ok] - velocity[ok] @ T.T
+            raise ValueError("MOGPRSensor.fit: fewer than 2 pings with all trained beams and a finite velocity")
+        velocity, residual = velocity[ok], (beams[ok] - velocity[ok] @ T.T)[:, self.trained]
         self.x_mean, self.x_std = velocity.mean(0), unit_if_zero(velocity.std(0))
         self.y_mean, self.y_std = residual.mean(0), unit_if_zero(residual.std(0))
         X = torch.as_tensor(self._x(velocity), dtype=gp.DTYPE)
@@ -107,23 +114,32 @@ class MOGPRSensor(Estimator):
         self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)
         return self
 
+    def _all_beams(self, trained: np.ndarray, fill: float = np.nan) -> np.ndarray:
+        """Columns of the trained beams (M, k, ...) placed among all beams (M, 4, ...); ``fill``
+        for the beams the model left out."""
+        out = np.full((len(trained), len(self.trained), *trained.shape[2:]), fill)
+        out[:, self.trained] = trained
+        return out
+
     def systematic_error(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The learned beam error at velocities (M, 3): mean mu_r (M, 4), latent variance
-        var_r (M, 4) [(m/s)^2] and Jacobian d mu_r / d v (M, 4, 3)."""
+        var_r (M, 4) [(m/s)^2] (NaN for a beam left out of training) and Jacobian
+        d mu_r / d v (M, 4, 3) (0 for it)."""
         if self.cache is None:
             raise RuntimeError("MOGPRSensor used before fit or load")
         mean, var, jac = self.cache.predict_with_jacobian(self._x(velocity))
-        return mean * self.y_std + self.y_mean, var * self.y_std**2, jac * (self.y_std[:, None] / self.x_std[None, :])
+        return (self._all_beams(mean * self.y_std + self.y_mean), self._all_beams(var * self.y_std**2),
+                self._all_beams(jac * (self.y_std[:, None] / self.x_std[None, :]), 0.0))
 
     def systematic_mean(self, velocity: np.ndarray) -> np.ndarray:
         """mu_r at velocities (M, 3), ``(M, 4)`` [m/s]: the mean alone, one pass over the cache."""
         if self.cache is None:
             raise RuntimeError("MOGPRSensor used before fit or load")
-        return self.cache.mean(self._x(velocity)) * self.y_std + self.y_mean
+        return self._all_beams(self.cache.mean(self._x(velocity)) * self.y_std + self.y_mean)
 
     def noise_variance(self) -> np.ndarray:
-        """sigma_n^2 per beam, (4,) [(m/s)^2]."""
-        return self.cache.noise * self.y_std**2
+        """sigma_n^2 per beam, (4,) [(m/s)^2] (NaN for a beam left out of training)."""
+        return self._all_beams((self.cache.noise * self.y_std**2)[None])[0]
 
     def predict(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton solution of eq. (1) per ping and its covariance (see the module docstring)."""
@@ -131,21 +147,25 @@ class MOGPRSensor(Estimator):
         T = self.T
         if beams.ndim != 2 or beams.shape[1] != T.shape[0]:
             raise ValueError(f"beams must have shape (M, {T.shape[0]}), got {beams.shape}")
-        valid = np.isfinite(beams)
-        v = least_squares(beams, T).velocity
+        valid = np.isfinite(beams) & self.trained
+        if (np.isfinite(beams) & ~self.trained).any():
+            log.warning("mogpr_sensor: beam(s) %s were not in the training data; their returns are not used",
+                        (np.flatnonzero(~self.trained) + 1).tolist())
+        v = least_squares(np.where(valid, beams, np.nan), T).velocity
         cov = np.full((len(beams), 3, 3), np.nan)
         active = np.flatnonzero(valid.sum(1) >= MIN_BEAMS)
         if active.size == 0:
             return v, cov
         b = np.where(valid, beams, 0.0)
         mu, var, dmu = self.systematic_error(v[active])
-        W = valid[active] / (self.noise_variance() + var)  # S^-1 on received beams, 0 on missing ones
+        W = np.where(valid[active], 1.0 / (self.noise_variance() + var), 0.0)  # S^-1 on received beams, 0 elsewhere
         J = T[None] + dmu  # (m, 4, 3)
         JtW = np.swapaxes(J, 1, 2) * W[:, None, :]
         cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
         gain = cov[active] @ JtW  # (m, 3, 4), held for the chord iteration
         for _ in range(self.cfg.gn_max_iterations):
-            step = np.einsum("mij,mj->mi", gain, b[active] - v[active] @ T.T - mu)
+            residual = np.where(valid[active], b[active] - v[active] @ T.T - mu, 0.0)
+            step = np.einsum("mij,mj->mi", gain, residual)
             v[active] += step
             moving = np.abs(step).max(1) > self.cfg.gn_tolerance
             active, gain = active[moving], gain[moving]

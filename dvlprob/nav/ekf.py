@@ -46,8 +46,9 @@ if TYPE_CHECKING:  # the measurement models use this module's state layout
 
 N_STATES = 12
 #: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
-#: (``partial``), nothing usable (``nan``), an invalid R, rejected by the gate.
-STATUSES = ("updated", "partial", "nan", "bad_R", "gated")
+#: (``partial``), used with no DVL beam (``constraint``: the motion constraint alone), nothing
+#: usable (``nan``), an invalid R, rejected by the gate.
+STATUSES = ("updated", "partial", "constraint", "nan", "bad_R", "gated")
 #: Relative asymmetry above which a measurement covariance R is rejected.
 SYMMETRY_TOLERANCE = 1e-9
 V, PSI, BA, BG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
@@ -182,7 +183,7 @@ class INSDVLFilter:
         x.v -= dx[V]
         x.C = rotvec_to_dcm(-dx[PSI]) @ x.C  # (I - [psi x]) C_hat, kept a rotation
         b -= dx[6:]
-        return 0.5 * (P + P.T), ("updated" if m.beams >= 3 else "partial"), nis
+        return 0.5 * (P + P.T), ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis
 
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement]) -> EKFResult:
         """Filter from ``start`` through one measurement model per epoch at times t_meas (E,),

@@ -15,7 +15,18 @@ so w_hat - w = -db_g and -db_g x l = l x db_g), to first order
 
 - ``VelocityUpdate``: z = v_d (3), the estimator's velocity (loosely coupled), H = eq. (2);
 - ``BeamUpdate``: z_i = b_i^T v_d for each received beam i (eq. (eqn:6), tightly coupled),
-  H = rows of T times eq. (2); any number of beams from 1 to 4 is a (partial) update.
+  H = rows of T times eq. (2); any number of beams from 1 to 4 is a (partial) update;
+- ``MotionConstraint``: the vehicle's motion prior, z = 0 for its lateral and vertical body
+  velocity (the non-holonomic constraint of land and underwater vehicles, e.g. Groves 2013,
+  sec. 13.1.3), H = rows y, z of eq. (2) at the IMU; ``Constrained`` stacks it under a DVL model
+  on pings whose beams leave part of the velocity unobserved (fewer than 3).
+
+The constraint's error, the true body velocity, is correlated in time (a crab angle in a
+current lasts tens of seconds), so a white-noise R of its variance sigma^2 per ping would make
+the filter average it away as if independent. Its R per ping is instead the white-noise
+equivalent of a first-order Gauss-Markov error of variance sigma^2 and correlation time tau,
+``R = 2 sigma^2 tau / dt`` (the same spectral density at low frequency; Brown & Hwang 2012,
+sec. 2.9), with sigma and tau from GT (``dvlprob calibrate``).
 """
 
 from __future__ import annotations
@@ -23,8 +34,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import block_diag
 
-from dvlprob.dvl import mounting_dcm, velocity_at_dvl
+from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
 from dvlprob.nav.ekf import BG, N_STATES, PSI, V
 from dvlprob.nav.ins import NavState
 from dvlprob.rotations import skew
@@ -108,7 +120,75 @@ class BeamUpdate:
         return self.rows @ self.mount.jacobian(x)
 
 
-Measurement = VelocityUpdate | BeamUpdate
+@dataclass
+class MotionConstraint:
+    """z = 0 (2,) for the body velocity's lateral and vertical components at the IMU, with the
+    white-noise-equivalent R = diag(2 sigma^2 tau / dt) (module docstring) over a ping interval dt."""
+
+    R: np.ndarray
+    z: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    beams: int = 0
+    AXES = slice(1, 3)  # body y, z
+
+    @classmethod
+    def from_statistics(cls, std_mps, time_s, dt: float) -> "MotionConstraint":
+        """From the body velocity's std sigma (2,) [m/s] and correlation time tau (2,) [s]
+        (``ekf.constraint_std_mps``, ``ekf.constraint_time_s``)."""
+        for key, val in (("ekf.constraint_std_mps", std_mps), ("ekf.constraint_time_s", time_s)):
+            if len(val) != 2 or not all(np.isfinite(v) and v > 0 for v in val):
+                raise ValueError(f"{key} must be two positive numbers (body y, z), got {list(val)}")
+        return cls(np.diag(2.0 * np.square(std_mps) * np.asarray(time_s, dtype=float) / dt))
+
+    def usable(self) -> bool:
+        return True
+
+    def h(self, x: NavState, w_ib: np.ndarray) -> np.ndarray:
+        return (x.C.T @ x.v)[self.AXES]
+
+    def H(self, x: NavState) -> np.ndarray:
+        return DVLMount().jacobian(x)[self.AXES]
+
+
+@dataclass
+class Constrained:
+    """A DVL model with the motion constraint below it (its z, h, H stacked, R block-diagonal);
+    the DVL part is left out when it has nothing usable. ``beams`` counts the DVL's."""
+
+    dvl: VelocityUpdate | BeamUpdate
+    constraint: MotionConstraint
+
+    @property
+    def parts(self) -> list:
+        return [self.dvl, self.constraint] if self.dvl.usable() else [self.constraint]
+
+    @property
+    def beams(self) -> int:
+        return self.dvl.beams if self.dvl.usable() else 0
+
+    @property
+    def z(self) -> np.ndarray:
+        return np.concatenate([m.z for m in self.parts])
+
+    @property
+    def R(self) -> np.ndarray:
+        return block_diag(*[m.R for m in self.parts])
+
+    def usable(self) -> bool:
+        return True
+
+    def h(self, x: NavState, w_ib: np.ndarray) -> np.ndarray:
+        return np.concatenate([m.h(x, w_ib) for m in self.parts])
+
+    def H(self, x: NavState) -> np.ndarray:
+        return np.concatenate([m.H(x) for m in self.parts])
+
+
+Measurement = VelocityUpdate | BeamUpdate | Constrained
+
+
+def constrain(measurements: list[Measurement], constraint: MotionConstraint) -> list[Measurement]:
+    """The motion constraint below every DVL model with fewer than 3 usable beams."""
+    return [Constrained(m, constraint) if not m.usable() or m.beams < MIN_BEAMS else m for m in measurements]
 
 
 def velocity_updates(v: np.ndarray, R: np.ndarray, mount: DVLMount, beams: np.ndarray | None = None
