@@ -75,8 +75,9 @@ NAVIGATION_NOTE = (
 
 
 def collect(uri: str, experiment: str) -> pd.DataFrame:
-    """One row per configuration (the newest FINISHED child run per config key): run id,
-    estimator, bias, and every logged metric."""
+    """One row per configuration (the newest FINISHED child run per config key, and per row of
+    the report: a run made before a config key existed is superseded by a newer one that the
+    report shows the same way): run id, estimator, bias, and every logged metric."""
     mlflow.set_tracking_uri(uri)
     runs = mlflow.search_runs(experiment_names=[experiment], filter_string="attributes.status = 'FINISHED'")
     if runs.empty:
@@ -94,21 +95,29 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                         "scale": param("dvl.scale_factor", "0.0").astype(float),
                         "covariance": param("estimator.covariance"), "error_model": param("error_model.name", "white"),
                         "scenario": param("dvl.scenario", "none"), "update": param("ekf.update", "velocity"),
+                        "constraint": param("ekf.motion_constraint", "True"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
-    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update"]].itertuples(index=False)]
+    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint"]]
+                    .itertuples(index=False)]
+    shown = ["label", "bias", "scale", "scenario", *ABLATION_KEYS]
+    keep = ~out[shown].astype(str).duplicated()  # runs are newest first
+    runs, out = runs[keep.to_numpy()], out[keep]
     metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
 
 
-def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity") -> str:
+def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity",
+          constraint: str | None = "True") -> str:
     """A row's name: the estimator, ``(honest R)`` for LS with the propagated covariance, ``+ GM R``
-    with the Gauss-Markov error model, ``[beams]`` with the tightly coupled update."""
+    with the Gauss-Markov error model, ``[beams]`` with the tightly coupled update, ``[no MC]``
+    without the motion constraint."""
     text = LABELS.get(estimator, estimator)
     if estimator == "ls" and covariance == "propagated":
         text += " (honest R)"
     text += " + GM R" if error_model == "gauss_markov" else ""
-    return text + (" [beams]" if update == "beams" else "")
+    text += " [beams]" if update == "beams" else ""
+    return text + (" [no MC]" if constraint == "False" else "")
 
 
 #: Columns of the dropout table: (metric suffix, header, format).
