@@ -143,8 +143,11 @@ class EKFConfig:
     p0_attitude_deg: List[float] = field(default_factory=lambda: [0.02, 0.02, 0.02])
     p0_accel_bias_ug: float = 100.0
     p0_gyro_bias_dph: float = 0.05
-    #: Covariance propagation interval [s] (F held over it; the INS itself runs at the IMU rate).
-    covariance_interval_s: float = 0.1
+    #: Covariance propagation interval [s] (F held over it at the interval's mid attitude and mean
+    #: specific force; the INS itself runs at the IMU rate). 1 s = one interval per 1 Hz DVL
+    #: window: on A-KIT 12 and 13 every EKF RMSE equals the 0.1 s one's to 4 digits (final
+    #: position to 1 mm), measured, for 20% less filter time.
+    covariance_interval_s: float = 1.0
     #: Chi-square innovation gate probability, e.g. 0.999; null disables it.
     gate_probability: Optional[float] = None
     #: ``velocity`` (loosely coupled: the estimator's velocity) or ``beams`` (tightly coupled: one

@@ -9,7 +9,7 @@ from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from dvlprob.rotations import euler_to_dcm
+from dvlprob.rotations import cross, euler_to_dcm
 
 #: Beam pitch of the Snapir's DVL [deg]: the value the same authors' BeamsNet code uses.
 DEFAULT_BEAM_PITCH_DEG = 20.0
@@ -147,4 +147,4 @@ def mounting_dcm(mounting_deg) -> np.ndarray:
 def velocity_at_dvl(v_body: np.ndarray, w_ib: np.ndarray, lever_arm, C_bd: np.ndarray) -> np.ndarray:
     """What the DVL measures: the velocity of its own point in its frame,
     ``C_b^d (v^b + w_ib^b x l)``. ``(..., 3), (..., 3) -> (..., 3)``."""
-    return (np.asarray(v_body) + np.cross(w_ib, np.asarray(lever_arm, dtype=float))) @ C_bd.T
+    return (np.asarray(v_body) + cross(np.asarray(w_ib, dtype=float), np.asarray(lever_arm, dtype=float))) @ C_bd.T

@@ -8,29 +8,26 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Below this rotation angle [rad] the Rodrigues coefficients use their Taylor series.
-SMALL_ANGLE = 1e-8
+#: Up to this rotation angle [rad] the Rodrigues coefficients are taken from their Taylor
+#: series to the angle^4 term, whose remainder (angle^6 / 5040 < 2e-16 here) is below float64's
+#: resolution, so no sin, cos or division is needed: every IMU step, navigation-frame rotation
+#: and EKF attitude correction is far below it (A-KIT: 0.5 * 0.3 rad/s * 0.01 s = 1.5e-3 rad).
+SERIES_MAX_ANGLE = 1e-2
+
+
+#: ``skew(w) = w[SKEW_INDEX] * SKEW_SIGN``: which component of w, with which sign, fills each entry.
+SKEW_INDEX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
+SKEW_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 
 
 def skew(w: np.ndarray) -> np.ndarray:
     """Cross-product matrix: ``skew(a) @ b == cross(a, b)``. ``(..., 3) -> (..., 3, 3)``."""
-    w = np.asarray(w, dtype=float)
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2] = -w[..., 2], w[..., 1]
-    K[..., 1, 0], K[..., 1, 2] = w[..., 2], -w[..., 0]
-    K[..., 2, 0], K[..., 2, 1] = -w[..., 1], w[..., 0]
-    return K
+    return np.asarray(w, dtype=float)[..., SKEW_INDEX] * SKEW_SIGN
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a x b`` over the last axis, broadcasting; cheaper than ``np.cross`` on small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
+    return (skew(a) @ np.asarray(b, dtype=float)[..., None])[..., 0]
 
 
 def euler_to_dcm(euler: np.ndarray) -> np.ndarray:
@@ -71,28 +68,34 @@ def euler_rates_to_body_rate(euler: np.ndarray, euler_rate: np.ndarray) -> np.nd
     )
 
 
+def rodrigues_coefficients(angle2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``a = sin(t) / t`` and ``b = (1 - cos(t)) / t^2`` of squared angles t^2 (...): their Taylor
+    series when every angle is below ``SERIES_MAX_ANGLE`` (exact to float64), else the functions
+    (with the series where t is near zero)."""
+    if angle2.max(initial=0.0) < SERIES_MAX_ANGLE**2:
+        return 1.0 - angle2 * (1.0 / 6.0 - angle2 / 120.0), 0.5 - angle2 * (1.0 / 24.0 - angle2 / 720.0)
+    angle = np.sqrt(angle2)
+    small = angle < SERIES_MAX_ANGLE
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0 - angle2 * (1.0 / 6.0 - angle2 / 120.0), np.sin(safe) / safe)
+    b = np.where(small, 0.5 - angle2 * (1.0 / 24.0 - angle2 / 720.0), (1.0 - np.cos(safe)) / safe**2)
+    return a, b
+
+
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
     """Rodrigues' formula ``exp([phi x]) = I + a [phi x] + b (phi phi^T - |phi|^2 I)`` with
     ``a = sin|phi| / |phi|``, ``b = (1 - cos|phi|) / |phi|^2``. ``(..., 3) -> (..., 3, 3)``."""
     phi = np.asarray(phi, dtype=float)
     angle2 = np.einsum("...i,...i->...", phi, phi)
-    angle = np.sqrt(angle2)
-    small = angle < SMALL_ANGLE
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)[..., None, None]
-    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / safe**2)[..., None, None]
-    return (np.eye(3) * (1.0 - b * angle2[..., None, None]) + a * skew(phi)
-            + b * (phi[..., :, None] * phi[..., None, :]))
+    a, b = rodrigues_coefficients(angle2)
+    return (b[..., None, None] * (phi[..., :, None] * phi[..., None, :]) + a[..., None, None] * skew(phi)
+            + (1.0 - b * angle2)[..., None, None] * np.eye(3))
 
 
 def rotate(phi: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``exp([phi x]) x`` without forming the matrix (Rodrigues). ``(..., 3), (..., 3) -> (..., 3)``."""
     angle2 = np.einsum("...i,...i->...", phi, phi)[..., None]
-    angle = np.sqrt(angle2)
-    small = angle < SMALL_ANGLE
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    a, b = rodrigues_coefficients(angle2)
     return x * (1.0 - b * angle2) + a * cross(phi, x) + b * phi * np.einsum("...i,...i->...", phi, x)[..., None]
 
 

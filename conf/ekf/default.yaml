@@ -8,7 +8,7 @@ p0_velocity: 0.02
 p0_attitude_deg: [0.02, 0.02, 0.02]
 p0_accel_bias_ug: 100.0
 p0_gyro_bias_dph: 0.05
-covariance_interval_s: 0.1
+covariance_interval_s: 1.0    # one interval per 1 Hz DVL window (see EKFConfig)
 gate_probability: null
 update: velocity    # velocity (loosely coupled) | beams (tightly coupled, per received beam)
 motion_constraint: true          # body y/z velocity ~ 0 on pings with fewer than 3 beams

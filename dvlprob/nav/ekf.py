@@ -54,31 +54,28 @@ SYMMETRY_TOLERANCE = 1e-9
 V, PSI, BA, BG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
 
 
-def system_matrices(C: np.ndarray, f_n: np.ndarray, w_in: np.ndarray, w_cor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """F and G of eq. (eqn:f) for a batch of operating points. ``(B, 3, 3), (B, 3)... -> (B, 12, 12) x 2``."""
-    B = len(C)
-    F = np.zeros((B, N_STATES, N_STATES))
+def system_matrix(C: np.ndarray, f_n: np.ndarray, w_in: np.ndarray, w_cor: np.ndarray) -> np.ndarray:
+    """F of eq. (eqn:f) for a batch of operating points. ``(B, 3, 3), (B, 3)... -> (B, 12, 12)``."""
+    F = np.zeros((len(C), N_STATES, N_STATES))
     F[:, V, V] = -skew(w_cor)
     F[:, V, PSI] = -skew(f_n)
     F[:, V, BA] = -C
     F[:, PSI, PSI] = -skew(w_in)
     F[:, PSI, BG] = -C
-    G = np.zeros((B, N_STATES, N_STATES))
-    G[:, V, V] = C
-    G[:, PSI, PSI] = C
-    G[:, BA, BA] = np.eye(3)
-    G[:, BG, BG] = np.eye(3)
-    return F, G
+    return F
 
 
-def transition(F: np.ndarray, G: np.ndarray, Qc: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def transition(F: np.ndarray, Qc: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Phi by the power series of F tau to third order, and the discrete Q_d = (Phi G Qc G^T +
-    G Qc G^T Phi^T) tau / 2 (Groves 2013, eqs. 3.34, 3.46). Batched over B intervals tau (B,)."""
+    G Qc G^T Phi^T) tau / 2 (Groves 2013, eqs. 3.34, 3.46). Batched over B intervals tau (B,).
+
+    G Qc G^T = Qc: G = blockdiag(C_hat, C_hat, I, I) is orthonormal per block and each block of
+    the diagonal Qc is a multiple of I (``noise_densities``), so ``C (q I) C^T = q I``."""
     Ft = F * tau[:, None, None]
     Ft2 = Ft @ Ft
     Phi = np.eye(N_STATES) + Ft + Ft2 / 2.0 + Ft2 @ Ft / 6.0
-    GQG = G @ Qc @ np.swapaxes(G, 1, 2)
-    Qd = 0.5 * (Phi @ GQG + GQG @ np.swapaxes(Phi, 1, 2)) * tau[:, None, None]
+    PhiQ = Phi * np.diag(Qc)  # Phi Qc for a diagonal Qc
+    Qd = 0.5 * (PhiQ + np.swapaxes(PhiQ, 1, 2)) * tau[:, None, None]
     return Phi, Qd
 
 
@@ -139,9 +136,10 @@ class INSDVLFilter:
     def discretize(self, start: NavState, w: Window) -> tuple[np.ndarray, np.ndarray]:
         """Phi and Q_d over one INS window, in intervals of about ``covariance_interval_s``
         with F at each interval's mid attitude and mean specific force. ``(C, 12, 12) x 2``."""
-        dt = np.diff(w.t, prepend=start.t)
-        n = max(1, int(round(self.cfg.covariance_interval_s / np.median(dt))))
-        ends = np.unique(np.append(np.arange(n - 1, len(w.t), n), len(w.t) - 1))
+        dt = w.dt
+        n = max(1, int(round(self.cfg.covariance_interval_s * len(w.t) / (w.t[-1] - start.t))))
+        ends = np.arange(n - 1, len(w.t) + n - 1, n)
+        ends[-1] = len(w.t) - 1  # the last interval ends at the window's end
         starts = np.concatenate([[0], ends[:-1] + 1])
         tau = w.t[ends] - np.concatenate([[start.t], w.t[ends[:-1]]])
         mid = (starts + ends) // 2
@@ -149,8 +147,8 @@ class INSDVLFilter:
         lat, h = start.pos[0], start.pos[2]
         w_ie = earth.earth_rate_ned(lat)
         w_en = earth.transport_rate_ned(lat, h, w.v[mid])
-        F, G = system_matrices(w.attitude(mid), f_mean, w_ie + w_en, 2 * w_ie + w_en)
-        return transition(F, G, self.Qc, tau)
+        F = system_matrix(w.attitude(mid), f_mean, w_ie + w_en, 2 * w_ie + w_en)
+        return transition(F, self.Qc, tau)
 
     @staticmethod
     def propagate(P: np.ndarray, Phi: np.ndarray, Qd: np.ndarray) -> np.ndarray:

@@ -42,11 +42,12 @@ class NavState:
 
 @dataclass
 class Window:
-    """INS output at the K step ends of one window: t (K,), pos (K, 3), v (K, 3), the mean
-    specific force in NED over each step f_n (K, 3) (the EKF's F uses it), and the attitude
+    """INS output at the K step ends of one window: t (K,), the step lengths dt (K,), pos (K, 3),
+    v (K, 3), the mean specific force in NED over each step f_n (K, 3) (the EKF's F uses it), and the attitude
     in factored form, ``C_b^n(t_k) = Exp(-nav[k]) C0 body[k]`` (see ``attitude``)."""
 
     t: np.ndarray
+    dt: np.ndarray
     pos: np.ndarray
     v: np.ndarray
     f_n: np.ndarray
@@ -75,7 +76,8 @@ def cumulative_matmul(M: np.ndarray) -> np.ndarray:
 def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> Window:
     """Propagate ``state`` through IMU steps ending at times t (K,), with corrected mean specific
     force ``acc`` and angular rate ``gyro`` (K, 3) over each step."""
-    dt = np.diff(t, prepend=state.t)[:, None]
+    dt = np.empty((len(t), 1))
+    dt[0, 0], dt[1:, 0] = t[0] - state.t, t[1:] - t[:-1]
     lat, h = state.pos[0], state.pos[2]
     g = earth.gravity_ned(lat, h)
     w_ie = earth.earth_rate_ned(lat)
@@ -84,7 +86,7 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
     body = cumulative_matmul(half @ half)
     body_mid = np.concatenate([half[:1], body[:-1] @ half[1:]])
     # specific force resolved in the window-start navigation frame, at each step's mid attitude
-    f0 = np.einsum("ij,kjl,kl->ki", state.C, body_mid, acc)
+    f0 = (body_mid @ acc[:, :, None])[:, :, 0] @ state.C.T
     # Transport rate along the window from a velocity predictor that ignores the (1e-4 rad)
     # navigation-frame rotation; it rotates with heading in turns, so it is not held constant.
     a_pred = f0 + g
@@ -105,7 +107,7 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
 
     rate = earth.position_rate(lat, h, np.concatenate([state.v[None], v]))
     pos = state.pos + np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt, axis=0)
-    return Window(t=t, pos=pos, v=v, f_n=f_n, C0=state.C, body=body, nav=nav_end)
+    return Window(t=t, dt=dt[:, 0], pos=pos, v=v, f_n=f_n, C0=state.C, body=body, nav=nav_end)
 
 
 @dataclass
