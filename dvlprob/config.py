@@ -231,6 +231,10 @@ class MOGPRSensorConfig(GPConfig):
 
     name: str = "mogpr_sensor"
     noise: str = "shared"
+    #: The GP's linear mean: ``common`` (eq. (eqn:7): one scale factor and one bias for all beams,
+    #: so the weights' estimation error is common-mode and a common bias error stays out of the
+    #: horizontal velocity) or ``per_beam`` (each beam its own A_i, c_i); the GP learns the rest.
+    linear_mean: str = "common"
     #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
     #: ``gn_max_iterations``.
     gn_max_iterations: int = 10

@@ -39,23 +39,34 @@ def trained(n=300, iterations=30, **kw):
     return MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=iterations), **kw)).fit(beams, v)
 
 
-def test_basis_mean_posterior_is_the_gp_with_a_vague_linear_prior():
+@pytest.mark.parametrize("linear_mean", ["per_beam", "common"])
+def test_basis_mean_posterior_is_the_gp_with_a_vague_linear_prior(linear_mean):
     """R&W sec. 2.7: explicit basis h(x) = [x, 1] with a vague prior is the limit of a GP with
-    kernel k + b^2 h^T h as b -> infinity; compare mean and variance with that GP, solved directly."""
-    est = trained(n=80, iterations=10)
+    kernel k + b^2 h^T h as b -> infinity; compare mean and variance with that GP, solved directly.
+    With weights common to the beams (eq. (eqn:7)) the four outputs share the prior on them, so
+    the reference is one GP over all outputs: blockdiag(K + s I) + b^2 Phi Phi^T, Phi_t = H G_t."""
+    est = trained(n=80, iterations=10, linear_mean=linear_mean)
     cache, spec = est.cache, est.cache.spec
     X, Y = est.model.train_inputs[0], est.model.train_targets
     Xs = torch.as_tensor(np.random.default_rng(3).normal(size=(15, 3)) * 2.0)
-    b2 = 1e6
-    kern = lambda A, B: cross_kernel(spec, A, B) + b2 * (A @ B.T + 1.0)  # noqa: E731
-    for t in range(4):
-        S = kern(X, X) + float(cache.noise[t]) * torch.eye(len(X), dtype=X.dtype)
-        Ks = kern(Xs, X)
-        mean = Ks @ torch.linalg.solve(S, Y[:, t])
-        var = torch.diagonal(kern(Xs, Xs)) - (Ks * torch.linalg.solve(S, Ks.T).T).sum(1)
-        m, v = cache.predict(Xs.numpy(), predictive=False)
-        np.testing.assert_allclose(m[:, t], mean.numpy(), rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(v[:, t], var.numpy(), rtol=1e-3, atol=1e-6)
+    H, Hs = (torch.cat([A, torch.ones(len(A), 1, dtype=A.dtype)], 1) for A in (X, Xs))
+    n, t = Y.shape
+    shared = est.shared_basis()
+    if shared is None:  # independent weights per output: the block-diagonal case of the same reference
+        G, o = torch.eye(4 * t, dtype=X.dtype).reshape(t, 4, 4 * t), torch.zeros(t, dtype=X.dtype)
+    else:
+        G, o = shared
+    b2 = 1e6 / float(G.abs().max()) ** 2  # vague, yet S stays well enough conditioned for the solve
+    Phi, Phis = torch.cat([H @ G_t for G_t in G]), torch.cat([Hs @ G_t for G_t in G])  # (t n, q), (t m, q)
+    S = torch.block_diag(*[cross_kernel(spec, X, X) + float(cache.noise[j]) * torch.eye(n, dtype=X.dtype)
+                           for j in range(t)]) + b2 * Phi @ Phi.T
+    Ks = torch.block_diag(*[cross_kernel(spec, Xs, X)] * t) + b2 * Phis @ Phi.T
+    mean = (Ks @ torch.linalg.solve(S, (Y - o).T.reshape(-1))).reshape(t, -1).T + o
+    prior = torch.diagonal(cross_kernel(spec, Xs, Xs)).repeat(t) + b2 * (Phis ** 2).sum(1)
+    var = (prior - (Ks * torch.linalg.solve(S, Ks.T).T).sum(1)).reshape(t, -1).T
+    m, v = cache.predict(Xs.numpy(), predictive=False)
+    np.testing.assert_allclose(m, mean.numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(v, var.numpy(), rtol=1e-3, atol=1e-6)
 
 
 def test_mean_jacobian_matches_finite_differences_and_the_plain_posterior():
@@ -90,9 +101,13 @@ def test_fast_nll_matches_gpytorch_on_the_sensor_model():
         np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=1e-6, atol=1e-9)
 
 
-def test_recovers_a_known_bias_and_scale_factor_on_the_simulator():
+@pytest.mark.parametrize("linear_mean", ["per_beam", "common"])
+def test_recovers_a_known_bias_and_scale_factor_on_the_simulator(linear_mean):
+    """Per-beam biases and a common scale factor: the per-beam mean's own slopes find the scale
+    factor; the common mean (eq. (eqn:7)) finds it with half their standard error and leaves
+    the per-beam differences to the kernel (measured: mu_r RMSE 0.0008 vs 0.0013 per beam)."""
     beams, v = missions([1, 2, 3, 4], (1.0, 2.5), duration=300.0)
-    est = MOGPRSensor().fit(beams, v)
+    est = MOGPRSensor(MOGPRSensorConfig(linear_mean=linear_mean)).fit(beams, v)
     test_beams, test_v = missions([7, 8], (1.0, 2.5), duration=300.0)
     mu, _, jac = est.systematic_error(test_v)
     T = janus_matrix()
@@ -104,7 +119,11 @@ def test_recovers_a_known_bias_and_scale_factor_on_the_simulator():
     slope = cache.mean_A[:, 0] * est.y_std / est.x_std[0]
     se = np.sqrt(cache.basis_Minv[:, 0, 0]) * est.y_std / est.x_std[0]
     assert (np.abs(slope - SCALE * T[:, 0]) < 3 * se).all() and (se < 2e-3).all(), (slope, SCALE * T[:, 0], se)
-    assert (np.abs(np.median(jac, axis=0)[:, 0] - slope) < se).all()  # the kernel adds little to it
+    if linear_mean == "per_beam":
+        assert (np.abs(np.median(jac, axis=0)[:, 0] - slope) < se).all()  # the kernel adds little to it
+    else:
+        assert np.allclose(slope / T[:, 0], slope[0] / T[0, 0]) and (se < 1e-3).all()  # one s for all beams
+        assert (np.abs(np.median(jac, axis=0)[:, 0] - SCALE * T[:, 0]) < 2e-3).all()
     v_hat, cov = est.predict(test_beams)
     err, ls_err = v_hat - test_v, least_squares(test_beams, T).velocity - test_v
     rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731

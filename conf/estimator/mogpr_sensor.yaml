@@ -7,6 +7,7 @@ kernels: [rbf, matern32, rq]
 ard: true
 max_lengthscale: null
 noise: shared       # shared (one sigma_n for the four beams) | per_task
+linear_mean: common # common (eq. 7: one scale factor and bias for all beams) | per_beam
 inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp
 inducing: 512       # inducing points of sparse inference (k-means initialised)
 engine: fast        # fast exact path | gpytorch (plain autograd, the reference)

@@ -43,12 +43,14 @@ from dvlprob.config import MOGPRSensorConfig
 from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
-from dvlprob.estimators.mogpr.cache import Posterior
+from dvlprob.estimators.mogpr.cache import Posterior, SharedBasis
 from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
 from dvlprob.estimators.training import History
 
 log = logging.getLogger(__name__)
 
+#: ``estimator.linear_mean``: eq. (eqn:7)'s scale factor and bias common to the beams, or each beam's own.
+LINEAR_MEANS = ("common", "per_beam")
 #: Standardisation keys saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained")
 
@@ -76,11 +78,35 @@ class MOGPRSensor(Estimator):
     def _x(self, velocity: np.ndarray) -> np.ndarray:
         return (velocity - self.x_mean) / self.x_std
 
+    def shared_basis(self) -> SharedBasis | None:
+        """``linear_mean=common``: eq. (eqn:7)'s error model as the mean, one scale factor s and
+        one bias b for all beams, ``r_i = s b_i^T v + b``, in each trained beam's standardised
+        units (``cache.SharedBasis``; v = x x_std + x_mean, y_i = (r_i - y_mean_i) / y_std_i).
+        None for ``per_beam`` (each beam its own A_i, c_i)."""
+        if self.cfg.linear_mean not in LINEAR_MEANS:
+            raise ValueError(f"estimator.linear_mean must be one of {LINEAR_MEANS}, got {self.cfg.linear_mean!r}")
+        if self.cfg.linear_mean == "per_beam":
+            return None
+        T = self.T[self.trained]
+        G = np.zeros((len(T), T.shape[1] + 1, 2))
+        G[:, :-1, 0] = T * self.x_std / self.y_std[:, None]
+        G[:, -1, 0] = T @ self.x_mean / self.y_std
+        G[:, -1, 1] = 1.0 / self.y_std
+        return SharedBasis(torch.as_tensor(G, dtype=gp.DTYPE), torch.as_tensor(-self.y_mean / self.y_std, dtype=gp.DTYPE))
+
     def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
         """The gpytorch model on standardised velocity X (n, 3) and residual Y (n, 4), its
-        linear mean started at the ordinary least-squares fit of Y on [X, 1]."""
+        linear mean started at the ordinary least-squares fit of Y on [X, 1] (of the shared
+        weights for ``linear_mean=common``)."""
         H = torch.cat([X, torch.ones(len(X), 1, dtype=gp.DTYPE)], 1)
-        beta = torch.linalg.lstsq(H, Y).solution.T  # (4, d + 1)
+        shared = self.shared_basis()
+        if shared is None:
+            beta = torch.linalg.lstsq(H, Y).solution.T  # (4, d + 1)
+        else:
+            G, o = shared
+            b = torch.linalg.lstsq(torch.cat([H @ G_t for G_t in G]), (Y - o).T.reshape(-1, 1)).solution[:, 0]
+            beta = G @ b
+            beta[:, -1] += o
         mean = LinearMean(beta[:, :-1].contiguous(), beta[:, -1].contiguous())
         return gp.build_model(X, Y, mean, self.cfg, "residual", self.inference, inducing)
 
@@ -111,7 +137,7 @@ class MOGPRSensor(Estimator):
                  self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
-        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)
+        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis())
         return self
 
     def _all_beams(self, trained: np.ndarray, fill: float = np.nan) -> np.ndarray:
@@ -202,7 +228,8 @@ class MOGPRSensor(Estimator):
             setattr(self, k, state[k].numpy())
         self.model = self.build_model(state["X"], state["Y"], gp.saved_inducing(state))
         self.model.load_state_dict(state["model"])  # includes the GLS mean weights
-        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True)  # the same GLS weights again
+        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True,
+                                  shared=self.shared_basis())  # the same GLS weights again
 
 
 def unit_if_zero(std: np.ndarray) -> np.ndarray:

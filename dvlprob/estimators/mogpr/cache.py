@@ -19,6 +19,8 @@ O(n q) per ping.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
@@ -161,10 +163,12 @@ class PosteriorCache(Posterior):
     vague prior (Rasmussen & Williams 2006, sec. 2.7, eqs. 2.41-2.42): the given mean is
     replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
     and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
-    ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates."""
+    ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates; ``shared``
+    estimates weights common to the outputs instead (``gls_linear_mean``)."""
 
     def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
-                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False):
+                 mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False,
+                 shared: SharedBasis | None = None):
         n, t = Y.shape
         K = cross_kernel(spec, X, X)
         eye = torch.eye(n, dtype=X.dtype)
@@ -176,10 +180,8 @@ class PosteriorCache(Posterior):
         if basis_mean:
             H = basis(X)  # (n, p)
             SinvH = [torch.cholesky_solve(H, L) for L in chol]
-            M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
-            beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
-            mean_A, mean_c = beta[:, :-1], beta[:, -1]
-            SinvH, M = torch.cat(SinvH, 1), torch.linalg.inv(M)  # (n, t p), (t, p, p)
+            mean_A, mean_c, M = gls_linear_mean(H, SinvH, Y, shared)
+            SinvH = torch.cat(SinvH, 1)  # (n, t p)
         R = Y - X @ mean_A.T - mean_c
         a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(chol)], 1)
         super().__init__(X, spec, noise, mean_A, mean_c, a, SinvH, M)
@@ -203,6 +205,36 @@ class PosteriorCache(Posterior):
 def numpy(x: torch.Tensor | np.ndarray) -> np.ndarray:
     """A float64 numpy copy of a tensor or array."""
     return np.array(x.detach() if isinstance(x, torch.Tensor) else x, dtype=np.float64)
+
+
+class SharedBasis(NamedTuple):
+    """Linear-mean weights shared by the outputs: output t's weights in the basis h(x) = [x, 1]
+    are ``beta_t = G[t] b + o[t] e_p`` for one vector b (q,): G (t, p, q), offsets o (t,)."""
+
+    G: torch.Tensor
+    o: torch.Tensor
+
+
+def gls_linear_mean(H: torch.Tensor, SinvH: list[torch.Tensor], Y: torch.Tensor, shared: SharedBasis | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Generalised least squares of the linear mean under each output's S_t (Rasmussen &
+    Williams 2006, eq. 2.42), from H (n, p), S_t^-1 H (n, p) per output and Y (n, t):
+    per output, ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t`` with covariance ``(H^T S_t^-1 H)^-1``;
+    ``shared``: ``b = (sum_t G_t^T H^T S_t^-1 H G_t)^-1 sum_t G_t^T H^T S_t^-1 (y_t - o_t)``, each
+    beta_t with covariance ``G_t M^-1 G_t^T``. Returns A (t, d), c (t,), cov (t, p, p)."""
+    M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
+    if shared is None:
+        beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
+        cov = torch.linalg.inv(M)
+    else:
+        G, o = shared
+        Mb = torch.einsum("tpq,tpr,trs->qs", G, M, G)
+        rhs = torch.einsum("tpq,tp->q", G, torch.stack([B.T @ (Y[:, j] - o[j]) for j, B in enumerate(SinvH)]))
+        b = torch.linalg.solve(Mb, rhs)
+        beta = G @ b
+        beta[:, -1] += o
+        cov = G @ torch.linalg.inv(Mb) @ G.transpose(1, 2)
+    return beta[:, :-1], beta[:, -1], cov
 
 
 def basis(X: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:

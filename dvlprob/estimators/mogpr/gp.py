@@ -14,7 +14,7 @@ import torch
 
 from dvlprob.config import GPConfig
 from dvlprob.estimators.mogpr import sparse, svgp
-from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, PosteriorCache
+from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, PosteriorCache, SharedBasis
 from dvlprob.estimators.mogpr.fast import ExactNLL, Workspace
 from dvlprob.estimators.mogpr.model import (LinearMean, MOGPRModel, data_kernel, flat_hyperparameters,
                                             kernel_hyperparameters, likelihood, noise_variances, scale_kernels)
@@ -137,22 +137,24 @@ def kernel_spec(model: MOGPRModel, kernels: list[str]) -> KernelSpec:
                 for k, ls, s, a in kernel_hyperparameters(model, kernels)]
 
 
-def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_mean: bool = False) -> Posterior:
+def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_mean: bool = False,
+              shared: SharedBasis | None = None) -> Posterior:
     """The prediction cache of a trained model (exact: rank ``cfg.cache_rank``; sparse: on its
     inducing points). ``basis_mean``: the linear mean is re-estimated by generalised least
     squares under the trained (approximate) kernel and written back into ``model.mean_module``;
     SVGP keeps its initial mean (at the sizes it is for, the GLS weights' standard error,
-    ~sigma_n / sqrt(n), is negligible) and has no basis term in its variance."""
+    ~sigma_n / sqrt(n), is negligible) and has no basis term in its variance. ``shared``: the
+    GLS weights are common to the outputs (``cache.gls_linear_mean``)."""
     X, Y = model.train_inputs[0], model.train_targets
     mean = model.mean_module
     with torch.no_grad():
         spec, noise = kernel_spec(model, list(cfg.kernels)), noise_variances(model.likelihood).detach().clone()
         if inference == "exact":
             cache = PosteriorCache(X, Y, spec, noise, mean.A, mean.c, cfg.cache_rank, seed=cfg.trainer.seed,
-                                   basis_mean=basis_mean)
+                                   basis_mean=basis_mean, shared=shared)
         elif inference == "sgpr":
             cache = sparse.SparsePosterior.sgpr(X, Y, model.inducing_points.detach().clone(), spec, noise,
-                                                mean.A, mean.c, basis_mean=basis_mean)
+                                                mean.A, mean.c, basis_mean=basis_mean, shared=shared)
         elif inference == "svgp":
             cache = sparse.SparsePosterior.svgp(model.svgp, spec, noise, mean.A, mean.c)
         else:

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 from linear_operator.utils.cholesky import psd_safe_cholesky
 
-from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, basis, cross_kernel, numpy
+from dvlprob.estimators.mogpr.cache import KernelSpec, Posterior, SharedBasis, basis, cross_kernel, gls_linear_mean, numpy
 from dvlprob.estimators.mogpr.fast import CrossKernel, Workspace
 from dvlprob.estimators.mogpr.model import MOGPRModel, flat_hyperparameters, noise_variances
 
@@ -126,7 +126,8 @@ class SparsePosterior(Posterior):
 
     @classmethod
     def sgpr(cls, X: torch.Tensor, Y: torch.Tensor, Z: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
-             mean_A: torch.Tensor, mean_c: torch.Tensor, basis_mean: bool = False) -> "SparsePosterior":
+             mean_A: torch.Tensor, mean_c: torch.Tensor, basis_mean: bool = False,
+             shared: SharedBasis | None = None) -> "SparsePosterior":
         """The SGPR posterior of training data X (n, d), Y (n, t). ``basis_mean`` re-estimates the
         linear mean by generalised least squares under ``Q + sigma_t^2 I`` and adds its
         uncertainty to the variance, as ``PosteriorCache(basis_mean=True)`` does under K, with
@@ -147,12 +148,9 @@ class SparsePosterior(Posterior):
         if basis_mean:
             H = basis(X)
             SinvH = [S_inv(H, j) for j in range(t)]
-            M = torch.stack([H.T @ B for B in SinvH])  # (t, p, p)
-            beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))
-            mean_A, mean_c = beta[:, :-1], beta[:, -1]
+            mean_A, mean_c, basis_Minv = gls_linear_mean(H, SinvH, Y, shared)
             # rho = h* - H^T S^-1 P^T L^-1 k*: (L^-T P S^-1 H) per output, stacked (m, t p)
             basis_SinvH = torch.cat([torch.linalg.solve_triangular(L.T, P @ B, upper=True) for B in SinvH], 1)
-            basis_Minv = torch.linalg.inv(M)
         R = Y - X @ mean_A.T - mean_c
         UtPR = U.T @ (P @ R)  # (m, t)
         a = G @ (UtPR / (lam[:, None] + noise[None, :]))  # Sigma_t K_mn r_t / s_t = G (lam + s_t)^-1 U^T P r_t
