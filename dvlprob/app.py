@@ -63,12 +63,16 @@ def compose_config(overrides: list[str]) -> Config:
 
 def calibrate_command(overrides: list[str]) -> int:
     """``dvlprob calibrate [overrides]``: lever arm, mounting and scale factor of the DVL from
-    the training trajectories (``data.train``) with GT, with standard errors."""
+    the training trajectories (``data.train``) with GT, with standard errors, and the
+    statistics of the EKF's motion constraint."""
     cfg = compose_config(overrides)
     root = resolve_root(cfg.data)
     trajs = [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in cfg.data.train]
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {root} (eq. (1) of dvlprob.calibrate):")
     print(calibrate.calibrate(trajs).table())
+    std, tau = calibrate.motion_statistics(trajs)
+    print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
+          f"ekf.constraint_time_s=[{tau[0]:.1f},{tau[1]:.1f}]")
     return 0
 
 

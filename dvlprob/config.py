@@ -159,9 +159,9 @@ class EKFConfig:
     motion_constraint: bool = True
     #: Std [m/s] and correlation time [s] of the body velocity's y and z on the Snapir's training
     #: trajectories 1-11 (GT; ``python -m dvlprob calibrate data=akit`` prints them): RMS 0.234 /
-    #: 0.051 m/s, tau 28.5 / 3.8 s (integral of the autocorrelation to its first zero).
+    #: 0.051 m/s, tau 28.6 / 3.8 s (integral of the autocorrelation to its first zero).
     constraint_std_mps: List[float] = field(default_factory=lambda: [0.234, 0.051])
-    constraint_time_s: List[float] = field(default_factory=lambda: [28.5, 3.8])
+    constraint_time_s: List[float] = field(default_factory=lambda: [28.6, 3.8])
 
 
 @dataclass

@@ -29,6 +29,19 @@ def test_calibrate_recovers_lever_arm_mounting_and_scale():
     np.testing.assert_allclose(calibrate.calibrate(turned).theta[3], 1.0, atol=0.1)  # mounting yaw [deg]
 
 
+def test_correlation_time_of_a_gauss_markov_process():
+    """A first-order Gauss-Markov process x_k+1 = a x_k + w has autocorrelation a^k, whose
+    trapezoidal integral is (1 + a) / (2 (1 - a)) steps (tau = -dt / ln a for a near 1)."""
+    rng, a, dt = np.random.default_rng(0), np.exp(-1.0 / 20.0), 1.0
+    series = []
+    for _ in range(40):
+        x = np.zeros(2000)
+        for k in range(1, len(x)):
+            x[k] = a * x[k - 1] + rng.standard_normal()
+        series.append(x)
+    assert abs(calibrate.correlation_time(series, dt) - (1 + a) / (2 * (1 - a))) < 0.15 * 20.0
+
+
 def test_log_so3_inverts_the_rotation_vector():
     from dvlprob.rotations import rotvec_to_dcm
 
@@ -63,6 +76,8 @@ def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_ro
     assert proc.returncode == 0, proc.stderr
     lever_x = float(next(line.split()[1] for line in proc.stdout.splitlines() if line.strip().startswith("lever_x_m")))
     assert -1.9 < lever_x < -1.2  # PROVENANCE.md: about 1.5 m behind the IMU
+    # the motion constraint's defaults are what calibrate prints for the Snapir
+    assert "ekf.constraint_std_mps=[0.234,0.051] ekf.constraint_time_s=[28.6,3.8]" in proc.stdout
     proc = subprocess.run([sys.executable, "-m", "dvlprob", "check-data", "data=akit", f"data.root={akit_root}",
                            "data.train=[4]", "data.test=[12,13]", "dvl.lever_arm_m=[-1.5,0,-0.3]"],
                           cwd=ROOT, capture_output=True, text=True)

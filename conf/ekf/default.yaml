@@ -13,4 +13,4 @@ gate_probability: null
 update: velocity    # velocity (loosely coupled) | beams (tightly coupled, per received beam)
 motion_constraint: true          # body y/z velocity ~ 0 on pings with fewer than 3 beams
 constraint_std_mps: [0.234, 0.051]   # Snapir GT, trajectories 1-11 (dvlprob calibrate)
-constraint_time_s: [28.5, 3.8]
+constraint_time_s: [28.6, 3.8]
