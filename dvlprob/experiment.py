@@ -216,13 +216,16 @@ def result_key(params: dict[str, Any]) -> str:
     return tracking.config_key({k: v for k, v in params.items() if k not in NOT_IN_KEY})
 
 
-def model_key(params: dict[str, Any], root: Path, prediction_settings: tuple[str, ...]) -> str:
-    """What a trained model depends on: estimator (less its prediction-only settings), beams,
-    training split, seed and the data."""
+def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
+    """What a trained model depends on: estimator (less its prediction-only settings, with its
+    training version), beams, training split, seed and the data."""
     data = {k: params["data"][k] for k in ("train", "truth", "sim")}
-    estimator = {k: v for k, v in params["estimator"].items() if k not in prediction_settings}
-    return tracking.config_key({"estimator": estimator, "error_model": params["error_model"], "dvl": params["dvl"],
-                                "data": data, "root": str(root.resolve()), "seed": params["seed"]})
+    settings = {k: v for k, v in params["estimator"].items() if k not in estimator.prediction_settings}
+    key = {"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"], "data": data,
+           "root": str(root.resolve()), "seed": params["seed"]}
+    if estimator.training_version != 1:  # version 1 keys are those of models cached before versions existed
+        key["training_version"] = estimator.training_version
+    return tracking.config_key(key)
 
 
 def configured_estimator(cfg: Config) -> Estimator:
@@ -241,7 +244,7 @@ def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: li
     """The configured estimator fitted on ``train``, loaded from ``cfg.cache_dir`` when the
     same config trained it before. Returns it and its training time (0 when cached)."""
     estimator = configured_estimator(cfg)
-    key = model_key(params, root, estimator.prediction_settings)
+    key = model_key(params, root, estimator)
     path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt" if cfg.cache_dir else None
     if path is not None and path.is_file():
         try:

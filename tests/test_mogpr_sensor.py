@@ -86,8 +86,15 @@ def test_mean_jacobian_matches_finite_differences_and_the_plain_posterior():
         np.testing.assert_allclose(jac[:, :, d], fd, rtol=1e-5, atol=1e-7)
 
 
-def test_fast_nll_matches_gpytorch_on_the_sensor_model():
-    est = trained(n=60, iterations=1, noise="per_task")
+@pytest.mark.parametrize("noise,missing", [("per_task", 0.0), ("per_task", 0.3), ("shared", 0.3)])
+def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing):
+    """The fast path against gpytorch's ExactMarginalLogLikelihood, also with beams missing
+    from the training pings (NaN targets: gpytorch's observation_nan_policy("mask"))."""
+    beams, v = toy(60)
+    beams[np.random.default_rng(5).random(beams.shape) < missing] = np.nan
+    cfg = MOGPRSensorConfig(cache_rank=0, noise=noise, trainer=TrainerConfig(iterations=1))
+    est = MOGPRSensor(cfg).fit(beams, v)
+    assert torch.isnan(est.model.train_targets).any() == (missing > 0)
     model = est.model.train()
     with torch.no_grad():
         g = torch.Generator().manual_seed(2)
@@ -207,15 +214,16 @@ def test_beam_level_output_removes_the_systematic_error():
 
 
 def test_a_beam_dead_in_the_training_data_is_left_out(tmp_path):
-    """Beam 3 never returns while training: the model learns the other three (their pings with
-    all three count) and matches calibrated LS on them; beam 3 at prediction is not used, since
+    """Beam 3 never returns while training: the model learns the other three, each on the pings
+    that have it, and matches calibrated LS on them; beam 3 at prediction is not used, since
     its error is unknown; save/load keeps which beams were learned."""
     beams, v = toy(300)
     beams[:, 2] = np.nan
-    beams[::7, 0] = np.nan  # and some pings of beam 1 missing: they leave the training set
+    beams[::7, 0] = np.nan  # and some pings of beam 1 missing: beam 1 trains without them
     est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=30))).fit(beams, v)
     np.testing.assert_array_equal(est.trained, [True, True, False, True])
-    assert est.model.train_targets.shape == (300 - len(range(0, 300, 7)), 3)
+    Y = est.model.train_targets
+    assert Y.shape == (300, 3) and torch.isnan(Y[:, 0]).sum() == len(range(0, 300, 7)) and torch.isfinite(Y[:, 1:]).all()
     test, v_test = toy(200, seed=9)
     v_hat, cov = est.predict(test)  # beam 3 received but not used
     np.testing.assert_allclose(v_hat, est.predict(np.where(np.arange(4) == 2, np.nan, test))[0], atol=1e-12)
@@ -227,3 +235,48 @@ def test_a_beam_dead_in_the_training_data_is_left_out(tmp_path):
     loaded = MOGPRSensor().load(tmp_path / "sensor.pt")
     np.testing.assert_array_equal(loaded.trained, est.trained)
     np.testing.assert_allclose(loaded.predict(test)[0], v_hat, rtol=1e-10)
+
+
+@pytest.mark.parametrize("rank", [0, 400])
+def test_each_beam_is_the_gp_on_its_own_pings(rank):
+    """With beams missing from training pings, output t's posterior is the GP of its observed
+    rows alone (mean and latent variance against a direct solve), with the cached eigenpairs
+    too (rank above the rows: exact); the basis mean then comes from those rows as well."""
+    beams, v = toy(150, seed=4)
+    beams[np.random.default_rng(6).random(beams.shape) < 0.25] = np.nan
+    est = MOGPRSensor(MOGPRSensorConfig(cache_rank=rank, linear_mean="per_beam",
+                                        trainer=TrainerConfig(iterations=10))).fit(beams, v)
+    cache, spec = est.cache, est.cache.spec
+    X, Y = est.model.train_inputs[0], est.model.train_targets
+    Xs = torch.as_tensor(np.random.default_rng(3).normal(size=(10, 3)))
+    H, Hs = (torch.cat([A, torch.ones(len(A), 1, dtype=A.dtype)], 1) for A in (X, Xs))
+    m, var = cache.predict(Xs.numpy(), predictive=False)
+    for t in range(4):
+        ok = torch.isfinite(Y[:, t])
+        S = cross_kernel(spec, X[ok], X[ok]) + float(cache.noise[t]) * torch.eye(int(ok.sum()), dtype=X.dtype)
+        Ks = cross_kernel(spec, Xs, X[ok])
+        SinvH = torch.linalg.solve(S, H[ok])
+        beta = torch.linalg.solve(H[ok].T @ SinvH, SinvH.T @ Y[ok, t])  # GLS on the observed rows
+        mean = Hs @ beta + Ks @ torch.linalg.solve(S, Y[ok, t] - H[ok] @ beta)
+        rho = Hs - Ks @ SinvH
+        v_ref = (torch.diagonal(cross_kernel(spec, Xs, Xs)) - (Ks * torch.linalg.solve(S, Ks.T).T).sum(1)
+                 + (rho * torch.linalg.solve(H[ok].T @ SinvH, rho.T).T).sum(1))
+        np.testing.assert_allclose(m[:, t], mean.numpy(), rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(var[:, t], v_ref.numpy(), rtol=1e-6, atol=1e-12)
+
+
+def test_training_on_each_beams_own_pings_beats_complete_pings_only():
+    """A quarter of the beams missing at random: only 32% of the pings have all four, but the
+    per-beam training set keeps 75% of every beam's; the learned error is then nearer the truth
+    than a model trained on the complete pings alone (the same pings without their partial ones;
+    measured: mu_r RMSE 0.0009 vs 0.0016 m/s)."""
+    beams, v = missions([1, 2, 3], (1.0, 2.5), duration=300.0)
+    beams[np.random.default_rng(8).random(beams.shape) < 0.25] = np.nan
+    cfg = lambda: MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=30))  # noqa: E731
+    per_beam = MOGPRSensor(cfg()).fit(beams, v)
+    complete = np.isfinite(beams).all(1)
+    only_complete = MOGPRSensor(cfg()).fit(beams[complete], v[complete])
+    test_v = missions([7, 8], (1.0, 2.5), duration=300.0)[1]
+    truth = (SCALE * test_v) @ janus_matrix().T + BIAS
+    err = [np.sqrt(np.mean((m.systematic_error(test_v)[0] - truth) ** 2)) for m in (per_beam, only_complete)]
+    assert per_beam.model.train_targets.shape[0] == np.isfinite(beams).any(1).sum() and err[0] < 0.8 * err[1], err

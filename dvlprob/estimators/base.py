@@ -21,6 +21,9 @@ class Estimator(ABC):
     name: str
     #: Config fields that change only ``predict``, not the trained state (kept out of model keys).
     prediction_settings: tuple[str, ...] = ()
+    #: Part of the model cache key: raised when ``fit`` trains differently for the same config,
+    #: so that a model cached by an older ``fit`` is trained again instead of reused.
+    training_version: int = 1
 
     @abstractmethod
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":

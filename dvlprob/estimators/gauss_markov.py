@@ -99,6 +99,7 @@ class GaussMarkovR(Estimator):
         self.base = factory()
         self.name = self.base.name
         self.prediction_settings = self.base.prediction_settings
+        self.training_version = self.base.training_version
         self.model: GaussMarkov | None = None
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "GaussMarkovR":

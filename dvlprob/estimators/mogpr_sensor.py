@@ -62,6 +62,7 @@ class MOGPRSensor(Estimator):
 
     name = "mogpr_sensor"
     prediction_settings = ("cache_rank", "gn_max_iterations", "gn_tolerance")
+    training_version = 2  # 2: each beam trains on its own pings (1: pings with all four beams)
 
     def __init__(self, cfg: MOGPRSensorConfig | None = None, progress: bool = False,
                  beam_pitch_deg: float | None = None):
@@ -99,21 +100,26 @@ class MOGPRSensor(Estimator):
         linear mean started at the ordinary least-squares fit of Y on [X, 1] (of the shared
         weights for ``linear_mean=common``)."""
         H = torch.cat([X, torch.ones(len(X), 1, dtype=gp.DTYPE)], 1)
+        ok = torch.isfinite(Y)  # a beam missing from a ping is not observed there
         shared = self.shared_basis()
         if shared is None:
-            beta = torch.linalg.lstsq(H, Y).solution.T  # (4, d + 1)
+            beta = torch.stack([torch.linalg.lstsq(H[ok[:, j]], Y[ok[:, j], j:j + 1]).solution[:, 0]
+                                for j in range(Y.shape[1])])  # (4, d + 1)
         else:
             G, o = shared
-            b = torch.linalg.lstsq(torch.cat([H @ G_t for G_t in G]), (Y - o).T.reshape(-1, 1)).solution[:, 0]
+            b = torch.linalg.lstsq(torch.cat([(H @ G_t)[ok[:, j]] for j, G_t in enumerate(G)]),
+                                   torch.cat([Y[ok[:, j], j] - o[j] for j in range(len(G))])[:, None]).solution[:, 0]
             beta = G @ b
             beta[:, -1] += o
         mean = LinearMean(beta[:, :-1].contiguous(), beta[:, -1].contiguous())
         return gp.build_model(X, Y, mean, self.cfg, "residual", self.inference, inducing)
 
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "MOGPRSensor":
-        """Train on every ``subsample``-th ping with a finite velocity and all of its trained beams.
-        A beam with no return in the training data (a dead beam) is left out of the model (its
-        error is unknown, so it is not used at prediction either); the others are its outputs."""
+        """Train on every ``subsample``-th ping with a finite velocity: exact inference on each
+        beam's own pings (a ping that lost a beam still teaches the others), sparse inference on
+        the pings with all trained beams. A beam with no return in the training data (a dead
+        beam) is left out of the model (its error is unknown, so it is not used at prediction
+        either); the others are its outputs."""
         beams = np.asarray(beams, dtype=float)[:: self.cfg.subsample]
         velocity = np.asarray(velocity, dtype=float)[:: self.cfg.subsample]
         T = self.T
@@ -124,17 +130,19 @@ class MOGPRSensor(Estimator):
         if not self.trained.all():
             log.warning("mogpr_sensor: beam(s) %s have no return in the training data and are left out",
                         (np.flatnonzero(~self.trained) + 1).tolist())
-        ok = np.isfinite(beams[:, self.trained]).all(1) & np.isfinite(velocity).all(1)
+        received = np.isfinite(beams[:, self.trained]) & np.isfinite(velocity).all(1)[:, None]
+        some, complete = received.any(1), received.all(1)
+        self.inference = gp.inference_for(self.cfg, int(some.sum()))
+        ok = some if self.inference == "exact" else complete  # the sparse bounds take complete pings
         if ok.sum() < 2:
-            raise ValueError("MOGPRSensor.fit: fewer than 2 pings with all trained beams and a finite velocity")
-        velocity, residual = velocity[ok], (beams[ok] - velocity[ok] @ T.T)[:, self.trained]
+            raise ValueError("MOGPRSensor.fit: fewer than 2 pings with a finite velocity and the trained beams")
+        velocity, residual = velocity[ok], (beams[ok] - velocity[ok] @ T.T)[:, self.trained]  # NaN: not received
         self.x_mean, self.x_std = velocity.mean(0), unit_if_zero(velocity.std(0))
-        self.y_mean, self.y_std = residual.mean(0), unit_if_zero(residual.std(0))
+        self.y_mean, self.y_std = np.nanmean(residual, 0), unit_if_zero(np.nanstd(residual, 0))
         X = torch.as_tensor(self._x(velocity), dtype=gp.DTYPE)
         Y = torch.as_tensor((residual - self.y_mean) / self.y_std, dtype=gp.DTYPE)
-        self.inference = gp.inference_for(self.cfg, len(X))
-        log.info("mogpr_sensor: n = %d training pings -> %s inference (estimator.inference=%s)", len(X),
-                 self.inference, self.cfg.inference)
+        log.info("mogpr_sensor: n = %d training pings (%d of them without every trained beam) -> %s inference "
+                 "(estimator.inference=%s)", len(X), int((ok & ~complete).sum()), self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
         self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis())

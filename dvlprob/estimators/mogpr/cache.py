@@ -164,42 +164,81 @@ class PosteriorCache(Posterior):
     replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
     and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
     ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates; ``shared``
-    estimates weights common to the outputs instead (``gls_linear_mean``)."""
+    estimates weights common to the outputs instead (``gls_linear_mean``).
+
+    NaN targets are unobserved: each output is then the GP on its own rows (the limit of an
+    infinite noise on the missing entries), with its own factor or eigenpairs."""
 
     def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
                  mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False,
                  shared: SharedBasis | None = None):
         n, t = Y.shape
         K = cross_kernel(spec, X, X)
-        eye = torch.eye(n, dtype=X.dtype)
-        levels = {float(s): None for s in noise}  # one factorisation per distinct noise level
-        for s in levels:
-            levels[s] = torch.linalg.cholesky(K + s * eye)
-        chol = [levels[float(s)] for s in noise]
+        observed = torch.isfinite(Y)
+        # the rows of each output (None: all), and one factorisation per distinct (noise, rows)
+        self.rows = None if bool(observed.all()) else [torch.nonzero(observed[:, j]).reshape(-1) for j in range(t)]
+        rows = self.rows or [None] * t
+        keys = [(float(noise[j]), None if r is None else tuple(r.tolist())) for j, r in enumerate(rows)]
+        levels = {}
+        for key, r in zip(keys, rows):
+            if key not in levels:
+                Kr = K if r is None else K[r][:, r]
+                levels[key] = torch.linalg.cholesky(Kr + key[0] * torch.eye(len(Kr), dtype=X.dtype))
+        chol = [levels[key] for key in keys]
+
+        def solve(j: int, V: torch.Tensor) -> torch.Tensor:
+            """S_t^-1 V on output j's rows, zero on the others."""
+            if rows[j] is None:
+                return torch.cholesky_solve(V, chol[j])
+            out = torch.zeros(n, V.shape[1], dtype=V.dtype)
+            out[rows[j]] = torch.cholesky_solve(V[rows[j]], chol[j])
+            return out
+
+        Y0 = torch.where(observed, Y, 0.0)  # unobserved targets meet zero rows of S_t^-1
         SinvH = M = None
         if basis_mean:
             H = basis(X)  # (n, p)
-            SinvH = [torch.cholesky_solve(H, L) for L in chol]
-            mean_A, mean_c, M = gls_linear_mean(H, SinvH, Y, shared)
+            SinvH = [solve(j, H) for j in range(t)]
+            mean_A, mean_c, M = gls_linear_mean(H, SinvH, Y0, shared)
             SinvH = torch.cat(SinvH, 1)  # (n, t p)
-        R = Y - X @ mean_A.T - mean_c
-        a = torch.cat([torch.cholesky_solve(R[:, j:j + 1], L) for j, L in enumerate(chol)], 1)
+        R = Y0 - X @ mean_A.T - mean_c
+        a = torch.cat([solve(j, R[:, j:j + 1]) for j in range(t)], 1)
         super().__init__(X, spec, noise, mean_A, mean_c, a, SinvH, M)
         self.rank = min(rank, n)
-        if self.rank:
+        if self.rows is not None:  # per output: its rows' factor or eigenpairs
+            self.cols = [numpy(r).astype(np.int64) for r in self.rows]
+            if self.rank:
+                pairs = [top_eigenpairs(K[r][:, r], min(self.rank, len(r)), seed) for r in self.rows]
+                self.V = [numpy(V) for V, _ in pairs]
+                self.lam = [numpy(lam) for _, lam in pairs]
+            else:
+                self.chol_inv = [numpy(torch.linalg.solve_triangular(L, torch.eye(len(L), dtype=X.dtype), upper=False))
+                                 for L in chol]
+        elif self.rank:
             V, lam = top_eigenpairs(K, self.rank, seed)
             self.V, self.lam = numpy(V), numpy(lam)
             self.inv_lam_noise = 1.0 / (self.lam[:, None] + self.noise[None, :])  # (q, t)
         else:  # L_t^-1, so that k*^T S_t^-1 k* = |L_t^-1 k*|^2 is one product per ping
-            inverses = {s: numpy(torch.linalg.solve_triangular(L, eye, upper=False)) for s, L in levels.items()}
-            self.chol_inv = [inverses[float(s)] for s in noise]
+            eye = torch.eye(n, dtype=X.dtype)
+            inverses = {key: numpy(torch.linalg.solve_triangular(L, eye, upper=False)) for key, L in levels.items()}
+            self.chol_inv = [inverses[key] for key in keys]
 
     def reduction(self, Ks: np.ndarray) -> np.ndarray:
+        if self.rows is not None:
+            return np.stack([self.output_reduction(Ks[:, c], j) for j, c in enumerate(self.cols)], 1)
         if not self.rank:
             return np.stack([((Ks @ Linv.T) ** 2).sum(1) for Linv in self.chol_inv], 1)
         c2 = (Ks @ self.V) ** 2  # (m, q)
         tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)  # |k*|^2 outside the top-q space
         return c2 @ self.inv_lam_noise + tail[:, None] / (self.lam[-1] + self.noise[None, :])
+
+    def output_reduction(self, Ks: np.ndarray, j: int) -> np.ndarray:
+        """``k*^T S_j^-1 k*`` of output j with its own rows (targets with missing outputs), (m,)."""
+        if not self.rank:
+            return ((Ks @ self.chol_inv[j].T) ** 2).sum(1)
+        c2 = (Ks @ self.V[j]) ** 2
+        tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)
+        return c2 @ (1.0 / (self.lam[j] + self.noise[j])) + tail / (self.lam[j][-1] + self.noise[j])
 
 
 def numpy(x: torch.Tensor | np.ndarray) -> np.ndarray:

@@ -129,27 +129,29 @@ def add_terms(X1: torch.Tensor, X2: torch.Tensor, kinds: tuple[str, ...], ws: Wo
 
 class ExactNLL(torch.autograd.Function):
     """``NLL(X, R, noise, shared, kinds, workspace, hyper...)``: X (n, d) inputs, R (n, t)
-    residual targets, noise (t,) total noise variance per output (``shared``: only noise[0] is
-    used); ``kinds`` names the kernels and ``hyper`` holds for each (lengthscale (1, d) or
-    (1, 1), outputscale (), [alpha (1,)] for rq). Returns the total NLL; gpytorch's
-    ExactMarginalLogLikelihood is ``-NLL / (n t)``."""
+    residual targets (NaN where an output is not observed: each output then uses its own
+    rows), noise (t,) total noise variance per output (``shared``: only noise[0] is used);
+    ``kinds`` names the kernels and ``hyper`` holds for each (lengthscale (1, d) or (1, 1),
+    outputscale (), [alpha (1,)] for rq). Returns the total NLL; gpytorch's
+    ExactMarginalLogLikelihood is ``-NLL / (n t)`` (with NaN targets masked, its
+    ``observation_nan_policy("mask")``)."""
 
     @staticmethod
     def forward(ctx, X, R, noise, shared: bool, kinds: tuple[str, ...], ws: Workspace, *hyper):
-        n, t = R.shape
         K = ws("K").zero_()
         terms, params = add_terms(X, X, kinds, ws, hyper, K)
-        groups = [(0, R)] if shared else [(j, R[:, j:j + 1]) for j in range(t)]
-        chols, alphas, nll = [], [], 0.5 * n * t * math.log(2 * math.pi)
-        for j, cols in groups:
-            L = ws(f"L{j}").copy_(K)
+        chols, alphas, rows, nll = [], [], [], 0.0
+        for j, cols, idx in observed_groups(R, shared):
+            L = ws(f"L{j}").copy_(K) if idx is None else K[idx][:, idx]
             L.diagonal().add_(float(noise[j]))
             torch.linalg.cholesky(L, out=L)
             a = torch.cholesky_solve(cols, L)
             nll += 0.5 * float((cols * a).sum()) + cols.shape[1] * float(torch.log(torch.diagonal(L)).sum())
+            nll += 0.5 * cols.numel() * math.log(2 * math.pi)
             chols.append(L)
             alphas.append(a)
-        ctx.terms, ctx.params, ctx.chols, ctx.alphas, ctx.shared, ctx.ws = terms, params, chols, alphas, shared, ws
+            rows.append(idx)
+        ctx.terms, ctx.params, ctx.chols, ctx.alphas, ctx.rows, ctx.shared, ctx.ws = terms, params, chols, alphas, rows, shared, ws
         ctx.save_for_backward(X)
         return torch.tensor(nll, dtype=X.dtype)
 
@@ -157,21 +159,40 @@ class ExactNLL(torch.autograd.Function):
     def backward(ctx, grad):
         (X,) = ctx.saved_tensors
         ws = ctx.ws
-        t = ctx.alphas[0].shape[1] if ctx.shared else len(ctx.alphas)
-        W, S_inv = ws("K").zero_(), ws("A")  # K itself is no longer needed
+        t = ctx.alphas[0].shape[1] if ctx.shared and ctx.rows[0] is None else len(ctx.alphas)
+        W, scratch = ws("K").zero_(), ws("A")  # K itself is no longer needed
         g_noise = []
-        for L, a in zip(ctx.chols, ctx.alphas):
-            torch.cholesky_inverse(L, out=S_inv)
-            weight = a.shape[1]  # outputs sharing this noise level
+        for L, a, idx in zip(ctx.chols, ctx.alphas, ctx.rows):
+            S_inv = torch.cholesky_inverse(L, out=scratch) if idx is None else torch.cholesky_inverse(L)
+            weight = a.shape[1]  # outputs sharing this noise level (and these rows)
             g_noise.append(0.5 * (weight * torch.diagonal(S_inv).sum() - (a * a).sum()))
-            W.add_(S_inv, alpha=0.5 * weight).addmm_(a, a.T, alpha=-0.5)
+            if idx is None:
+                W.add_(S_inv, alpha=0.5 * weight).addmm_(a, a.T, alpha=-0.5)
+            else:  # the observed rows' block of W
+                W[idx[:, None], idx[None, :]] += 0.5 * weight * S_inv - 0.5 * a @ a.T
         g_noise = torch.stack(g_noise)
-        g_noise = (g_noise / t).expand(t) if ctx.shared else g_noise  # noise (t,) was expanded from one value
+        if ctx.shared:  # noise (t,) was expanded from one value
+            g_noise = (g_noise.sum() / t).expand(t)
         grads = []
         for term, (ls, s, alpha, last_shape) in zip(ctx.terms, ctx.params):
-            g_ls, g_s, g_alpha = term.backward(X, X, ls, s, alpha, W, S_inv)
+            g_ls, g_s, g_alpha = term.backward(X, X, ls, s, alpha, W, scratch)
             grads += [grad * g_ls, grad * g_s] + ([grad * g_alpha.reshape(last_shape)] if term.kind == "rq" else [])
         return (None, None, grad * g_noise, None, None, None, *grads)
+
+
+def observed_groups(R: torch.Tensor, shared: bool) -> list[tuple[int, torch.Tensor, torch.Tensor | None]]:
+    """The factorisations ``ExactNLL`` needs for targets R (n, t), NaN where not observed: per
+    group (the noise index, its columns over its rows, the row indices or None for all rows).
+    Complete targets with one noise level are one group; otherwise each output is one, on
+    the rows where it is observed (a missing target is the noise -> infinity limit)."""
+    observed = torch.isfinite(R)
+    if bool(observed.all()):
+        return [(0, R, None)] if shared else [(j, R[:, j:j + 1], None) for j in range(R.shape[1])]
+    groups = []
+    for j in range(R.shape[1]):
+        idx = torch.nonzero(observed[:, j]).reshape(-1)
+        groups.append((0 if shared else j, R[idx, j:j + 1], idx))
+    return groups
 
 
 class CrossKernel(torch.autograd.Function):

@@ -76,7 +76,7 @@ def build_model(X: torch.Tensor, Y: torch.Tensor, mean: LinearMean, cfg: GPConfi
         model.svgp = svgp.SVGPModel(model, inducing)
     start = INIT[init]
     with torch.no_grad():
-        v = float((Y - mean(X)).var(0).mean())
+        v = float(nan_variance(Y - mean(X)).mean())
         for name, term in zip(cfg.kernels, scale_kernels(model.kernel)):
             short = name == "matern32" and len(cfg.kernels) > 1
             lengthscale, scale = start["short" if short else "long"]
@@ -95,6 +95,15 @@ def build_model(X: torch.Tensor, Y: torch.Tensor, mean: LinearMean, cfg: GPConfi
     return model
 
 
+def nan_variance(R: torch.Tensor) -> torch.Tensor:
+    """The unbiased variance of each column of R (n, t) over its finite entries, ``(t,)``."""
+    ok = torch.isfinite(R)
+    count = ok.sum(0)
+    R0 = torch.where(ok, R, 0.0)
+    centred = torch.where(ok, R0 - R0.sum(0) / count, 0.0)
+    return (centred ** 2).sum(0) / (count - 1)
+
+
 def fast_nll(model: MOGPRModel, kernels: list[str], workspace: Workspace | None = None) -> torch.Tensor:
     """gpytorch's training loss ``-mll = NLL / (n t)`` through the fast exact path."""
     X, Y = model.train_inputs[0], model.train_targets
@@ -105,9 +114,9 @@ def fast_nll(model: MOGPRModel, kernels: list[str], workspace: Workspace | None 
 
 
 def gpytorch_loss(model: MOGPRModel) -> torch.Tensor:
-    """The reference loss: plain gpytorch, exact (Cholesky at any size)."""
+    """The reference loss: plain gpytorch, exact (Cholesky at any size), NaN targets masked."""
     mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
-    with gpytorch.settings.max_cholesky_size(10**7):
+    with gpytorch.settings.max_cholesky_size(10**7), gpytorch.settings.observation_nan_policy("mask"):
         return -mll(model(*model.train_inputs), model.train_targets)
 
 
