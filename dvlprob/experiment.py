@@ -212,8 +212,12 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
 NOT_IN_KEY = ("tracking", "progress", "cache_dir")
 
 
-def result_key(params: dict[str, Any]) -> str:
-    return tracking.config_key({k: v for k, v in params.items() if k not in NOT_IN_KEY})
+def result_key(params: dict[str, Any], training_version: int = 1) -> str:
+    """What a run's results depend on: the config, and the estimator's training version."""
+    key = {k: v for k, v in params.items() if k not in NOT_IN_KEY}
+    if training_version != 1:  # version 1 keys are those of runs made before versions existed
+        key["training_version"] = training_version
+    return tracking.config_key(key)
 
 
 def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
@@ -273,7 +277,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     Returns None without work when a FINISHED run of the same config is already tracked.
     ``metrics.json`` is rewritten after every test trajectory, so a failure keeps what was done.
     """
-    key = result_key(params)
+    key = result_key(params, configured_estimator(cfg).training_version)
     done = tracking.finished_run(cfg.tracking, key)
     if done:
         log.info("config %s already finished as MLflow run %s: skipped", key, done)

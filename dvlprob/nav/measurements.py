@@ -123,11 +123,11 @@ class BeamUpdate:
 @dataclass
 class MotionConstraint:
     """z = 0 (2,) for the body velocity's lateral and vertical components at the IMU, with the
-    white-noise-equivalent R = diag(2 sigma^2 tau / dt) (module docstring) over a ping interval dt."""
+    white-noise-equivalent R = diag(2 sigma^2 tau / dt) (module docstring) over a ping interval
+    dt; a part of ``Constrained``, not a measurement on its own."""
 
     R: np.ndarray
     z: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    beams: int = 0
     AXES = slice(1, 3)  # body y, z
 
     @classmethod
@@ -138,9 +138,6 @@ class MotionConstraint:
             if len(val) != 2 or not all(np.isfinite(v) and v > 0 for v in val):
                 raise ValueError(f"{key} must be two positive numbers (body y, z), got {list(val)}")
         return cls(np.diag(2.0 * np.square(std_mps) * np.asarray(time_s, dtype=float) / dt))
-
-    def usable(self) -> bool:
-        return True
 
     def h(self, x: NavState, w_ib: np.ndarray) -> np.ndarray:
         return (x.C.T @ x.v)[self.AXES]
