@@ -4,7 +4,8 @@ velocity update (loosely coupled) and the beam update (tightly coupled), side by
     .venv/bin/python benchmarks/ekf.py [--data PATH] [--repeats 5]
 
 Uses A-KIT trajectory 12 when found (DVLPROB_DATA or ../shared/data/A-KIT), else a simulated
-mission. Prints the median wall time and the ratio to real time of each (goal: >= 1000x).
+mission. Prints the median wall time over the timed runs (after one untimed warm-up run) and the
+ratio to real time of each (goal: >= 1000x).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main() -> None:
     ekf = INSDVLFilter(EKFConfig())
     print(f"data: {source}")
     for name, measurements in updates.items():
+        ekf.run(traj.imu, start, traj.dvl.t, measurements)  # untimed warm-up (first-touch memory, caches)
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
