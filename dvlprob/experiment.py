@@ -18,7 +18,7 @@ from dvlprob.config import Config, EKFConfig
 from dvlprob.data import Trajectory, load_split, resolve_root
 from dvlprob.data.context import Context, build_context
 from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
-from dvlprob.estimators import Estimator, build_estimator
+from dvlprob.estimators import Estimator, build_estimator, training_version
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.estimators.oracle import CalibratedLS
 from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, dead_reckoning_error_final,
@@ -277,7 +277,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     Returns None without work when a FINISHED run of the same config is already tracked.
     ``metrics.json`` is rewritten after every test trajectory, so a failure keeps what was done.
     """
-    key = result_key(params, configured_estimator(cfg).training_version)
+    key = result_key(params, training_version(cfg.estimator.name))
     done = tracking.finished_run(cfg.tracking, key)
     if done:
         log.info("config %s already finished as MLflow run %s: skipped", key, done)

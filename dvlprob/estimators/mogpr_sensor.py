@@ -22,7 +22,9 @@ over the received (finite) beams only, and returns ``cov = (J^T S^-1 J)^-1``. J 
 evaluated once, at the LS start, and the gain is held (the chord, or simplified Gauss-Newton,
 iteration): the steps (a few cm/s) change d mu_r / d v and var_r, which is far below
 sigma_n^2, by a negligible amount, so the iteration converges to the same solution (its rate
-is the change of J over a step), and each further pass evaluates only mu_r.
+is the change of J over a step), and each further pass evaluates only mu_r. A step that would
+raise the weighted residual ``r^T S^-1 r`` is not taken and ends that ping's iteration (a
+safeguard for a model whose mu_r bends within one step, e.g. trained on a few pings).
 ``var_r`` is the GP's latent variance of the systematic error (eq. (cov_gpr)), so the
 covariance carries the model's own uncertainty besides the beam noise; the uncertainty of the
 GLS mean weights (O(sigma_n^2 / n)) is left out. With fewer than 3 beams the velocity is NaN.
@@ -197,15 +199,23 @@ class MOGPRSensor(Estimator):
         JtW = np.swapaxes(J, 1, 2) * W[:, None, :]
         cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
         gain = cov[active] @ JtW  # (m, 3, 4), held for the chord iteration
+
+        def residual(rows: np.ndarray, v_rows: np.ndarray, mu_rows: np.ndarray) -> np.ndarray:
+            return np.where(valid[rows], b[rows] - v_rows @ T.T - mu_rows, 0.0)
+
+        r = residual(active, v[active], mu)
         for _ in range(self.cfg.gn_max_iterations):
-            residual = np.where(valid[active], b[active] - v[active] @ T.T - mu, 0.0)
-            step = np.einsum("mij,mj->mi", gain, residual)
-            v[active] += step
-            moving = np.abs(step).max(1) > self.cfg.gn_tolerance
-            active, gain = active[moving], gain[moving]
+            step = np.einsum("mij,mj->mi", gain, r)
+            trial = v[active] + step
+            mu = self.systematic_mean(trial)
+            r_trial = residual(active, trial, mu)
+            # a step that raises the weighted residual is not taken (the held gain is off there)
+            better = (W * r_trial**2).sum(1) <= (W * r**2).sum(1)
+            v[active[better]] = trial[better]
+            moving = better & (np.abs(step).max(1) > self.cfg.gn_tolerance)
+            active, gain, W, mu, r = active[moving], gain[moving], W[moving], mu[moving], r_trial[moving]
             if active.size == 0:
                 break
-            mu = self.systematic_mean(v[active])
         return v, cov
 
     def predict_beams(self, beams: np.ndarray, context: Any = None) -> tuple[np.ndarray, np.ndarray]:
