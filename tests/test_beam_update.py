@@ -12,7 +12,7 @@ from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.data.akit import load_trajectory
 from dvlprob.experiment import filter_run, ins_rmse, navigate
-from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
+from dvlprob.nav.measurements import DVLMount, MotionConstraint, beam_updates, velocity_updates
 from tests.test_ekf import MATCHED
 
 SIGMA = 0.02
@@ -130,3 +130,9 @@ def test_lever_arm_compensation_on_a_turning_mission():
     beam_comp = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T,
                                             DVLMount.from_config(lever, [0, 0, 0])), MATCHED)[1]["ekf_rmse"]
     assert beam_comp["v_east"] < 0.7 * ignored["v_east"]
+
+
+def test_motion_constraint_config_errors_name_the_key():
+    for std, tau, key in (([0.2], [30.0, 4.0], "ekf.constraint_std_mps"), ([0.2, 0.05], [30.0, -1.0], "ekf.constraint_time_s")):
+        with pytest.raises(ValueError, match=key):
+            MotionConstraint.from_statistics(std, tau, 1.0)

@@ -125,3 +125,9 @@ def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path):
     proc = sweep(tmp_path, "estimator=ls_honest", "dvl.bias=0.011", "tracking.experiment=again")
     assert "does not load" in proc.stdout + proc.stderr
     assert "R" in torch.load(path, weights_only=True)  # rewritten by the current version
+
+
+def test_report_labels_name_the_update_and_a_disabled_motion_constraint():
+    assert report.label("ls", "propagated", "white", "beams") == "LS (honest R) [beams]"
+    assert report.label("mogpr_sensor", None, "white", "velocity", "False") == "MOGPRSensor [no MC]"
+    assert report.label("mogpr_sensor", None, "white", "velocity", None) == "MOGPRSensor"  # runs from before the key
