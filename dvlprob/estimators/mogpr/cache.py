@@ -205,40 +205,34 @@ class PosteriorCache(Posterior):
         a = torch.cat([solve(j, R[:, j:j + 1]) for j in range(t)], 1)
         super().__init__(X, spec, noise, mean_A, mean_c, a, SinvH, M)
         self.rank = min(rank, n)
-        if self.rows is not None:  # per output: its rows' factor or eigenpairs
-            self.cols = [numpy(r).astype(np.int64) for r in self.rows]
-            if self.rank:
-                pairs = [top_eigenpairs(K[r][:, r], min(self.rank, len(r)), seed) for r in self.rows]
-                self.V = [numpy(V) for V, _ in pairs]
-                self.lam = [numpy(lam) for _, lam in pairs]
-            else:
-                self.chol_inv = [numpy(torch.linalg.solve_triangular(L, torch.eye(len(L), dtype=X.dtype), upper=False))
-                                 for L in chol]
-        elif self.rank:
-            V, lam = top_eigenpairs(K, self.rank, seed)
-            self.V, self.lam = numpy(V), numpy(lam)
-            self.inv_lam_noise = 1.0 / (self.lam[:, None] + self.noise[None, :])  # (q, t)
+        self.cols = None if self.rows is None else [numpy(r).astype(np.int64) for r in self.rows]
+        if self.rank:  # the top eigenpairs of K, or of each output's rows when they differ
+            blocks = [K] if self.rows is None else [K[r][:, r] for r in self.rows]
+            self.eig = [tuple(numpy(x) for x in top_eigenpairs(B, min(self.rank, len(B)), seed)) for B in blocks]
         else:  # L_t^-1, so that k*^T S_t^-1 k* = |L_t^-1 k*|^2 is one product per ping
-            eye = torch.eye(n, dtype=X.dtype)
-            inverses = {key: numpy(torch.linalg.solve_triangular(L, eye, upper=False)) for key, L in levels.items()}
+            inverses = {key: numpy(torch.linalg.solve_triangular(L, torch.eye(len(L), dtype=X.dtype), upper=False))
+                        for key, L in levels.items()}
             self.chol_inv = [inverses[key] for key in keys]
 
-    def reduction(self, Ks: np.ndarray) -> np.ndarray:
-        if self.rows is not None:
-            return np.stack([self.output_reduction(Ks[:, c], j) for j, c in enumerate(self.cols)], 1)
-        if not self.rank:
-            return np.stack([((Ks @ Linv.T) ** 2).sum(1) for Linv in self.chol_inv], 1)
-        c2 = (Ks @ self.V) ** 2  # (m, q)
-        tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)  # |k*|^2 outside the top-q space
-        return c2 @ self.inv_lam_noise + tail[:, None] / (self.lam[-1] + self.noise[None, :])
+    def output_cols(self, Ks: np.ndarray, j: int) -> np.ndarray:
+        """The cross-covariances to output j's own training rows (all of Ks when complete)."""
+        return Ks if self.cols is None else Ks[:, self.cols[j]]
 
-    def output_reduction(self, Ks: np.ndarray, j: int) -> np.ndarray:
-        """``k*^T S_j^-1 k*`` of output j with its own rows (targets with missing outputs), (m,)."""
+    def reduction(self, Ks: np.ndarray) -> np.ndarray:
         if not self.rank:
-            return ((Ks @ self.chol_inv[j].T) ** 2).sum(1)
-        c2 = (Ks @ self.V[j]) ** 2
-        tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)
-        return c2 @ (1.0 / (self.lam[j] + self.noise[j])) + tail / (self.lam[j][-1] + self.noise[j])
+            return np.stack([((self.output_cols(Ks, j) @ Linv.T) ** 2).sum(1) for j, Linv in enumerate(self.chol_inv)], 1)
+        if self.cols is None:  # one eigenbasis for all outputs
+            return eigen_reduction(Ks, *self.eig[0], self.noise)
+        return np.stack([eigen_reduction(self.output_cols(Ks, j), V, lam, self.noise[j:j + 1])[:, 0]
+                         for j, (V, lam) in enumerate(self.eig)], 1)
+
+
+def eigen_reduction(Ks: np.ndarray, V: np.ndarray, lam: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """``k*^T (K + s_t I)^-1 k*`` from the top eigenpairs V (n, q), lam (q,) of K, the part of k*
+    outside their span at the smallest kept eigenvalue; Ks (m, n), noise s (t,) -> ``(m, t)``."""
+    c2 = (Ks @ V) ** 2  # (m, q)
+    tail = np.maximum((Ks * Ks).sum(1) - c2.sum(1), 0.0)  # |k*|^2 outside the top-q space
+    return c2 @ (1.0 / (lam[:, None] + noise[None, :])) + tail[:, None] / (lam[-1] + noise[None, :])
 
 
 def numpy(x: torch.Tensor | np.ndarray) -> np.ndarray:
