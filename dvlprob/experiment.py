@@ -212,12 +212,15 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
 NOT_IN_KEY = ("tracking", "progress", "cache_dir")
 
 
-def result_key(params: dict[str, Any], training_version: int = 1) -> str:
+def versioned_key(key: dict[str, Any], training_version: int) -> str:
+    """The config key of ``key`` with the estimator's training version; version 1 adds nothing,
+    so that models and runs made before versions existed keep their keys."""
+    return tracking.config_key(key if training_version == 1 else {**key, "training_version": training_version})
+
+
+def result_key(params: dict[str, Any], training_version: int) -> str:
     """What a run's results depend on: the config, and the estimator's training version."""
-    key = {k: v for k, v in params.items() if k not in NOT_IN_KEY}
-    if training_version != 1:  # version 1 keys are those of runs made before versions existed
-        key["training_version"] = training_version
-    return tracking.config_key(key)
+    return versioned_key({k: v for k, v in params.items() if k not in NOT_IN_KEY}, training_version)
 
 
 def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
@@ -225,11 +228,8 @@ def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
     training version), beams, training split, seed and the data."""
     data = {k: params["data"][k] for k in ("train", "truth", "sim")}
     settings = {k: v for k, v in params["estimator"].items() if k not in estimator.prediction_settings}
-    key = {"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"], "data": data,
-           "root": str(root.resolve()), "seed": params["seed"]}
-    if estimator.training_version != 1:  # version 1 keys are those of models cached before versions existed
-        key["training_version"] = estimator.training_version
-    return tracking.config_key(key)
+    return versioned_key({"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"],
+                          "data": data, "root": str(root.resolve()), "seed": params["seed"]}, estimator.training_version)
 
 
 def configured_estimator(cfg: Config) -> Estimator:
