@@ -139,13 +139,24 @@ def scenarios(runs: pd.DataFrame) -> list[str]:
 
 def dropout_table(runs: pd.DataFrame, traj: str) -> str:
     """EKF errors and measurement counts per missing-beam scenario, estimator and update type,
-    each scenario closed by pure INS (the ceiling: no DVL at all)."""
+    each scenario closed by the calibrated-LS oracle on the same beams with each update type;
+    then the perfect-aiding floor (the target velocity on every ping, so the same in every
+    scenario) and pure INS (the ceiling: no DVL at all)."""
     lines = ["| Scenario | Method | " + " | ".join(h for _, h, _ in DROPOUT_TABLE) + " |",
              "|" + " --- |" * (len(DROPOUT_TABLE) + 2)]
+
+    def cells(row: pd.Series, prefix: str) -> str:
+        values = [row.get(f"traj{traj}/{prefix}{k}", np.nan) for k, _, _ in DROPOUT_TABLE]
+        return " | ".join("" if pd.isna(x) else format(x, f) for x, (_, _, f) in zip(values, DROPOUT_TABLE))
+
     for scenario in scenarios(runs):
-        for _, row in ordered(runs[runs["scenario"] == scenario]).iterrows():
-            cells = [format(row.get(f"traj{traj}/{k}", np.nan), f) for k, _, f in DROPOUT_TABLE]
-            lines.append(f"| {scenario} | {row['label']} | " + " | ".join(cells) + " |")
+        block = ordered(runs[runs["scenario"] == scenario])
+        for _, row in block.iterrows():
+            lines.append(f"| {scenario} | {row['label']} | {cells(row, '')} |")
+        for update in sorted(set(block["update"]), key=lambda u: u == "beams"):  # velocity first
+            oracle = "*calibrated-LS oracle*" + (" [beams]" if update == "beams" else "")
+            lines.append(f"| {scenario} | {oracle} | {cells(block[block['update'] == update].iloc[0], 'oracle_')} |")
+    lines.append(f"| (any) | *floor (perfect aiding)* | {cells(runs.iloc[0], 'floor_')} |")
     ins = runs.iloc[0]
     lines.append("| (any) | *pure INS* | " + " | ".join(
         [f"{ins[f'traj{traj}/ins_rmse_{k}']:.4f}" for k in ("v_north", "v_east", "v_down")] + [""] * 5) + " |")

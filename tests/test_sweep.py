@@ -114,6 +114,10 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path):
     # no LS solution: no DVL update, the motion constraint alone on every ping
     assert [c.strip() for c in velocity[6:11]] == ["0", "0", "0", "59", "0"]
     assert [c.strip() for c in rows[("none", "LS (honest R) [beams]")][6:11]] == ["236", "59", "0", "0", "0"]
+    # the oracle on the same beams with each update type, then the floor: what LS rows are judged against
+    oracle = next(line for line in text.splitlines() if line.startswith("| dead12 | *calibrated-LS oracle* [beams] |"))
+    assert all(float(c) > 0 for c in oracle.strip("|").split("|")[2:6])  # v_N, v_E, v_D, final position
+    assert "| dead12 | *calibrated-LS oracle* |" in text and "| (any) | *floor (perfect aiding)* |" in text
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
 
 
