@@ -235,6 +235,11 @@ class MOGPRSensorConfig(GPConfig):
     #: so the weights' estimation error is common-mode and a common bias error stays out of the
     #: horizontal velocity) or ``per_beam`` (each beam its own A_i, c_i); the GP learns the rest.
     linear_mean: str = "common"
+    #: ``bic``: kernel terms and common linear-mean weights (scale factor, bias) the data do not
+    #: support are dropped after training (``gp.select_terms``, ``cache.supported_weights``; exact
+    #: inference only), so that a constant systematic error is not modelled as structure fitted
+    #: to the beam noise, nor a scale factor of 0 as a noisy estimate; ``none`` keeps every term.
+    term_selection: str = "bic"
     #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
     #: ``gn_max_iterations``.
     gn_max_iterations: int = 10

@@ -10,7 +10,7 @@ from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPRSensor
 from dvlprob.estimators.mogpr import gp
-from dvlprob.estimators.mogpr.cache import cross_kernel
+from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel
 
 BIAS = np.array([0.011, -0.006, 0.008, 0.002])  # per beam [m/s]
 SCALE = 0.01
@@ -280,3 +280,69 @@ def test_training_on_each_beams_own_pings_beats_complete_pings_only():
     truth = (SCALE * test_v) @ janus_matrix().T + BIAS
     err = [np.sqrt(np.mean((m.systematic_error(test_v)[0] - truth) ** 2)) for m in (per_beam, only_complete)]
     assert per_beam.model.train_targets.shape[0] == np.isfinite(beams).any(1).sum() and err[0] < 0.8 * err[1], err
+
+
+def test_a_constant_beam_error_is_not_modelled_as_structure():
+    """Eq. (eqn:7) with one bias for all beams and scale 0 (the A-KIT sweep's case): the residual
+    is a constant plus white noise, so BIC drops every kernel term and the scale factor, and the
+    sensor is LS on the beams less the GLS bias, with the noise of the data. Without term
+    selection the kernel keeps structure fitted to the beam noise: its error differs between the
+    beams, which LS geometry turns into a horizontal velocity bias (measured: spread over the
+    beams 0.0010 m/s per test ping on average, up to 0.0018, against 0)."""
+    bias = np.full(4, 0.011)
+    beams, v = missions([1, 2, 3, 4], (1.0, 2.5), duration=300.0)
+    beams = simulate_beams(v, bias, 0.0, 0.02, np.random.default_rng(5))
+    cfg = lambda selection: MOGPRSensorConfig(cache_rank=0, term_selection=selection)  # noqa: E731
+    selected, kept_all = MOGPRSensor(cfg("bic")).fit(beams, v), MOGPRSensor(cfg("none")).fit(beams, v)
+    assert not selected.kept.any() and kept_all.kept.all() and selected.describe()["kernels_kept"] == []
+    test_beams, test_v = missions([7, 8], (1.0, 2.5), duration=300.0)
+    mu, var, _ = selected.systematic_error(test_v)
+    assert np.ptp(mu) < 1e-12 and np.ptp(kept_all.systematic_error(test_v)[0], axis=1).mean() > 5e-4
+    T = janus_matrix()
+    residual = beams - v @ T.T
+    w = 1.0 / selected.noise_variance()  # the GLS bias is the noise-weighted mean residual, its variance 1 / sum w
+    np.testing.assert_allclose(mu[0, 0], (residual * w).sum() / (w * len(residual)).sum(), rtol=1e-9)
+    np.testing.assert_allclose(var, 1.0 / (w * len(residual)).sum(), rtol=1e-6)
+    np.testing.assert_allclose(selected.noise_variance(), residual.var(0), rtol=0.03)  # fitted noise is noise again
+    v_hat, cov = selected.predict(test_beams)  # weighted LS on the beams less the bias
+    W = np.diag(1.0 / (selected.noise_variance() + var[0]))
+    np.testing.assert_allclose(cov[0], np.linalg.inv(T.T @ W @ T), rtol=1e-9)
+    np.testing.assert_allclose(v_hat, (test_beams - mu) @ (cov[0] @ T.T @ W).T, atol=1e-12)
+
+
+def test_term_selection_keeps_structure_the_data_hold():
+    """Per-beam biases under the common mean are the kernel's to model (the other sensor
+    tests): BIC keeps a term, and the learned error is as near the truth as without selection."""
+    beams, v = missions([1, 2, 3, 4], (1.0, 2.5), duration=300.0)
+    cfg = lambda selection: MOGPRSensorConfig(cache_rank=0, term_selection=selection)  # noqa: E731
+    selected, kept_all = MOGPRSensor(cfg("bic")).fit(beams, v), MOGPRSensor(cfg("none")).fit(beams, v)
+    assert selected.kept.any()
+    test_v = missions([7, 8], (1.0, 2.5), duration=300.0)[1]
+    truth = (SCALE * test_v) @ janus_matrix().T + BIAS
+    err = [np.sqrt(np.mean((m.systematic_error(test_v)[0] - truth) ** 2)) for m in (selected, kept_all)]
+    assert err[0] < 1.1 * err[1] + 1e-4, err
+    with pytest.raises(ValueError, match="estimator.term_selection"):
+        MOGPRSensor(cfg("aic")).fit(beams[:50], v[:50])
+
+
+def test_posterior_without_kernel_terms_is_generalised_least_squares():
+    """Every term dropped: the posterior is the linear mean alone, so (per beam, noise sigma^2)
+    its mean is the OLS fit on that beam's rows and its variance h^T (H^T H / sigma^2)^-1 h."""
+    est = trained(n=120, iterations=5, linear_mean="per_beam")
+    X, Y = est.model.train_inputs[0], est.model.train_targets
+    Y = Y.clone()
+    Y[::7, 2] = float("nan")  # a beam missing on some pings: its own rows
+    noise = torch.full((4,), 0.3, dtype=X.dtype)
+    cache = PosteriorCache(X, Y, [], noise, torch.zeros(4, 3, dtype=X.dtype), torch.zeros(4, dtype=X.dtype),
+                           rank=8, basis_mean=True)
+    Xs = np.random.default_rng(4).normal(size=(6, 3))
+    mean, var = cache.predict(Xs, predictive=False)
+    H, Hs = np.column_stack([X.numpy(), np.ones(len(X))]), np.column_stack([Xs, np.ones(len(Xs))])
+    for j in range(4):
+        ok = np.isfinite(Y[:, j].numpy())
+        beta = np.linalg.lstsq(H[ok], Y[ok, j].numpy(), rcond=None)[0]
+        np.testing.assert_allclose(mean[:, j], Hs @ beta, rtol=1e-9, atol=1e-12)
+        cov = 0.3 * np.linalg.inv(H[ok].T @ H[ok])
+        np.testing.assert_allclose(var[:, j], np.einsum("mp,pq,mq->m", Hs, cov, Hs), rtol=1e-9)
+    _, _, jac = cache.predict_with_jacobian(Xs)
+    np.testing.assert_allclose(jac, np.broadcast_to(cache.mean_A, jac.shape))

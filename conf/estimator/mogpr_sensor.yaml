@@ -8,6 +8,7 @@ ard: true
 max_lengthscale: null
 noise: shared       # shared (one sigma_n for the four beams) | per_task
 linear_mean: common # common (eq. 7: one scale factor and bias for all beams) | per_beam
+term_selection: bic # bic (drop kernel terms and mean weights the data do not support) | none
 inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp
 inducing: 512       # inducing points of sparse inference (k-means initialised)
 engine: fast        # fast exact path | gpytorch (plain autograd, the reference)

@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 #: ``estimator.linear_mean``: eq. (eqn:7)'s scale factor and bias common to the beams, or each beam's own.
 LINEAR_MEANS = ("common", "per_beam")
 #: Standardisation keys saved with a model.
-STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained")
+STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained", "kept")
 
 
 class MOGPRSensor(Estimator):
@@ -64,7 +64,8 @@ class MOGPRSensor(Estimator):
 
     name = "mogpr_sensor"
     prediction_settings = ("cache_rank", "gn_max_iterations", "gn_tolerance")
-    training_version = 2  # 2: each beam trains on its own pings (1: pings with all four beams)
+    #: 1: pings with all four beams; 2: each beam trains on its own pings; 3: BIC term selection
+    training_version = 3
 
     def __init__(self, cfg: MOGPRSensorConfig | None = None, progress: bool = False,
                  beam_pitch_deg: float | None = None):
@@ -77,6 +78,7 @@ class MOGPRSensor(Estimator):
         self.cache: Posterior | None = None
         self.inference = "exact"  # resolved from cfg.inference by fit
         self.trained = np.ones(self.T.shape[0], dtype=bool)  # the beams the model has learned
+        self.kept = np.ones(len(self.cfg.kernels), dtype=bool)  # the kernel terms kept by term selection
 
     def _x(self, velocity: np.ndarray) -> np.ndarray:
         return (velocity - self.x_mean) / self.x_std
@@ -147,8 +149,29 @@ class MOGPRSensor(Estimator):
                  "(estimator.inference=%s)", len(X), int((ok & ~complete).sum()), self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
-        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis())
+        self.kept = self.select_terms()
+        self.cache = self.posterior()
         return self
+
+    def select_terms(self) -> np.ndarray:
+        """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL, so a
+        sparse model keeps all), logged."""
+        if self.cfg.term_selection not in gp.TERM_SELECTION:
+            raise ValueError(f"estimator.term_selection must be one of {gp.TERM_SELECTION}, "
+                             f"got {self.cfg.term_selection!r}")
+        kept = np.ones(len(self.cfg.kernels), dtype=bool)
+        if self.cfg.term_selection == "bic" and self.inference == "exact":
+            kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels)))
+        log.info("mogpr_sensor: kernel terms kept %s of %s", [k for k, keep in zip(self.cfg.kernels, kept) if keep],
+                 list(self.cfg.kernels))
+        return kept
+
+    def posterior(self) -> Posterior:
+        """The prediction cache: the kept kernel terms, the GLS linear mean (shared or per beam;
+        with ``term_selection=bic``, eq. (eqn:7)'s common scale factor and bias only where the
+        data support them)."""
+        return gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis(),
+                            kept=self.kept.tolist(), select_mean=self.cfg.term_selection == "bic")
 
     def _all_beams(self, trained: np.ndarray, fill: float = np.nan) -> np.ndarray:
         """Columns of the trained beams (M, k, ...) placed among all beams (M, 4, ...); ``fill``
@@ -232,7 +255,8 @@ class MOGPRSensor(Estimator):
         return beams - mu, self.noise_variance() + var
 
     def describe(self) -> dict[str, Any]:
-        return gp.describe(self.model, self.inference)
+        return {**gp.describe(self.model, self.inference),
+                "kernels_kept": [k for k, keep in zip(self.cfg.kernels, self.kept) if keep]}
 
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
@@ -246,8 +270,7 @@ class MOGPRSensor(Estimator):
             setattr(self, k, state[k].numpy())
         self.model = self.build_model(state["X"], state["Y"], gp.saved_inducing(state))
         self.model.load_state_dict(state["model"])  # includes the GLS mean weights
-        self.cache = gp.posterior(self.model, self.cfg, self.inference, basis_mean=True,
-                                  shared=self.shared_basis())  # the same GLS weights again
+        self.cache = self.posterior()  # the same GLS weights again
 
 
 def unit_if_zero(std: np.ndarray) -> np.ndarray:

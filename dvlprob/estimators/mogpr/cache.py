@@ -19,6 +19,7 @@ O(n q) per ping.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -52,7 +53,8 @@ class Posterior:
     optionally the explicit-basis terms ``basis_SinvH`` (s, t p) and ``basis_Minv`` (t, p, p)
     (see ``PosteriorCache``). Subclasses compute these in torch, pass them to ``__init__`` and
     give the variance reduction ``k*^T W_t k*`` for cross-covariances k* to the support points.
-    Inputs and outputs of the prediction methods are float64 numpy arrays."""
+    Inputs and outputs of the prediction methods are float64 numpy arrays. An empty spec (every
+    term dropped by ``gp.select_terms``) leaves the linear mean and its basis variance."""
 
     def __init__(self, X: torch.Tensor, spec: KernelSpec, noise: torch.Tensor, mean_A: torch.Tensor,
                  mean_c: torch.Tensor, a: torch.Tensor, basis_SinvH: torch.Tensor | None = None,
@@ -63,7 +65,7 @@ class Posterior:
         self.basis_Minv = None if basis_Minv is None else numpy(basis_Minv)
         self.prior_var = sum(s for _, _, s, _ in spec)  # k(x, x) of every stationary term
         d = self.X.shape[1]
-        self.inv_l = np.stack([np.broadcast_to(numpy(ls).reshape(-1), (d,)) for _, ls, _, _ in spec]) ** -1.0  # (terms, d)
+        self.inv_l = np.array([np.broadcast_to(numpy(ls).reshape(-1), (d,)) for _, ls, _, _ in spec]).reshape(-1, d) ** -1.0  # (terms, d)
         self.Xl = self.X[None] * self.inv_l[:, None, :]  # support points scaled per term (terms, s, d)
         self.XlT = np.ascontiguousarray(self.Xl.transpose(0, 2, 1))
         self.Xl_sq = (self.Xl ** 2).sum(-1)[:, None, :]  # (terms, 1, s)
@@ -164,14 +166,15 @@ class PosteriorCache(Posterior):
     replaced by the generalised-least-squares estimate ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t``
     and the latent variance gains its uncertainty, ``rho^T (H^T S_t^-1 H)^-1 rho`` with
     ``rho = h(x*) - H^T S_t^-1 k*``, which grows where the linear mean extrapolates; ``shared``
-    estimates weights common to the outputs instead (``gls_linear_mean``).
+    estimates weights common to the outputs instead (``gls_linear_mean``; ``select_mean`` keeps
+    only the shared weights the data support).
 
     NaN targets are unobserved: each output is then the GP on its own rows (the limit of an
     infinite noise on the missing entries), with its own factor or eigenpairs."""
 
     def __init__(self, X: torch.Tensor, Y: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
                  mean_A: torch.Tensor, mean_c: torch.Tensor, rank: int, seed: int = 0, basis_mean: bool = False,
-                 shared: SharedBasis | None = None):
+                 shared: SharedBasis | None = None, select_mean: bool = False):
         n, t = Y.shape
         K = cross_kernel(spec, X, X)
         observed = torch.isfinite(Y)
@@ -199,7 +202,7 @@ class PosteriorCache(Posterior):
         if basis_mean:
             H = basis(X)  # (n, p)
             SinvH = [solve(j, H) for j in range(t)]
-            mean_A, mean_c, M = gls_linear_mean(H, SinvH, Y0, shared)
+            mean_A, mean_c, M = gls_linear_mean(H, SinvH, Y0, shared, int(observed.sum()) if select_mean else None)
             SinvH = torch.cat(SinvH, 1)  # (n, t p)
         R = Y0 - X @ mean_A.T - mean_c
         a = torch.cat([solve(j, R[:, j:j + 1]) for j in range(t)], 1)
@@ -248,13 +251,15 @@ class SharedBasis(NamedTuple):
     o: torch.Tensor
 
 
-def gls_linear_mean(H: torch.Tensor, SinvH: list[torch.Tensor], Y: torch.Tensor, shared: SharedBasis | None = None
-                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def gls_linear_mean(H: torch.Tensor, SinvH: list[torch.Tensor], Y: torch.Tensor, shared: SharedBasis | None = None,
+                    select_n: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Generalised least squares of the linear mean under each output's S_t (Rasmussen &
     Williams 2006, eq. 2.42), from H (n, p), S_t^-1 H (n, p) per output and Y (n, t):
     per output, ``beta_t = (H^T S_t^-1 H)^-1 H^T S_t^-1 y_t`` with covariance ``(H^T S_t^-1 H)^-1``;
     ``shared``: ``b = (sum_t G_t^T H^T S_t^-1 H G_t)^-1 sum_t G_t^T H^T S_t^-1 (y_t - o_t)``, each
-    beta_t with covariance ``G_t M^-1 G_t^T``. Returns A (t, d), c (t,), cov (t, p, p)."""
+    beta_t with covariance ``G_t M^-1 G_t^T``. ``select_n`` (the number of observed targets)
+    zeroes the shared weights the data do not support (``supported_weights``). Returns A (t, d),
+    c (t,), cov (t, p, p)."""
     M = torch.stack([H.T @ B for B in SinvH])  # H^T S_t^-1 H, (t, p, p)
     if shared is None:
         beta = torch.linalg.solve(M, torch.stack([B.T @ Y[:, j] for j, B in enumerate(SinvH)]))  # (t, p)
@@ -263,11 +268,33 @@ def gls_linear_mean(H: torch.Tensor, SinvH: list[torch.Tensor], Y: torch.Tensor,
         G, o = shared
         Mb = torch.einsum("tpq,tpr,trs->qs", G, M, G)
         rhs = torch.einsum("tpq,tp->q", G, torch.stack([B.T @ (Y[:, j] - o[j]) for j, B in enumerate(SinvH)]))
-        b = torch.linalg.solve(Mb, rhs)
+        keep = supported_weights(Mb, rhs, select_n) if select_n else torch.ones(len(rhs), dtype=torch.bool)
+        cov_b = torch.zeros_like(Mb)
+        cov_b[keep[:, None] & keep[None, :]] = torch.linalg.inv(Mb[keep][:, keep]).reshape(-1)
+        b = cov_b @ rhs
         beta = G @ b
         beta[:, -1] += o
-        cov = G @ torch.linalg.inv(Mb) @ G.transpose(1, 2)
+        cov = G @ cov_b @ G.transpose(1, 2)
     return beta[:, :-1], beta[:, -1], cov
+
+
+def supported_weights(M: torch.Tensor, rhs: torch.Tensor, n: int) -> torch.Tensor:
+    """Backward elimination of GLS weights ``b = M^-1 rhs`` by the Bayesian information criterion
+    (Schwarz 1978): with the covariance known, leaving weight k out raises the NLL by
+    ``z_k^2 / 2``, ``z_k = b_k / se_k``, so it stays while ``z_k^2 > log n``, n the observed
+    targets. For eq. (eqn:7)'s common scale factor and bias: a scale factor within ~3 standard
+    errors of 0 is 0, the LS assumption (estimating it costs ~0.06% of the speed on A-KIT at
+    n = 2,200), instead of a constant error every ping repeats. Returns the kept mask (q,)."""
+    keep = torch.ones(len(rhs), dtype=torch.bool)
+    while keep.any():
+        idx = torch.nonzero(keep).reshape(-1)
+        cov = torch.linalg.inv(M[idx][:, idx])
+        z2 = (cov @ rhs[idx]) ** 2 / torch.diagonal(cov)
+        weakest = int(torch.argmin(z2))
+        if float(z2[weakest]) > math.log(n):
+            break
+        keep[idx[weakest]] = False
+    return keep
 
 
 def basis(X: torch.Tensor | np.ndarray) -> torch.Tensor | np.ndarray:

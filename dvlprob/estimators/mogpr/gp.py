@@ -9,6 +9,8 @@ The estimators own what their inputs and outputs mean; this module only fits and
 
 from __future__ import annotations
 
+import math
+
 import gpytorch
 import torch
 
@@ -46,6 +48,12 @@ EXACT_MAX_N = 5000
 #: ~15 GiB of the 24 GiB machine.
 SGPR_MAX_NM = 150_000_000
 INFERENCE = ("auto", "exact", "sparse", "sgpr", "svgp")
+#: ``estimator.term_selection``: keep every kernel term, or drop the terms the data do not support
+#: by the Bayesian information criterion (``select_terms``).
+TERM_SELECTION = ("none", "bic")
+#: L-BFGS iterations of the noise refit after term selection: one or a few noise levels, a
+#: smooth problem (the simulator's converges in 5 loss evaluations; 20 and 100 give the same noise).
+NOISE_REFIT_ITERATIONS = 20
 
 
 def inference_for(cfg: GPConfig, n: int) -> str:
@@ -139,28 +147,89 @@ def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: 
     return fit(model, loss, cfg.trainer, progress=progress, desc=desc)
 
 
-def kernel_spec(model: MOGPRModel, kernels: list[str]) -> KernelSpec:
-    """The trained kernel terms as plain values, for the posterior cache."""
+def kernel_spec(model: MOGPRModel, kernels: list[str], kept: list[bool] | None = None) -> KernelSpec:
+    """The trained kernel terms as plain values, for the posterior cache; ``kept`` leaves out
+    the terms ``select_terms`` dropped."""
     with torch.no_grad():
-        return [(k, ls.detach(), float(s), None if a is None else float(a))
+        spec = [(k, ls.detach(), float(s), None if a is None else float(a))
                 for k, ls, s, a in kernel_hyperparameters(model, kernels)]
+    return spec if kept is None else [term for term, keep in zip(spec, kept) if keep]
+
+
+def term_parameters(kind: str, lengthscale: torch.Tensor) -> int:
+    """Free hyperparameters of one kernel term: its lengthscales, its outputscale, RQ's alpha."""
+    return lengthscale.numel() + 1 + (kind == "rq")
+
+
+def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
+    """Backward elimination of kernel terms by the Bayesian information criterion (Schwarz 1978;
+    the criterion of GP kernel-structure search, Duvenaud et al. 2013): a term stays only if
+    leaving it out raises the exact NLL by more than ``(k / 2) log N``, k its hyperparameters and
+    N the observed targets. The weakest term (smallest rise) goes first, then the rest are
+    tested again. The rise is measured with the other hyperparameters and the noise held at
+    their trained values: refitting them could only lower it, so a term dropped here is one
+    BIC would drop after refitting too. When a term is dropped the noise is refitted (with the
+    kept terms held): the trained noise is low by what the dropped terms had fitted of it.
+    Returns the kept mask, in the order of ``kernels``.
+
+    Without it, a GP trained on a systematic error that is a constant (eq. (eqn:7) with scale
+    0) keeps ~1e-3 m/s of structure fitted to the beam noise at short lengthscales: the NLL
+    is flat there (it moves by < 1 nat, A-KIT 1-11), so 50 Adam steps stop anywhere on it."""
+    X, Y = model.train_inputs[0], model.train_targets
+    with torch.no_grad():
+        R = Y - model.mean_module(X)
+        noise = noise_variances(model.likelihood)
+        shared = not model.likelihood.has_task_noise
+        terms = kernel_hyperparameters(model, kernels)
+        ws = Workspace(X.shape[0], X.dtype)
+
+        def nll(keep: list[bool], noise: torch.Tensor = noise) -> torch.Tensor:
+            hyper = [h for (kind, ls, s, a), k in zip(terms, keep) if k for h in [ls, s] + ([a] if kind == "rq" else [])]
+            kinds = tuple(name for name, k in zip(kernels, keep) if k)
+            return ExactNLL.apply(X, R, noise, shared, kinds, ws, *hyper)
+
+        log_n = math.log(int(torch.isfinite(Y).sum()))
+        kept = [True] * len(kernels)
+        while any(kept):
+            full = float(nll(kept))
+            rises = {i: float(nll([k and j != i for j, k in enumerate(kept)])) - full for i, k in enumerate(kept) if k}
+            weakest = min(rises, key=rises.get)
+            kind, ls = terms[weakest][0], terms[weakest][1]
+            if rises[weakest] > 0.5 * term_parameters(kind, ls) * log_n:
+                break
+            kept[weakest] = False
+    if not all(kept):
+        lik = model.likelihood
+        opt = torch.optim.LBFGS(list(lik.parameters()), max_iter=NOISE_REFIT_ITERATIONS, line_search_fn="strong_wolfe")
+
+        def closure() -> torch.Tensor:
+            opt.zero_grad()
+            loss = nll(kept, noise_variances(lik)) / Y.numel()
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+    return kept
 
 
 def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_mean: bool = False,
-              shared: SharedBasis | None = None) -> Posterior:
+              shared: SharedBasis | None = None, kept: list[bool] | None = None, select_mean: bool = False
+              ) -> Posterior:
     """The prediction cache of a trained model (exact: rank ``cfg.cache_rank``; sparse: on its
     inducing points). ``basis_mean``: the linear mean is re-estimated by generalised least
     squares under the trained (approximate) kernel and written back into ``model.mean_module``;
     SVGP keeps its initial mean (at the sizes it is for, the GLS weights' standard error,
     ~sigma_n / sqrt(n), is negligible) and has no basis term in its variance. ``shared``: the
-    GLS weights are common to the outputs (``cache.gls_linear_mean``)."""
+    GLS weights are common to the outputs (``cache.gls_linear_mean``). ``kept``: the kernel
+    terms of ``select_terms`` (default all); ``select_mean``: exact inference keeps only the
+    shared GLS weights the data support (``cache.supported_weights``)."""
     X, Y = model.train_inputs[0], model.train_targets
     mean = model.mean_module
     with torch.no_grad():
-        spec, noise = kernel_spec(model, list(cfg.kernels)), noise_variances(model.likelihood).detach().clone()
+        spec, noise = kernel_spec(model, list(cfg.kernels), kept), noise_variances(model.likelihood).detach().clone()
         if inference == "exact":
             cache = PosteriorCache(X, Y, spec, noise, mean.A, mean.c, cfg.cache_rank, seed=cfg.trainer.seed,
-                                   basis_mean=basis_mean, shared=shared)
+                                   basis_mean=basis_mean, shared=shared, select_mean=select_mean)
         elif inference == "sgpr":
             cache = sparse.SparsePosterior.sgpr(X, Y, model.inducing_points.detach().clone(), spec, noise,
                                                 mean.A, mean.c, basis_mean=basis_mean, shared=shared)
