@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -246,29 +247,39 @@ def configured_estimator(cfg: Config) -> Estimator:
 
 def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]):
     """The configured estimator fitted on ``train``, loaded from ``cfg.cache_dir`` when the
-    same config trained it before. Returns it and its training time (0 when cached)."""
+    same config trained it before. Returns it and its training time (0 when cached). Parallel
+    sweep jobs that need the same model train it once: the first holds the model's lock while
+    it trains, the others wait for it and load the result."""
     estimator = configured_estimator(cfg)
     key = model_key(params, root, estimator)
-    path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt" if cfg.cache_dir else None
-    if path is not None and path.is_file():
-        try:
-            estimator.load(path)
-            log.info("trained model from cache %s", path)
-            return estimator, 0.0
-        except (KeyError, RuntimeError, ValueError) as e:  # saved by an older version of the model
-            log.warning("cached model %s does not load (%r): training again", path, e)
-            estimator = configured_estimator(cfg)
+    if not cfg.cache_dir:
+        return fitted(estimator, cfg, train)
+    path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if path.is_file():
+            try:
+                estimator.load(path)
+                log.info("trained model from cache %s", path)
+                return estimator, 0.0
+            except (KeyError, RuntimeError, ValueError) as e:  # saved by an older version of the model
+                log.warning("cached model %s does not load (%r): training again", path, e)
+                estimator = configured_estimator(cfg)
+        estimator, seconds = fitted(estimator, cfg, train)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        estimator.save(tmp)
+        tmp.replace(path)  # atomic: a reader never sees half a file
+    return estimator, seconds
+
+
+def fitted(estimator: Estimator, cfg: Config, train: list[Trajectory]) -> tuple[Estimator, float]:
+    """The estimator trained on the synthesised beams of ``train``, and the training time [s]."""
     pairs = [synthesize_beams(t, cfg) for t in train]
     start = time.perf_counter()
     estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),
                   Context.concat([c for _, _, c in pairs]))
-    seconds = time.perf_counter() - start
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        estimator.save(tmp)
-        tmp.replace(path)  # atomic: a parallel job never reads half a file
-    return estimator, seconds
+    return estimator, time.perf_counter() - start
 
 
 def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str | None = None) -> dict[str, Any] | None:

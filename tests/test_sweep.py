@@ -64,6 +64,18 @@ def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path)
     assert child.data.metrics["train_seconds"] == 0.0 and "already finished" not in third.stdout
 
 
+def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
+    """Two jobs of one sweep, side by side, differ only in the EKF update: the model is the same,
+    so one trains it (under the model's lock) and the other waits and loads it."""
+    sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.011", "estimator.trainer.iterations=20",
+          "ekf.update=velocity,beams")
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
+    seconds = sorted(r.data.metrics["train_seconds"] for r in mlflow.search_runs(experiment_names=["tiny"],
+                     output_format="list") if "mlflow.parentRunId" in r.data.tags)
+    assert len(seconds) == 2 and seconds[0] == 0.0 and seconds[1] > 0.0, seconds
+    assert len(list((tmp_path / "cache").glob("beamsnet-*.pt"))) == 1
+
+
 def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
     proc = sweep(tmp_path, "estimator=ls", "dvl.beam_pitch_deg=20,95")
     mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
