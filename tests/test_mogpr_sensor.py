@@ -10,7 +10,7 @@ from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPRSensor
 from dvlprob.estimators.mogpr import gp
-from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel
+from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel, supported_weights
 
 BIAS = np.array([0.011, -0.006, 0.008, 0.002])  # per beam [m/s]
 SCALE = 0.01
@@ -346,3 +346,17 @@ def test_posterior_without_kernel_terms_is_generalised_least_squares():
         np.testing.assert_allclose(var[:, j], np.einsum("mp,pq,mq->m", Hs, cov, Hs), rtol=1e-9)
     _, _, jac = cache.predict_with_jacobian(Xs)
     np.testing.assert_allclose(jac, np.broadcast_to(cache.mean_A, jac.shape))
+
+
+def test_supported_weights_is_the_bic_z_test():
+    """Independent weights with known covariance: b_k = rhs_k / M_kk, z_k^2 = rhs_k^2 / M_kk, and a
+    weight stays iff z_k^2 > log n. Correlated weights: the one left is tested again on its own."""
+    n = 1000  # log n = 6.9
+    M = torch.diag(torch.tensor([4.0, 9.0, 1.0], dtype=torch.float64))
+    rhs = torch.tensor([6.0, 6.0, 2.0], dtype=torch.float64)  # z^2 = 9, 4, 4
+    assert supported_weights(M, rhs, n).tolist() == [True, False, False]
+    # two strongly correlated weights that each look weak beside the other, yet one is needed
+    M = torch.tensor([[1.0, 0.99], [0.99, 1.0]], dtype=torch.float64) * 100.0
+    rhs = torch.tensor([40.0, 40.0], dtype=torch.float64)
+    assert supported_weights(M, rhs, n).sum() == 1
+    assert supported_weights(M, rhs * 0.1, n).sum() == 0
