@@ -128,7 +128,8 @@ def test_sparse_inference_end_to_end(tmp_path):
     dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr_sensor", "estimator.inference=sparse", "estimator.inducing=16",
             "estimator.trainer.iterations=5", "ekf.enabled=false")
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert metrics["model"] == {"inference": "sgpr", "n_train": 120, "inducing": 16}
+    assert metrics["model"] == {"inference": "sgpr", "n_train": 120, "inducing": 16,
+                                "kernels_kept": ["rbf", "matern32", "rq"]}  # term selection is exact-only
     assert metrics["trajectories"]["3"]["velocity_rmse"]["norm"] < 0.1
     assert logged_metrics(tmp_path).data.tags["model_inference"] == "sgpr"
     proc = dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr", "estimator.inference=nystrom", "tracking=off", check=False)
