@@ -335,6 +335,7 @@ def test_posterior_without_kernel_terms_is_generalised_least_squares():
     noise = torch.full((4,), 0.3, dtype=X.dtype)
     cache = PosteriorCache(X, Y, [], noise, torch.zeros(4, 3, dtype=X.dtype), torch.zeros(4, dtype=X.dtype),
                            rank=8, basis_mean=True)
+    assert cache.X.shape[0] == 0  # nothing to compare a ping with: prediction costs O(1) in n
     Xs = np.random.default_rng(4).normal(size=(6, 3))
     mean, var = cache.predict(Xs, predictive=False)
     H, Hs = np.column_stack([X.numpy(), np.ones(len(X))]), np.column_stack([Xs, np.ones(len(Xs))])

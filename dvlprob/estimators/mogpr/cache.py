@@ -69,8 +69,8 @@ class Posterior:
         self.Xl = self.X[None] * self.inv_l[:, None, :]  # support points scaled per term (terms, s, d)
         self.XlT = np.ascontiguousarray(self.Xl.transpose(0, 2, 1))
         self.Xl_sq = (self.Xl ** 2).sum(-1)[:, None, :]  # (terms, 1, s)
-        n = self.a.shape[0]
-        self.a_x = np.concatenate([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, -1)], 1)  # [a, a x]
+        n, t = self.a.shape
+        self.a_x = np.concatenate([self.a, (self.a[:, :, None] * self.X[:, None, :]).reshape(n, t * d)], 1)  # [a, a x]
 
     def reduction(self, Ks: np.ndarray) -> np.ndarray:
         """``k*^T W_t k*`` per output for cross-covariances Ks (m, s): ``(m, t)``."""
@@ -206,6 +206,10 @@ class PosteriorCache(Posterior):
             SinvH = torch.cat(SinvH, 1)  # (n, t p)
         R = Y0 - X @ mean_A.T - mean_c
         a = torch.cat([solve(j, R[:, j:j + 1]) for j in range(t)], 1)
+        if not spec:  # no kernel terms (gp.select_terms): the linear mean alone, no support points
+            super().__init__(X[:0], spec, noise, mean_A, mean_c, a[:0], None if SinvH is None else SinvH[:0], M)
+            self.rank, self.cols, self.chol_inv = 0, None, [np.zeros((0, 0))] * t
+            return
         super().__init__(X, spec, noise, mean_A, mean_c, a, SinvH, M)
         self.rank = min(rank, n)
         self.cols = None if self.rows is None else [numpy(r).astype(np.int64) for r in self.rows]
