@@ -287,8 +287,9 @@ def supported_weights(M: torch.Tensor, rhs: torch.Tensor, n: int) -> torch.Tenso
     (Schwarz 1978): with the covariance known, leaving weight k out raises the NLL by
     ``z_k^2 / 2``, ``z_k = b_k / se_k``, so it stays while ``z_k^2 > log n``, n the observed
     targets. For eq. (eqn:7)'s common scale factor and bias: a scale factor within ~3 standard
-    errors of 0 is 0, the LS assumption (estimating it costs ~0.06% of the speed on A-KIT at
-    n = 2,200), instead of a constant error every ping repeats. Returns the kept mask (q,)."""
+    errors of 0 is 0, the LS assumption, instead of a noisy estimate that every ping repeats as
+    a bias (A-KIT at n = 2,200, scale 0: -0.0005 +- 0.0006, i.e. 0.05% of the speed). Returns
+    the kept mask (q,)."""
     keep = torch.ones(len(rhs), dtype=torch.bool)
     while keep.any():
         idx = torch.nonzero(keep).reshape(-1)

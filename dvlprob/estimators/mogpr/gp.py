@@ -156,11 +156,6 @@ def kernel_spec(model: MOGPRModel, kernels: list[str], kept: list[bool] | None =
     return spec if kept is None else [term for term, keep in zip(spec, kept) if keep]
 
 
-def term_parameters(kind: str, lengthscale: torch.Tensor) -> int:
-    """Free hyperparameters of one kernel term: its lengthscales, its outputscale, RQ's alpha."""
-    return lengthscale.numel() + 1 + (kind == "rq")
-
-
 def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
     """Backward elimination of kernel terms by the Bayesian information criterion (Schwarz 1978;
     the criterion of GP kernel-structure search, Duvenaud et al. 2013): a term stays only if
@@ -180,13 +175,14 @@ def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
         R = Y - model.mean_module(X)
         noise = noise_variances(model.likelihood)
         shared = not model.likelihood.has_task_noise
-        terms = kernel_hyperparameters(model, kernels)
         ws = Workspace(X.shape[0], X.dtype)
 
+        def hyper(keep: list[bool]) -> list[torch.Tensor]:
+            return [h.detach() for h in flat_hyperparameters(model, kernels, keep)]
+
         def nll(keep: list[bool], noise: torch.Tensor = noise) -> torch.Tensor:
-            hyper = [h for (kind, ls, s, a), k in zip(terms, keep) if k for h in [ls, s] + ([a] if kind == "rq" else [])]
             kinds = tuple(name for name, k in zip(kernels, keep) if k)
-            return ExactNLL.apply(X, R, noise, shared, kinds, ws, *hyper)
+            return ExactNLL.apply(X, R, noise, shared, kinds, ws, *hyper(keep))
 
         log_n = math.log(int(torch.isfinite(Y).sum()))
         kept = [True] * len(kernels)
@@ -194,8 +190,8 @@ def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
             full = float(nll(kept))
             rises = {i: float(nll([k and j != i for j, k in enumerate(kept)])) - full for i, k in enumerate(kept) if k}
             weakest = min(rises, key=rises.get)
-            kind, ls = terms[weakest][0], terms[weakest][1]
-            if rises[weakest] > 0.5 * term_parameters(kind, ls) * log_n:
+            free = sum(h.numel() for h in hyper([i == weakest for i in range(len(kernels))]))  # its hyperparameters
+            if rises[weakest] > 0.5 * free * log_n:
                 break
             kept[weakest] = False
     if not all(kept):

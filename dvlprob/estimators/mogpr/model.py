@@ -83,12 +83,13 @@ def kernel_hyperparameters(model: MOGPRModel, kernels: list[str]) -> list[tuple[
     return out
 
 
-def flat_hyperparameters(model: MOGPRModel, kernels: list[str]) -> list[torch.Tensor]:
+def flat_hyperparameters(model: MOGPRModel, kernels: list[str], keep: list[bool] | None = None) -> list[torch.Tensor]:
     """lengthscale, outputscale[, alpha] per kernel term, in the order ``fast.ExactNLL`` and
-    ``fast.CrossKernel`` take them."""
+    ``fast.CrossKernel`` take them; ``keep`` (one flag per term) leaves terms out."""
     hyper: list[torch.Tensor] = []
-    for kind, ls, s, alpha in kernel_hyperparameters(model, kernels):
-        hyper += [ls, s] + ([alpha] if kind == "rq" else [])
+    for i, (kind, ls, s, alpha) in enumerate(kernel_hyperparameters(model, kernels)):
+        if keep is None or keep[i]:
+            hyper += [ls, s] + ([alpha] if kind == "rq" else [])
     return hyper
 
 
