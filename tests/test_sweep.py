@@ -3,12 +3,17 @@
 import re
 import subprocess
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from types import SimpleNamespace
 
 import mlflow
+import numpy as np
 import torch
 import pytest
 
-from dvlprob import report
+from dvlprob import experiment, report
+from dvlprob.estimators import LeastSquares
 from tests.conftest import ROOT
 from tests.test_app import SMALL_SIM
 
@@ -64,16 +69,26 @@ def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path)
     assert child.data.metrics["train_seconds"] == 0.0 and "already finished" not in third.stdout
 
 
-def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
-    """Two jobs of one sweep, side by side, differ only in the EKF update: the model is the same,
-    so one trains it (under the model's lock) and the other waits and loads it."""
-    sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.011", "estimator.trainer.iterations=20",
-          "ekf.update=velocity,beams")
-    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
-    seconds = sorted(r.data.metrics["train_seconds"] for r in mlflow.search_runs(experiment_names=["tiny"],
-                     output_format="list") if "mlflow.parentRunId" in r.data.tags)
-    assert len(seconds) == 2 and seconds[0] == 0.0 and seconds[1] > 0.0, seconds
-    assert len(list((tmp_path / "cache").glob("beamsnet-*.pt"))) == 1
+def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
+    """Two jobs that need the same model, side by side (threads here; the lock is an flock on
+    the model's file, which separate opens contend for like separate processes): one trains it
+    under the lock, the other waits for it and loads the result. Training takes 0.5 s, so
+    without the lock both would find no model and train."""
+    calls = []
+
+    def slow_fit(estimator, cfg, train):
+        calls.append(1)
+        time.sleep(0.5)
+        return estimator.fit(np.eye(4), np.zeros((4, 3))), 0.5
+
+    monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
+    monkeypatch.setattr(experiment, "model_key", lambda params, root, estimator: "shared")
+    monkeypatch.setattr(experiment, "fitted", slow_fit)
+    cfg = SimpleNamespace(cache_dir=str(tmp_path / "cache"))
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(lambda _: experiment.trained_estimator(cfg, {}, tmp_path, []), range(2)))
+    assert len(calls) == 1 and sorted(seconds for _, seconds in results) == [0.0, 0.5]
+    assert [p.name for p in (tmp_path / "cache").glob("*.pt")] == ["ls-shared.pt"]
 
 
 def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
