@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -67,13 +69,24 @@ def test_beamsnet_learns_to_remove_the_beam_bias(trained):
     assert net.history.best_epoch >= 0 and len(net.history.val_loss) == len(net.history.loss)
 
 
+# Two fits with the same seed run the same arithmetic, but oneDNN/MKL pick their vector paths by buffer
+# alignment, so sums may round differently between runs (seen on CI: 4e-16 m/s apart). Reproducible
+# means equal to rounding; another seed moves the prediction by orders of magnitude more.
+REPRODUCIBLE_RTOL = 1e-9
+
+
 def test_beamsnet_is_reproducible_and_round_trips(trained, tmp_path):
     net, (b, v, c), cfg = trained
+    v_hat = net.predict(b[:50], c[:50])[0]
     again = BeamsNet(cfg).fit(b, v, c)
-    np.testing.assert_array_equal(again.predict(b[:50], c[:50])[0], net.predict(b[:50], c[:50])[0])
+    np.testing.assert_allclose(again.predict(b[:50], c[:50])[0], v_hat, rtol=REPRODUCIBLE_RTOL, atol=0)
+    other = BeamsNet(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, seed=1))).fit(b, v, c)
+    assert np.abs(other.predict(b[:50], c[:50])[0] - v_hat).max() > 1e6 * REPRODUCIBLE_RTOL * np.abs(v_hat).max()
     net.save(tmp_path / "bn.pt")
     loaded = BeamsNet().load(tmp_path / "bn.pt")
-    np.testing.assert_array_equal(loaded.predict(b[:50], c[:50])[0], net.predict(b[:50], c[:50])[0])
+    for name, w in net.net.state_dict().items():
+        torch.testing.assert_close(loaded.net.state_dict()[name], w, rtol=0, atol=0)
+    np.testing.assert_allclose(loaded.predict(b[:50], c[:50])[0], v_hat, rtol=REPRODUCIBLE_RTOL, atol=0)
     np.testing.assert_array_equal(loaded.R, net.R)
 
 
