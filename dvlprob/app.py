@@ -14,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from dvlprob import calibrate, experiment, tracking
+from dvlprob import calibrate
 from dvlprob.config import Config, register_configs
 from dvlprob.data import DataError, load_trajectory, resolve_root
 
@@ -31,6 +31,10 @@ def job(cfg: DictConfig) -> None:
     """One configuration. In a multirun a failing job is logged (its MLflow run is FAILED)
     and the sweep goes on; a single run exits with status 2 on bad input."""
     typed = OmegaConf.to_object(cfg)  # dataclass instances; schema errors surface before work
+    # torch, mlflow and matplotlib take 3.5 s to import: only once the config is valid, so that a
+    # typo, --help and --cfg answer at once
+    from dvlprob import experiment, tracking
+
     if os.environ.get("CI"):
         typed.progress = False
     hc = HydraConfig.get()
