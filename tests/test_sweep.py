@@ -1,4 +1,6 @@
-"""A tiny sweep through the joblib launcher into a temporary MLflow store, then the report."""
+"""Tiny sweeps into a temporary MLflow store, then the report. The experiments run on the joblib
+launcher; the tests of its process boundary (parent and child runs, a failing job) do too, the
+others run their jobs in one process (Hydra's basic launcher: 10 s a sweep instead of 19 s)."""
 
 import re
 import subprocess
@@ -18,9 +20,11 @@ from tests.conftest import ROOT
 from tests.test_app import SMALL_SIM
 
 
+JOBLIB = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+
+
 def sweep(tmp_path, *overrides):
-    args = [sys.executable, "-m", "dvlprob", "-m", *SMALL_SIM, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-            f"hydra.sweep.dir={tmp_path}/sweep", f"tracking.uri=sqlite:///{tmp_path}/mlflow.db",
+    args = [sys.executable, "-m", "dvlprob", "-m", *SMALL_SIM, f"hydra.sweep.dir={tmp_path}/sweep", f"tracking.uri=sqlite:///{tmp_path}/mlflow.db",
             f"tracking.artifact_root={tmp_path}/artifacts", "tracking.experiment=tiny",
             f"data.root={tmp_path}/sim", f"cache_dir={tmp_path}/cache", *overrides]
     proc = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, env={"CI": "1", "PATH": "/usr/bin:/bin"})
@@ -29,7 +33,7 @@ def sweep(tmp_path, *overrides):
 
 
 def test_tiny_sweep_tracks_parent_and_children_and_the_report_matches(tmp_path):
-    sweep(tmp_path, "estimator=ls", "dvl.bias=0.001,0.011")
+    sweep(tmp_path, *JOBLIB, "estimator=ls", "dvl.bias=0.001,0.011")
     uri = f"sqlite:///{tmp_path}/mlflow.db"
     mlflow.set_tracking_uri(uri)
     runs = mlflow.search_runs(experiment_names=["tiny"], output_format="list")
@@ -54,19 +58,30 @@ def test_tiny_sweep_tracks_parent_and_children_and_the_report_matches(tmp_path):
 def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path):
     first = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.001", "estimator.trainer.iterations=3")
     assert "skipped" not in first.stdout
-    again = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.001,0.011", "estimator.trainer.iterations=3")
+    # bias 0.001 with the EKF is done; without it is a new result config (the EKF is not part of
+    # the model's config), so it loads the cached model, as bias 0.011 without the EKF loads the
+    # one its job with the EKF trained
+    again = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.001,0.011", "ekf.enabled=true,false",
+                  "estimator.trainer.iterations=3")
     assert again.stdout.count("already finished (MLflow)") == 1  # bias 0.001 is not run twice
     mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
     children = [r for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
                 if "mlflow.parentRunId" in r.data.tags]
-    assert sorted(float(r.data.params["dvl.bias"]) for r in children) == [0.001, 0.011]
+    trained = {(float(r.data.params["dvl.bias"]), r.data.params["ekf.enabled"]): r.data.metrics["train_seconds"]
+               for r in children}
+    assert len(children) == 4 and trained.keys() == {(b, e) for b in (0.001, 0.011) for e in ("True", "False")}
+    assert trained[0.001, "False"] == trained[0.011, "False"] == 0.0
+    assert trained[0.001, "True"] > 0 and trained[0.011, "True"] > 0
     assert len(list((tmp_path / "cache").glob("beamsnet-*.pt"))) == 2
-    # a new result config (other tracking run name is not part of it) with the same model config
-    # loads the cached model instead of training
-    third = sweep(tmp_path, "estimator=beamsnet", "dvl.bias=0.011", "estimator.trainer.iterations=3", "ekf.enabled=false")
-    child = max((r for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
-                 if r.data.params.get("ekf.enabled") == "False"), key=lambda r: r.info.start_time)
-    assert child.data.metrics["train_seconds"] == 0.0 and "already finished" not in third.stdout
+
+
+def ls_training(monkeypatch, tmp_path, key, fit):
+    """``experiment.trained_estimator`` on an LS model with this cache key, trained by ``fit``;
+    returns the config that caches it under ``tmp_path/cache``."""
+    monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
+    monkeypatch.setattr(experiment, "model_key", lambda params, root, estimator: key)
+    monkeypatch.setattr(experiment, "fitted", fit)
+    return SimpleNamespace(cache_dir=str(tmp_path / "cache"))
 
 
 def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
@@ -81,10 +96,7 @@ def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
         time.sleep(0.5)
         return estimator.fit(np.eye(4), np.zeros((4, 3))), 0.5
 
-    monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
-    monkeypatch.setattr(experiment, "model_key", lambda params, root, estimator: "shared")
-    monkeypatch.setattr(experiment, "fitted", slow_fit)
-    cfg = SimpleNamespace(cache_dir=str(tmp_path / "cache"))
+    cfg = ls_training(monkeypatch, tmp_path, "shared", slow_fit)
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(lambda _: experiment.trained_estimator(cfg, {}, tmp_path, []), range(2)))
     assert len(calls) == 1 and sorted(seconds for _, seconds in results) == [0.0, 0.5]
@@ -92,7 +104,7 @@ def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
 
 
 def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path):
-    proc = sweep(tmp_path, "estimator=ls", "dvl.beam_pitch_deg=20,95")
+    proc = sweep(tmp_path, *JOBLIB, "estimator=ls", "dvl.beam_pitch_deg=20,95")
     mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
     statuses = sorted(r.info.status for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
                       if "mlflow.parentRunId" in r.data.tags)
@@ -148,14 +160,23 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path):
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
 
 
-def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path):
+def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, monkeypatch, caplog):
     """A file in cache_dir that no longer loads (saved by an older version) is replaced, not fatal."""
-    sweep(tmp_path, "estimator=ls_honest", "dvl.bias=0.011")
-    (path,) = (tmp_path / "cache").glob("ls-*.pt")
+    fits = []
+
+    def fit(estimator, cfg, train):
+        fits.append(1)
+        return estimator.fit(np.eye(4), np.eye(4)[:, :3]), 1.0
+
+    cfg = ls_training(monkeypatch, tmp_path, "old", fit)
+    path = tmp_path / "cache" / "ls-old.pt"
+    path.parent.mkdir()
     torch.save({"T": torch.eye(3)}, path)  # a state without the keys the current LS saves
-    proc = sweep(tmp_path, "estimator=ls_honest", "dvl.bias=0.011", "tracking.experiment=again")
-    assert "does not load" in proc.stdout + proc.stderr
-    assert "R" in torch.load(path, weights_only=True)  # rewritten by the current version
+    with caplog.at_level("WARNING", logger="dvlprob"):
+        _, seconds = experiment.trained_estimator(cfg, {}, tmp_path, [])
+    assert "does not load" in caplog.text and fits == [1] and seconds == 1.0
+    LeastSquares().load(path)  # rewritten by the current version
+    assert experiment.trained_estimator(cfg, {}, tmp_path, [])[1] == 0.0 and fits == [1]
 
 
 def test_report_labels_name_the_update_and_a_disabled_motion_constraint():
