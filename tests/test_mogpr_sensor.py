@@ -9,7 +9,7 @@ from dvlprob.config import MOGPRSensorConfig, SimConfig, TrainerConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPRSensor
-from dvlprob.estimators.mogpr import gp
+from dvlprob.estimators.mogpr import fast, gp
 from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel, supported_weights
 
 BIAS = np.array([0.011, -0.006, 0.008, 0.002])  # per beam [m/s]
@@ -86,15 +86,19 @@ def test_mean_jacobian_matches_finite_differences_and_the_plain_posterior():
         np.testing.assert_allclose(jac[:, :, d], fd, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("noise,missing", [("per_task", 0.0), ("per_task", 0.3), ("shared", 0.3)])
-def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing):
+@pytest.mark.parametrize("noise,missing,downdate", [("per_task", 0.0, False), ("per_task", 0.3, False),
+                                                    ("shared", 0.3, False), ("shared", 0.05, True)])
+def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing, downdate):
     """The fast path against gpytorch's ExactMarginalLogLikelihood, also with beams missing
-    from the training pings (NaN targets: gpytorch's observation_nan_policy("mask"))."""
+    from the training pings (NaN targets: gpytorch's observation_nan_policy("mask")): one
+    factorisation per beam on its own pings, or for shared noise and a few missing pings one
+    of all pings, downdated per beam (``fast.Downdated``)."""
     beams, v = toy(60)
     beams[np.random.default_rng(5).random(beams.shape) < missing] = np.nan
     cfg = MOGPRSensorConfig(cache_rank=0, noise=noise, trainer=TrainerConfig(iterations=1))
     est = MOGPRSensor(cfg).fit(beams, v)
     assert torch.isnan(est.model.train_targets).any() == (missing > 0)
+    assert missing == 0 or fast.downdate_is_cheaper(est.model.train_targets) == downdate
     model = est.model.train()
     with torch.no_grad():
         g = torch.Generator().manual_seed(2)
@@ -102,9 +106,9 @@ def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing):
             if p.requires_grad:
                 p.add_(0.3 * torch.randn(p.shape, generator=g, dtype=p.dtype))
     params = [p for p in model.parameters() if p.requires_grad]
-    ref, fast = gp.gpytorch_loss(model), gp.fast_nll(model, list(est.cfg.kernels))
-    assert float(fast) == pytest.approx(float(ref), rel=1e-9)
-    for a, b in zip(torch.autograd.grad(ref, params), torch.autograd.grad(fast, params)):
+    ref, nll = gp.gpytorch_loss(model), gp.fast_nll(model, list(est.cfg.kernels))
+    assert float(nll.detach()) == pytest.approx(float(ref.detach()), rel=1e-9)
+    for a, b in zip(torch.autograd.grad(ref, params), torch.autograd.grad(nll, params)):
         np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=1e-6, atol=1e-9)
 
 

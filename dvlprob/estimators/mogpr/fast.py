@@ -23,6 +23,11 @@ import math
 import torch
 
 SQRT3 = math.sqrt(3.0)
+#: Time of a matrix-product flop relative to a Cholesky or inverse flop: measured by
+#: ``benchmarks/missing_beams.py`` (A-KIT, n = 4400, 2 cores): ``Direct`` / ``Downdated`` time is
+#: 1.24 at 25% missing rows per output and 0.88 at 30%; this cost puts the switch at 25%,
+#: ``4 (1 - 0.25)^3 = 1 + 8 * 0.25 * cost``, on the safe side of the measured crossover.
+GEMM_FLOP_COST = 1.0 / 3.0
 
 
 class Workspace:
@@ -134,50 +139,114 @@ class ExactNLL(torch.autograd.Function):
     ``kinds`` names the kernels and ``hyper`` holds for each (lengthscale (1, d) or (1, 1),
     outputscale (), [alpha (1,)] for rq). Returns the total NLL; gpytorch's
     ExactMarginalLogLikelihood is ``-NLL / (n t)`` (with NaN targets masked, its
-    ``observation_nan_policy("mask")``)."""
+    ``observation_nan_policy("mask")``). The factorisations are ``Direct`` (one per noise
+    level, or per output on its own rows) or, for shared noise with a few missing rows per
+    output, one ``Downdated``, whichever ``downdate_is_cheaper`` says costs fewer flops."""
 
     @staticmethod
     def forward(ctx, X, R, noise, shared: bool, kinds: tuple[str, ...], ws: Workspace, *hyper):
         K = ws("K").zero_()
         terms, params = add_terms(X, X, kinds, ws, hyper, K)
-        chols, alphas, rows, nll = [], [], [], 0.0
-        for j, cols, idx in observed_groups(R, shared):
-            L = ws(f"L{j}").copy_(K) if idx is None else K[idx][:, idx]
-            L.diagonal().add_(float(noise[j]))
-            torch.linalg.cholesky(L, out=L)
-            a = torch.cholesky_solve(cols, L)
-            nll += 0.5 * float((cols * a).sum()) + cols.shape[1] * float(torch.log(torch.diagonal(L)).sum())
-            nll += 0.5 * cols.numel() * math.log(2 * math.pi)
-            chols.append(L)
-            alphas.append(a)
-            rows.append(idx)
-        ctx.terms, ctx.params, ctx.chols, ctx.alphas, ctx.rows, ctx.shared, ctx.ws = terms, params, chols, alphas, rows, shared, ws
+        if shared and not bool(torch.isfinite(R).all()) and downdate_is_cheaper(R):
+            factors = [Downdated(K, R, float(noise[0]), ws)]
+        else:
+            factors = [Direct(K, cols, float(noise[j]), idx, ws, j) for j, cols, idx in observed_groups(R, shared)]
+        ctx.terms, ctx.params, ctx.factors, ctx.shared, ctx.ws, ctx.t = terms, params, factors, shared, ws, R.shape[1]
         ctx.save_for_backward(X)
-        return torch.tensor(nll, dtype=X.dtype)
+        return torch.tensor(sum(f.nll for f in factors), dtype=X.dtype)
 
     @staticmethod
     def backward(ctx, grad):
         (X,) = ctx.saved_tensors
-        ws = ctx.ws
-        t = ctx.alphas[0].shape[1] if ctx.shared and ctx.rows[0] is None else len(ctx.alphas)
-        W, scratch = ws("K").zero_(), ws("A")  # K itself is no longer needed
-        g_noise = []
-        for L, a, idx in zip(ctx.chols, ctx.alphas, ctx.rows):
-            S_inv = torch.cholesky_inverse(L, out=scratch) if idx is None else torch.cholesky_inverse(L)
-            weight = a.shape[1]  # outputs sharing this noise level (and these rows)
-            g_noise.append(0.5 * (weight * torch.diagonal(S_inv).sum() - (a * a).sum()))
-            if idx is None:
-                W.add_(S_inv, alpha=0.5 * weight).addmm_(a, a.T, alpha=-0.5)
-            else:  # the observed rows' block of W
-                W[idx[:, None], idx[None, :]] += 0.5 * weight * S_inv - 0.5 * a @ a.T
-        g_noise = torch.stack(g_noise)
+        W, scratch = ctx.ws("K").zero_(), ctx.ws("A")  # K itself is no longer needed
+        g_noise = torch.stack([f.backward(W, scratch) for f in ctx.factors])
         if ctx.shared:  # noise (t,) was expanded from one value
-            g_noise = (g_noise.sum() / t).expand(t)
+            g_noise = (g_noise.sum() / ctx.t).expand(ctx.t)
         grads = []
         for term, (ls, s, alpha, last_shape) in zip(ctx.terms, ctx.params):
             g_ls, g_s, g_alpha = term.backward(X, X, ls, s, alpha, W, scratch)
             grads += [grad * g_ls, grad * g_s] + ([grad * g_alpha.reshape(last_shape)] if term.kind == "rq" else [])
         return (None, None, grad * g_noise, None, None, None, *grads)
+
+
+class Direct:
+    """Outputs ``cols`` (n_o, k) with one noise level on their own Cholesky of
+    ``S = K + sigma^2 I`` over their observed rows ``idx`` (None: all n rows): their NLL terms
+    (R&W eq. 5.8); backward adds their part of W and returns their dNLL/dsigma^2 (eq. 5.9)."""
+
+    def __init__(self, K: torch.Tensor, cols: torch.Tensor, noise: float, idx: torch.Tensor | None,
+                 ws: Workspace, j: int):
+        L = ws(f"L{j}").copy_(K) if idx is None else K[idx][:, idx]
+        L.diagonal().add_(noise)
+        torch.linalg.cholesky(L, out=L)
+        self.L, self.idx, self.a = L, idx, torch.cholesky_solve(cols, L)
+        self.nll = 0.5 * float((cols * self.a).sum()) + cols.shape[1] * float(torch.log(torch.diagonal(L)).sum()) \
+            + 0.5 * cols.numel() * math.log(2 * math.pi)
+
+    def backward(self, W: torch.Tensor, scratch: torch.Tensor) -> torch.Tensor:
+        a, idx = self.a, self.idx
+        S_inv = torch.cholesky_inverse(self.L, out=scratch) if idx is None else torch.cholesky_inverse(self.L)
+        weight = a.shape[1]  # outputs sharing this noise level (and these rows)
+        if idx is None:
+            W.add_(S_inv, alpha=0.5 * weight).addmm_(a, a.T, alpha=-0.5)
+        else:  # the observed rows' block of W
+            W[idx[:, None], idx[None, :]] += 0.5 * weight * S_inv - 0.5 * a @ a.T
+        return 0.5 * (weight * torch.diagonal(S_inv).sum() - (a * a).sum())
+
+
+class Downdated:
+    """All t outputs with one noise level, each missing some rows, from one factorisation of
+    ``S = K + sigma^2 I`` on all n rows (block inversion). For an output missing the rows M,
+    with ``C = S^-1[:, M]`` and ``D = S^-1[M, M]``:
+
+        S_OO^-1, embedded in n x n (zero on M):  G = S^-1 - C D^-1 C^T,
+        log|S_OO| = log|S| + log|D|,             a = G r  (r zero on M),
+
+    so an output costs one (n, m) x (m, n) product instead of its own Cholesky and inverse;
+    W = 1/2 sum_t (G_t - a_t a_t^T) and dNLL/dsigma^2 = 1/2 sum_t (tr G_t - a_t^T a_t)
+    (R&W eq. 5.9). ``S^-1`` is kept in the workspace's "A" buffer until backward has used it."""
+
+    def __init__(self, K: torch.Tensor, R: torch.Tensor, noise: float, ws: Workspace):
+        L = ws("L0").copy_(K)
+        L.diagonal().add_(noise)
+        torch.linalg.cholesky(L, out=L)
+        self.S_inv = torch.cholesky_inverse(L, out=ws("A"))
+        logdet_S = 2.0 * float(torch.log(torch.diagonal(L)).sum())
+        observed = torch.isfinite(R)
+        r = torch.where(observed, R, torch.zeros((), dtype=R.dtype))
+        self.a, self.C, self.B = self.S_inv @ r, [], []  # a (n, t); per output C (n, m), B = D^-1 C^T
+        self.nll = 0.5 * int(observed.sum()) * math.log(2 * math.pi)
+        for j in range(R.shape[1]):
+            M = torch.nonzero(~observed[:, j]).reshape(-1)
+            logdet = logdet_S
+            if len(M):
+                C = self.S_inv[:, M]
+                L_D = torch.linalg.cholesky(C[M])
+                B = torch.cholesky_solve(C.T, L_D)
+                self.a[:, j] -= C @ (B @ r[:, j])
+                logdet += 2.0 * float(torch.log(torch.diagonal(L_D)).sum())
+                self.C.append(C)
+                self.B.append(B)
+            self.nll += 0.5 * float(r[:, j] @ self.a[:, j]) + 0.5 * logdet
+
+    def backward(self, W: torch.Tensor, scratch: torch.Tensor) -> torch.Tensor:
+        t = self.a.shape[1]
+        trace = t * torch.diagonal(self.S_inv).sum()
+        W.add_(self.S_inv, alpha=0.5 * t).addmm_(self.a, self.a.T, alpha=-0.5)  # S_inv is "A": used up here
+        for C, B in zip(self.C, self.B):
+            W.addmm_(C, B, alpha=-0.5)
+            trace = trace - (C * B.T).sum()  # tr(C D^-1 C^T)
+        return 0.5 * (trace - (self.a * self.a).sum())
+
+
+def downdate_is_cheaper(R: torch.Tensor) -> bool:
+    """Whether one ``Downdated`` costs less than a ``Direct`` per output, for targets R (n, t),
+    NaN where not observed: Cholesky (n^3 / 3) and inverse (2 n^3 / 3) of all n rows plus a
+    2 n^2 m flop product per output missing m rows, at ``GEMM_FLOP_COST``, against n_o^3 per
+    output on its n_o = n - m rows. With 4 outputs: downdate up to about a quarter missing."""
+    n = R.shape[0]
+    missing = (~torch.isfinite(R)).sum(0).tolist()
+    return n**3 + GEMM_FLOP_COST * sum(2 * n * n * m for m in missing) < sum((n - m) ** 3 for m in missing)
 
 
 def observed_groups(R: torch.Tensor, shared: bool) -> list[tuple[int, torch.Tensor, torch.Tensor | None]]:
