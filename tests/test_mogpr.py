@@ -45,7 +45,7 @@ def test_fast_nll_and_gradients_match_gpytorch(noise, mean, ard, kernels):
     ref_grads = torch.autograd.grad(ref, params)
     fast = gp.fast_nll(model, kernels)
     fast_grads = torch.autograd.grad(fast, params)
-    assert float(fast) == pytest.approx(float(ref), rel=RTOL)
+    assert float(fast.detach()) == pytest.approx(float(ref.detach()), rel=RTOL)
     for (name, _), a, b in zip([(n, p) for n, p in model.named_parameters() if p.requires_grad], ref_grads, fast_grads):
         np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=RTOL, atol=RTOL * float(a.abs().max()), err_msg=name)
 
@@ -113,7 +113,7 @@ def test_fifty_iterations_from_the_documented_init_converge(akit_root, mean):
     short = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50))).fit(beams, v)
     long = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=200))).fit(beams, v)
     assert short.history.loss[-1] < long.history.loss[-1] + 0.01, (short.history.loss[-1], long.history.loss[-1])
-    assert float(short.model.likelihood.noise) < 0.1  # gpytorch's default init stays near 0.7
+    assert float(short.model.likelihood.noise.detach()) < 0.1  # gpytorch's default init stays near 0.7
 
 
 def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
