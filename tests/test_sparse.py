@@ -99,7 +99,7 @@ def test_sgpr_bound_and_posterior_match_gpytorch_inducing_point_kernel(noise):
         lik.noise = noise_t[j]
         ref = SGPR(lik, gpytorch.kernels.InducingPointKernel(copy.deepcopy(mdl.kernel), Z.clone(), lik)).to(DT)
         ref.train()
-        total += float(gpytorch.mlls.ExactMarginalLogLikelihood(lik, ref)(ref(X), R[:, j]))
+        total += float(gpytorch.mlls.ExactMarginalLogLikelihood(lik, ref)(ref(X), R[:, j]).detach())
         ref.eval()
         with torch.no_grad(), gpytorch.settings.sgpr_diagonal_correction(False):
             pred = ref(Xs)
