@@ -124,12 +124,12 @@ def test_learned_estimators_run_end_to_end(tmp_path, estimator, extra):
 
 def test_sparse_inference_end_to_end(tmp_path):
     """estimator.inference=sparse trains SGPR on the given inducing points; the resolved choice is in
-    metrics.json and the MLflow tags; an unknown inference is exit 2 naming the key."""
+    metrics.json and the MLflow tags, with the terms kept (a constant beam error here: none);
+    an unknown inference is exit 2 naming the key."""
     dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr_sensor", "estimator.inference=sparse", "estimator.inducing=16",
             "estimator.trainer.iterations=5", "ekf.enabled=false")
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert metrics["model"] == {"inference": "sgpr", "n_train": 120, "inducing": 16,
-                                "kernels_kept": ["rbf", "matern32", "rq"]}  # term selection is exact-only
+    assert metrics["model"] == {"inference": "sgpr", "n_train": 120, "inducing": 16, "kernels_kept": []}
     assert metrics["trajectories"]["3"]["velocity_rmse"]["norm"] < 0.1
     assert logged_metrics(tmp_path).data.tags["model_inference"] == "sgpr"
     proc = dvlprob(tmp_path, *SMALL_SIM, "estimator=mogpr", "estimator.inference=nystrom", "tracking=off", check=False)

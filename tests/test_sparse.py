@@ -14,7 +14,7 @@ from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import MOGPR, MOGPRSensor
 from dvlprob.estimators.mogpr import gp, sparse
 from dvlprob.estimators.mogpr.cache import cross_kernel
-from dvlprob.estimators.mogpr.fast import CrossKernel, Workspace
+from dvlprob.estimators.mogpr.fast import CrossKernel, ExactNLL, Workspace
 from dvlprob.estimators.mogpr.model import LinearMean, flat_hyperparameters, noise_variances
 
 KERNELS = ["rbf", "matern32", "rq"]
@@ -203,3 +203,49 @@ def test_inference_choice():
         gp.inference_for(MOGPRConfig(inference="nystrom"), 100)
     with pytest.raises(ValueError, match="estimator.inducing"):
         gp.inference_for(MOGPRConfig(inference="sparse", inducing=0), 100)
+
+
+@pytest.mark.parametrize("keep", [[True, True, True], [True, False, True], [False, False, False]])
+def test_selection_bound_of_a_term_subset(keep):
+    """``sparse.spec_nll``, the objective of term selection under SGPR: with Z = X it is the
+    exact NLL (``fast.ExactNLL``) of the kept terms; with no term left it is the white-noise
+    NLL, ``1/2 sum (r^2 / s + log 2 pi s)``, on any inducing points. Differentiable in the
+    (shared) noise."""
+    X, Y = data()
+    mdl, _ = model(X, Y, "shared", "sgpr")
+    with torch.no_grad():
+        R = Y - mdl.mean_module(X)
+    noise = noise_variances(mdl.likelihood).detach().requires_grad_()
+    spec = gp.kernel_spec(mdl, KERNELS, keep)
+    nll = sparse.spec_nll(X, R, X, spec)(noise, True)
+    kinds = tuple(k for k, kept in zip(KERNELS, keep) if kept)
+    hyper = [h.detach() for h in flat_hyperparameters(mdl, KERNELS, keep)]
+    exact = ExactNLL.apply(X, R, noise, True, kinds, Workspace(len(X)), *hyper)
+    assert float(nll.detach()) == pytest.approx(float(exact.detach()), rel=1e-9)
+    (g,), (g_exact,) = torch.autograd.grad(nll, noise), torch.autograd.grad(exact, noise)
+    assert float(g.sum()) == pytest.approx(float(g_exact.sum()), rel=1e-6)  # shared: one noise, expanded
+    if not any(keep):
+        s = float(noise[0].detach())
+        white = 0.5 * float((R**2).sum() / s + R.numel() * np.log(2 * np.pi * s))
+        assert float(sparse.spec_nll(X, R, X[:5], spec)(noise, True).detach()) == pytest.approx(white, rel=1e-12)
+
+
+def test_sparse_sensor_drops_the_terms_a_constant_error_does_not_need():
+    """A constant beam error (scale 0, one bias): under SGPR, term selection on the collapsed
+    bound drops every kernel term and the scale factor as the exact model's does, so the two
+    sensors predict the same (weighted LS on the beams less one GLS bias); without selection
+    the sparse sensor keeps all three terms."""
+    from tests.test_mogpr_sensor import missions
+
+    beams, v = missions([1, 2, 3, 4], (1.0, 2.5), duration=300.0)
+    beams = simulate_beams(v, np.full(4, 0.011), 0.0, 0.02, np.random.default_rng(5))
+    cfg = lambda inference, selection="bic": MOGPRSensorConfig(  # noqa: E731
+        inference=inference, inducing=64, cache_rank=0, term_selection=selection)
+    sparse_sel, exact_sel = MOGPRSensor(cfg("sgpr")).fit(beams, v), MOGPRSensor(cfg("exact")).fit(beams, v)
+    assert sparse_sel.describe()["kernels_kept"] == [] == exact_sel.describe()["kernels_kept"]
+    assert MOGPRSensor(cfg("sgpr", "none")).fit(beams, v).kept.all()
+    test_beams = missions([7, 8], (1.0, 2.5), duration=300.0)[0]
+    (v_s, cov_s), (v_e, cov_e) = sparse_sel.predict(test_beams), exact_sel.predict(test_beams)
+    # the same model; the noise each refits differs by the trained starting point
+    np.testing.assert_allclose(v_s, v_e, atol=2e-5)
+    np.testing.assert_allclose(cov_s, cov_e, rtol=0.02)

@@ -64,8 +64,9 @@ class MOGPRSensor(Estimator):
 
     name = "mogpr_sensor"
     prediction_settings = ("cache_rank", "gn_max_iterations", "gn_tolerance")
-    #: 1: pings with all four beams; 2: each beam trains on its own pings; 3: BIC term selection
-    training_version = 3
+    #: 1: pings with all four beams; 2: each beam trains on its own pings; 3: BIC term selection;
+    #: 4: term selection for SGPR too
+    training_version = 4
 
     def __init__(self, cfg: MOGPRSensorConfig | None = None, progress: bool = False,
                  beam_pitch_deg: float | None = None):
@@ -154,14 +155,14 @@ class MOGPRSensor(Estimator):
         return self
 
     def select_terms(self) -> np.ndarray:
-        """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL, so a
-        sparse model keeps all), logged."""
+        """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL or
+        SGPR's collapsed bound, so an SVGP model keeps all), logged."""
         if self.cfg.term_selection not in gp.TERM_SELECTION:
             raise ValueError(f"estimator.term_selection must be one of {gp.TERM_SELECTION}, "
                              f"got {self.cfg.term_selection!r}")
         kept = np.ones(len(self.cfg.kernels), dtype=bool)
-        if self.cfg.term_selection == "bic" and self.inference == "exact":
-            kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels)))
+        if self.cfg.term_selection == "bic" and self.inference in gp.SELECTABLE:
+            kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels), self.inference))
         log.info("mogpr_sensor: kernel terms kept %s of %s", [k for k, keep in zip(self.cfg.kernels, kept) if keep],
                  list(self.cfg.kernels))
         return kept

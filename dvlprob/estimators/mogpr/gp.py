@@ -10,6 +10,7 @@ The estimators own what their inputs and outputs mean; this module only fits and
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import gpytorch
 import torch
@@ -156,10 +157,15 @@ def kernel_spec(model: MOGPRModel, kernels: list[str], kept: list[bool] | None =
     return spec if kept is None else [term for term, keep in zip(spec, kept) if keep]
 
 
-def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
+#: The inference whose models ``select_terms`` can prune: it needs the exact NLL or SGPR's
+#: collapsed bound; SVGP's bound depends on its variational parameters, so it keeps every term.
+SELECTABLE = ("exact", "sgpr")
+
+
+def select_terms(model: MOGPRModel, kernels: list[str], inference: str = "exact") -> list[bool]:
     """Backward elimination of kernel terms by the Bayesian information criterion (Schwarz 1978;
     the criterion of GP kernel-structure search, Duvenaud et al. 2013): a term stays only if
-    leaving it out raises the exact NLL by more than ``(k / 2) log N``, k its hyperparameters and
+    leaving it out raises the NLL by more than ``(k / 2) log N``, k its hyperparameters and
     N the observed targets. The weakest term (smallest rise) goes first, then the rest are
     tested again. The rise is measured with the other hyperparameters and the noise held at
     their trained values: refitting them could only lower it, so a term dropped here is one
@@ -167,30 +173,29 @@ def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
     kept terms held): the trained noise is low by what the dropped terms had fitted of it.
     Returns the kept mask, in the order of ``kernels``.
 
+    The NLL is the exact one (``inference="exact"``) or, for SGPR, the negative collapsed
+    bound on the trained inducing points (``sparse.spec_nll``): exact once no term is left,
+    above the NLL while terms remain, so the rise it measures is at most the exact rise by the
+    bound's gap, and a sparse model drops a term at least as readily as the exact one would.
+
     Without it, a GP trained on a systematic error that is a constant (eq. (eqn:7) with scale
     0) keeps ~1e-3 m/s of structure fitted to the beam noise at short lengthscales: the NLL
     is flat there (it moves by < 1 nat, A-KIT 1-11), so 50 Adam steps stop anywhere on it."""
+    if inference not in SELECTABLE:
+        raise ValueError(f"select_terms needs inference in {SELECTABLE}, got {inference!r}")
     X, Y = model.train_inputs[0], model.train_targets
     with torch.no_grad():
         R = Y - model.mean_module(X)
         noise = noise_variances(model.likelihood)
-        shared = not model.likelihood.has_task_noise
-        ws = Workspace(X.shape[0], X.dtype)
-
-        def hyper(keep: list[bool]) -> list[torch.Tensor]:
-            return [h.detach() for h in flat_hyperparameters(model, kernels, keep)]
-
-        def nll(keep: list[bool], noise: torch.Tensor = noise) -> torch.Tensor:
-            kinds = tuple(name for name, k in zip(kernels, keep) if k)
-            return ExactNLL.apply(X, R, noise, shared, kinds, ws, *hyper(keep))
-
+        nll = exact_nll_of(model, kernels, R) if inference == "exact" else sgpr_nll_of(model, kernels, R)
         log_n = math.log(int(torch.isfinite(Y).sum()))
         kept = [True] * len(kernels)
         while any(kept):
-            full = float(nll(kept))
-            rises = {i: float(nll([k and j != i for j, k in enumerate(kept)])) - full for i, k in enumerate(kept) if k}
+            full = float(nll(kept, noise))
+            rises = {i: float(nll([k and j != i for j, k in enumerate(kept)], noise)) - full
+                     for i, k in enumerate(kept) if k}
             weakest = min(rises, key=rises.get)
-            free = sum(h.numel() for h in hyper([i == weakest for i in range(len(kernels))]))  # its hyperparameters
+            free = sum(h.numel() for h in flat_hyperparameters(model, kernels, [i == weakest for i in range(len(kernels))]))
             if rises[weakest] > 0.5 * free * log_n:
                 break
             kept[weakest] = False
@@ -208,6 +213,38 @@ def select_terms(model: MOGPRModel, kernels: list[str]) -> list[bool]:
     return kept
 
 
+def exact_nll_of(model: MOGPRModel, kernels: list[str], R: torch.Tensor
+                 ) -> Callable[[list[bool], torch.Tensor], torch.Tensor]:
+    """The exact NLL (``fast.ExactNLL``) of residuals R (n, t) under the model's kernel terms
+    flagged in ``keep``, at their trained values, as ``nll(keep, noise)``."""
+    X, shared = model.train_inputs[0], not model.likelihood.has_task_noise
+    ws = Workspace(X.shape[0], X.dtype)
+
+    def nll(keep: list[bool], noise: torch.Tensor) -> torch.Tensor:
+        kinds = tuple(name for name, k in zip(kernels, keep) if k)
+        hyper = [h.detach() for h in flat_hyperparameters(model, kernels, keep)]
+        return ExactNLL.apply(X, R, noise, shared, kinds, ws, *hyper)
+
+    return nll
+
+
+def sgpr_nll_of(model: MOGPRModel, kernels: list[str], R: torch.Tensor
+                ) -> Callable[[list[bool], torch.Tensor], torch.Tensor]:
+    """The negative SGPR collapsed bound (``sparse.spec_nll``) of residuals R (n, t) on the
+    model's inducing points under the kernel terms flagged in ``keep``, as ``nll(keep, noise)``;
+    each set's kernel matrices are computed once."""
+    X, Z, shared = model.train_inputs[0], model.inducing_points.detach(), not model.likelihood.has_task_noise
+    of_set: dict[tuple[bool, ...], Callable] = {}
+
+    def nll(keep: list[bool], noise: torch.Tensor) -> torch.Tensor:
+        if tuple(keep) not in of_set:
+            with torch.no_grad():
+                of_set[tuple(keep)] = sparse.spec_nll(X, R, Z, kernel_spec(model, kernels, keep))
+        return of_set[tuple(keep)](noise, shared)
+
+    return nll
+
+
 def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_mean: bool = False,
               shared: SharedBasis | None = None, kept: list[bool] | None = None, select_mean: bool = False
               ) -> Posterior:
@@ -217,8 +254,8 @@ def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_
     SVGP keeps its initial mean (at the sizes it is for, the GLS weights' standard error,
     ~sigma_n / sqrt(n), is negligible) and has no basis term in its variance. ``shared``: the
     GLS weights are common to the outputs (``cache.gls_linear_mean``). ``kept``: the kernel
-    terms of ``select_terms`` (default all); ``select_mean``: exact inference keeps only the
-    shared GLS weights the data support (``cache.supported_weights``)."""
+    terms of ``select_terms`` (default all); ``select_mean``: exact and SGPR inference keep only
+    the shared GLS weights the data support (``cache.supported_weights``)."""
     X, Y = model.train_inputs[0], model.train_targets
     mean = model.mean_module
     with torch.no_grad():
@@ -228,7 +265,8 @@ def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_
                                    basis_mean=basis_mean, shared=shared, select_mean=select_mean)
         elif inference == "sgpr":
             cache = sparse.SparsePosterior.sgpr(X, Y, model.inducing_points.detach().clone(), spec, noise,
-                                                mean.A, mean.c, basis_mean=basis_mean, shared=shared)
+                                                mean.A, mean.c, basis_mean=basis_mean, shared=shared,
+                                                select_mean=select_mean)
         elif inference == "svgp":
             cache = sparse.SparsePosterior.svgp(model.svgp, spec, noise, mean.A, mean.c)
         else:

@@ -31,7 +31,7 @@ SVGP (beyond memory) is in ``svgp.py``; both end in the same ``SparsePosterior``
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
@@ -85,27 +85,51 @@ def sgpr_loss(model: MOGPRModel, kernels: list[str], workspace: Workspace | None
     buffers, reused across iterations), K_mm and diag K through the gpytorch kernel."""
     X, Y = model.train_inputs[0], model.train_targets
     R = Y - model.mean_module(X)  # (n, t)
-    n, t = R.shape
     kernel, Z = model.kernel, model.inducing_points
-    noise = noise_variances(model.likelihood)  # (t,)
     L = psd_safe_cholesky(kernel(Z, Z).to_dense())
     ws = workspace if workspace is not None else Workspace(len(X), X.dtype, cols=len(Z))
     Kmn = CrossKernel.apply(X, Z, tuple(kernels), ws, *flat_hyperparameters(model, kernels)).T  # (m, n)
+    nll = collapsed_nll(R, L, Kmn, kernel(X, diag=True).sum(), noise_variances(model.likelihood),
+                        not model.likelihood.has_task_noise)
+    return nll / R.numel()
+
+
+def collapsed_nll(R: torch.Tensor, L: torch.Tensor, Kmn: torch.Tensor, trace_K: torch.Tensor | float,
+                  noise: torch.Tensor, shared: bool) -> torch.Tensor:
+    """``-sum_t F_t`` for residuals R (n, t), ``L L^T = K_mm`` (m, m), K_mn (m, n),
+    ``tr K = sum_i k(x_i, x_i)`` and the noise variances (t,) (``shared``: one value expanded):
+    the collapsed bound of the module docstring. With no kernel terms (K_mn = 0, tr K = 0, any
+    invertible L) it is the exact NLL of white noise, ``1/2 sum (r^2 / sigma^2 + log 2 pi sigma^2)``;
+    with Z = X, the exact NLL of the GP."""
+    n, t = R.shape
     # P P^T = L^-1 (K_mn K_nm) L^-T and P R = L^-1 (K_mn R): the n-sized work is two products
     # (half the flops, forward and backward, of solving for P itself)
     PP = torch.linalg.solve_triangular(L, torch.linalg.solve_triangular(L, Kmn @ Kmn.T, upper=False).T, upper=False)
     PR = torch.linalg.solve_triangular(L, Kmn @ R, upper=False)  # (m, t)
     # one factorisation per noise level: a shared noise (t,) is one value expanded
-    levels = noise[:1] if not model.likelihood.has_task_noise else noise
+    levels = noise[:1] if shared else noise
     weight = t // len(levels)  # outputs per level
-    LB = torch.linalg.cholesky(torch.eye(len(Z), dtype=X.dtype) + PP / levels[:, None, None])  # (levels, m, m)
+    LB = torch.linalg.cholesky(torch.eye(len(L), dtype=R.dtype) + PP / levels[:, None, None])  # (levels, m, m)
     rhs = (PR / levels[None, :]).T.reshape(len(levels), weight, -1).transpose(1, 2)  # (levels, m, weight)
     c = torch.linalg.solve_triangular(LB, rhs, upper=False)
     logdet = weight * 2.0 * LB.diagonal(dim1=-2, dim2=-1).log().sum() + n * noise.log().sum()
     quad = ((R * R).sum(0) / noise).sum() - c.square().sum()
-    trace = ((kernel(X, diag=True).sum() - PP.diagonal().sum()) / noise).sum()
-    bound = -0.5 * (n * t * LOG_2PI + logdet + quad + trace)
-    return -bound / (n * t)
+    trace = ((trace_K - PP.diagonal().sum()) / noise).sum()
+    return 0.5 * (n * t * LOG_2PI + logdet + quad + trace)
+
+
+def spec_nll(X: torch.Tensor, R: torch.Tensor, Z: torch.Tensor, spec: KernelSpec
+             ) -> Callable[[torch.Tensor, bool], torch.Tensor]:
+    """``collapsed_nll`` of the kernel terms in ``spec`` (plain values, ``gp.kernel_spec``) on
+    inducing points Z, as a function of the noise variances (t,) and ``shared``: the kernel
+    matrices are computed once, for ``gp.select_terms``. Every kernel here is stationary with
+    ``k(x, x) = s``, so ``tr K = n sum_k s_k``."""
+    if not spec:
+        L, Kmn, trace_K = torch.eye(1, dtype=X.dtype), torch.zeros(1, len(X), dtype=X.dtype), 0.0
+    else:
+        L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
+        Kmn, trace_K = cross_kernel(spec, Z, X), len(X) * sum(s for _, _, s, _ in spec)
+    return lambda noise, shared: collapsed_nll(R, L, Kmn, trace_K, noise, shared)
 
 
 class SparsePosterior(Posterior):
@@ -127,12 +151,16 @@ class SparsePosterior(Posterior):
     @classmethod
     def sgpr(cls, X: torch.Tensor, Y: torch.Tensor, Z: torch.Tensor, spec: KernelSpec, noise: torch.Tensor,
              mean_A: torch.Tensor, mean_c: torch.Tensor, basis_mean: bool = False,
-             shared: SharedBasis | None = None) -> "SparsePosterior":
+             shared: SharedBasis | None = None, select_mean: bool = False) -> "SparsePosterior":
         """The SGPR posterior of training data X (n, d), Y (n, t). ``basis_mean`` re-estimates the
         linear mean by generalised least squares under ``Q + sigma_t^2 I`` and adds its
         uncertainty to the variance, as ``PosteriorCache(basis_mean=True)`` does under K, with
-        the cross-covariance k(X, x*) replaced by its Nystrom approximation ``P^T L^-1 k*``."""
-        L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
+        the cross-covariance k(X, x*) replaced by its Nystrom approximation ``P^T L^-1 k*``;
+        ``select_mean`` keeps only the shared weights the data support. An empty spec (every
+        term dropped) keeps no inducing point: the linear mean and its basis variance."""
+        if not spec:
+            Z = Z[:0]
+        L = psd_safe_cholesky(cross_kernel(spec, Z, Z)) if spec else torch.zeros(0, 0, dtype=Z.dtype)
         P = torch.linalg.solve_triangular(L, cross_kernel(spec, Z, X), upper=False)  # (m, n)
         lam, U = torch.linalg.eigh(P @ P.T)
         lam = lam.clamp_min(0.0)
@@ -148,7 +176,7 @@ class SparsePosterior(Posterior):
         if basis_mean:
             H = basis(X)
             SinvH = [S_inv(H, j) for j in range(t)]
-            mean_A, mean_c, basis_Minv = gls_linear_mean(H, SinvH, Y, shared)
+            mean_A, mean_c, basis_Minv = gls_linear_mean(H, SinvH, Y, shared, Y.numel() if select_mean else None)
             # rho = h* - H^T S^-1 P^T L^-1 k*: (L^-T P S^-1 H) per output, stacked (m, t p)
             basis_SinvH = torch.cat([torch.linalg.solve_triangular(L.T, P @ B, upper=True) for B in SinvH], 1)
         R = Y - X @ mean_A.T - mean_c
