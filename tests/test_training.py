@@ -7,7 +7,7 @@ from dvlprob.estimators.training import fit, split
 def test_full_batch_adam_minimises_a_quadratic():
     w = torch.nn.Linear(1, 1, bias=False)
     hist = fit(w, lambda _: (w.weight - 3.0).pow(2).sum(), TrainerConfig(lr=0.1, iterations=300))
-    assert abs(float(w.weight) - 3.0) < 1e-3 and len(hist.loss) == 300
+    assert abs(float(w.weight.detach()) - 3.0) < 1e-3 and len(hist.loss) == 300
 
 
 def test_early_stopping_restores_the_best_epoch():
@@ -25,8 +25,8 @@ def test_early_stopping_restores_the_best_epoch():
     hist = fit(module, loss, cfg, data=(x,))
     assert len(hist.loss) < 500  # stopped early
     assert hist.best_epoch == len(hist.val_loss) - 1 - cfg.patience
-    assert float((p - 1.0) ** 2) == min(hist.val_loss)  # the best epoch's state is back
-    assert abs(float(p) - 1.0) < 0.1
+    assert float((p.detach() - 1.0) ** 2) == min(hist.val_loss)  # the best epoch's state is back
+    assert abs(float(p.detach()) - 1.0) < 0.1
 
 
 def test_split_is_seeded_and_disjoint():
