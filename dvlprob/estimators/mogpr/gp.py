@@ -174,9 +174,9 @@ def select_terms(model: MOGPRModel, kernels: list[str], inference: str = "exact"
     Returns the kept mask, in the order of ``kernels``.
 
     The NLL is the exact one (``inference="exact"``) or, for SGPR, the negative collapsed
-    bound on the trained inducing points (``sparse.spec_nll``): exact once no term is left,
-    above the NLL while terms remain, so the rise it measures is at most the exact rise by the
-    bound's gap, and a sparse model drops a term at least as readily as the exact one would.
+    bound on the trained inducing points (``sparse.spec_nll``): exact once no term is left and
+    above the NLL while terms remain, so dropping the last term rises by the exact rise less the
+    bound's gap, and a sparse model lets its last term go at least as readily as an exact one.
 
     Without it, a GP trained on a systematic error that is a constant (eq. (eqn:7) with scale
     0) keeps ~1e-3 m/s of structure fitted to the beam noise at short lengthscales: the NLL
