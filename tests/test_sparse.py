@@ -249,3 +249,19 @@ def test_sparse_sensor_drops_the_terms_a_constant_error_does_not_need():
     # the same model; the noise each refits differs by the trained starting point
     np.testing.assert_allclose(v_s, v_e, atol=2e-5)
     np.testing.assert_allclose(cov_s, cov_e, rtol=0.02)
+
+
+def test_selection_bound_stays_a_bound_when_k_mm_is_ill_conditioned():
+    """One smooth term left (RBF, lengthscale 10 on unit-scale inputs) makes K_mm nearly singular:
+    forming ``P P^T`` as ``L^-1 (K_mn K_nm) L^-T`` then leaves ``I + P P^T / sigma^2`` indefinite
+    (its Cholesky fails on this case); ``spec_nll`` forms it as a Gram matrix, and its value is
+    the bound it should be: at or above the exact NLL, and close to it for so smooth a kernel."""
+    g = torch.Generator().manual_seed(0)
+    X = torch.randn(400, 3, generator=g, dtype=DT)
+    R = 0.1 * torch.randn(400, 4, generator=g, dtype=DT)
+    Z = X[torch.randperm(400, generator=g)[:60]]
+    ls, noise = torch.full((1, 3), 10.0, dtype=DT), torch.full((4,), 0.01, dtype=DT)
+    spec = [("rbf", ls, 1.0, None)]
+    bound = float(sparse.spec_nll(X, R, Z, spec)(noise, True))
+    exact = float(ExactNLL.apply(X, R, noise, True, ("rbf",), Workspace(len(X)), ls, torch.tensor(1.0, dtype=DT)))
+    assert np.isfinite(bound) and 0.0 <= bound - exact < 1e-6 * abs(exact), (bound, exact)

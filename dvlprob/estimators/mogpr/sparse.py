@@ -89,27 +89,27 @@ def sgpr_loss(model: MOGPRModel, kernels: list[str], workspace: Workspace | None
     L = psd_safe_cholesky(kernel(Z, Z).to_dense())
     ws = workspace if workspace is not None else Workspace(len(X), X.dtype, cols=len(Z))
     Kmn = CrossKernel.apply(X, Z, tuple(kernels), ws, *flat_hyperparameters(model, kernels)).T  # (m, n)
-    nll = collapsed_nll(R, L, Kmn, kernel(X, diag=True).sum(), noise_variances(model.likelihood),
-                        not model.likelihood.has_task_noise)
-    return nll / R.numel()
-
-
-def collapsed_nll(R: torch.Tensor, L: torch.Tensor, Kmn: torch.Tensor, trace_K: torch.Tensor | float,
-                  noise: torch.Tensor, shared: bool) -> torch.Tensor:
-    """``-sum_t F_t`` for residuals R (n, t), ``L L^T = K_mm`` (m, m), K_mn (m, n),
-    ``tr K = sum_i k(x_i, x_i)`` and the noise variances (t,) (``shared``: one value expanded):
-    the collapsed bound of the module docstring. With no kernel terms (K_mn = 0, tr K = 0, any
-    invertible L) it is the exact NLL of white noise, ``1/2 sum (r^2 / sigma^2 + log 2 pi sigma^2)``;
-    with Z = X, the exact NLL of the GP."""
-    n, t = R.shape
     # P P^T = L^-1 (K_mn K_nm) L^-T and P R = L^-1 (K_mn R): the n-sized work is two products
     # (half the flops, forward and backward, of solving for P itself)
     PP = torch.linalg.solve_triangular(L, torch.linalg.solve_triangular(L, Kmn @ Kmn.T, upper=False).T, upper=False)
     PR = torch.linalg.solve_triangular(L, Kmn @ R, upper=False)  # (m, t)
+    nll = collapsed_nll(R, PP, PR, kernel(X, diag=True).sum(), noise_variances(model.likelihood),
+                        not model.likelihood.has_task_noise)
+    return nll / R.numel()
+
+
+def collapsed_nll(R: torch.Tensor, PP: torch.Tensor, PR: torch.Tensor, trace_K: torch.Tensor | float,
+                  noise: torch.Tensor, shared: bool) -> torch.Tensor:
+    """``-sum_t F_t`` for residuals R (n, t) from ``P P^T`` (m, m) and ``P R`` (m, t), with
+    ``P = L^-1 K_mn`` and ``L L^T = K_mm``, ``tr K = sum_i k(x_i, x_i)`` and the noise variances
+    (t,) (``shared``: one value expanded): the collapsed bound of the module docstring. With no
+    kernel terms (P = 0, tr K = 0) it is the exact NLL of white noise,
+    ``1/2 sum (r^2 / sigma^2 + log 2 pi sigma^2)``; with Z = X, the exact NLL of the GP."""
+    n, t = R.shape
     # one factorisation per noise level: a shared noise (t,) is one value expanded
     levels = noise[:1] if shared else noise
     weight = t // len(levels)  # outputs per level
-    LB = torch.linalg.cholesky(torch.eye(len(L), dtype=R.dtype) + PP / levels[:, None, None])  # (levels, m, m)
+    LB = torch.linalg.cholesky(torch.eye(len(PP), dtype=R.dtype) + PP / levels[:, None, None])  # (levels, m, m)
     rhs = (PR / levels[None, :]).T.reshape(len(levels), weight, -1).transpose(1, 2)  # (levels, m, weight)
     c = torch.linalg.solve_triangular(LB, rhs, upper=False)
     logdet = weight * 2.0 * LB.diagonal(dim1=-2, dim2=-1).log().sum() + n * noise.log().sum()
@@ -122,14 +122,18 @@ def spec_nll(X: torch.Tensor, R: torch.Tensor, Z: torch.Tensor, spec: KernelSpec
              ) -> Callable[[torch.Tensor, bool], torch.Tensor]:
     """``collapsed_nll`` of the kernel terms in ``spec`` (plain values, ``gp.kernel_spec``) on
     inducing points Z, as a function of the noise variances (t,) and ``shared``: the kernel
-    matrices are computed once, for ``gp.select_terms``. Every kernel here is stationary with
+    matrices are computed once, for ``gp.select_terms``. P is solved for and ``P P^T`` formed
+    as a Gram matrix, positive semi-definite whatever the conditioning of a subset's K_mm (the
+    two-product form of ``sgpr_loss`` is not: on a subset of the trained terms it made
+    ``I + P P^T / sigma^2`` indefinite, ``benchmarks/mogpr_scale.py`` at n = 20,000). Every kernel here is stationary with
     ``k(x, x) = s``, so ``tr K = n sum_k s_k``."""
     if not spec:
-        L, Kmn, trace_K = torch.eye(1, dtype=X.dtype), torch.zeros(1, len(X), dtype=X.dtype), 0.0
+        PP, PR, trace_K = torch.zeros(1, 1, dtype=X.dtype), torch.zeros(1, R.shape[1], dtype=X.dtype), 0.0
     else:
         L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
-        Kmn, trace_K = cross_kernel(spec, Z, X), len(X) * sum(s for _, _, s, _ in spec)
-    return lambda noise, shared: collapsed_nll(R, L, Kmn, trace_K, noise, shared)
+        P = torch.linalg.solve_triangular(L, cross_kernel(spec, Z, X), upper=False)  # (m, n)
+        PP, PR, trace_K = P @ P.T, P @ R, len(X) * sum(s for _, _, s, _ in spec)
+    return lambda noise, shared: collapsed_nll(R, PP, PR, trace_K, noise, shared)
 
 
 class SparsePosterior(Posterior):
