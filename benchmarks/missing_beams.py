@@ -78,7 +78,7 @@ def main() -> None:
         direct = timed(lambda K: [fast.Direct(K, cols, NOISE, idx, ws, j)
                                   for j, cols, idx in fast.observed_groups(R, True)], K, ws)
         downdated = timed(lambda K: [fast.Downdated(K, R, NOISE, ws)], K, ws) if p > 0 else direct
-        picked = "Downdated" if p > 0 and fast.downdate_is_cheaper(R) else "Direct"
+        picked = "Downdated" if fast.downdate_is_cheaper(R) else "Direct"
         nll_diff = abs(direct[1] - downdated[1]) / abs(direct[1])
         w_diff = float((direct[2] - downdated[2]).abs().max() / direct[2].abs().max())
         hyper = [h.requires_grad_() for h in hyperparameters()]

@@ -237,8 +237,9 @@ class MOGPRSensorConfig(GPConfig):
     linear_mean: str = "common"
     #: ``bic``: kernel terms and common linear-mean weights (scale factor, bias) the data do not
     #: support are dropped after training (``gp.select_terms``, ``cache.supported_weights``; exact
-    #: and SGPR inference, SVGP keeps every term), so that a constant systematic error is not modelled as structure fitted
-    #: to the beam noise, nor a scale factor of 0 as a noisy estimate; ``none`` keeps every term.
+    #: and SGPR inference, SVGP keeps every term), so that a constant systematic error is not
+    #: modelled as structure fitted to the beam noise, nor a scale factor of 0 as a noisy
+    #: estimate; ``none`` keeps every term.
     term_selection: str = "bic"
     #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
     #: ``gn_max_iterations``.

@@ -98,7 +98,7 @@ def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing, downdate)
     cfg = MOGPRSensorConfig(cache_rank=0, noise=noise, trainer=TrainerConfig(iterations=1))
     est = MOGPRSensor(cfg).fit(beams, v)
     assert torch.isnan(est.model.train_targets).any() == (missing > 0)
-    assert missing == 0 or fast.downdate_is_cheaper(est.model.train_targets) == downdate
+    assert fast.downdate_is_cheaper(est.model.train_targets) == downdate
     model = est.model.train()
     with torch.no_grad():
         g = torch.Generator().manual_seed(2)

@@ -147,7 +147,7 @@ class ExactNLL(torch.autograd.Function):
     def forward(ctx, X, R, noise, shared: bool, kinds: tuple[str, ...], ws: Workspace, *hyper):
         K = ws("K").zero_()
         terms, params = add_terms(X, X, kinds, ws, hyper, K)
-        if shared and not bool(torch.isfinite(R).all()) and downdate_is_cheaper(R):
+        if shared and downdate_is_cheaper(R):
             factors = [Downdated(K, R, float(noise[0]), ws)]
         else:
             factors = [Direct(K, cols, float(noise[j]), idx, ws, j) for j, cols, idx in observed_groups(R, shared)]
@@ -243,10 +243,11 @@ def downdate_is_cheaper(R: torch.Tensor) -> bool:
     """Whether one ``Downdated`` costs less than a ``Direct`` per output, for targets R (n, t),
     NaN where not observed: Cholesky (n^3 / 3) and inverse (2 n^3 / 3) of all n rows plus a
     2 n^2 m flop product per output missing m rows, at ``GEMM_FLOP_COST``, against n_o^3 per
-    output on its n_o = n - m rows. With 4 outputs: downdate up to about a quarter missing."""
+    output on its n_o = n - m rows. With 4 outputs: downdate up to about a quarter missing;
+    complete targets are one ``Direct`` for all outputs (``observed_groups``), never downdated."""
     n = R.shape[0]
     missing = (~torch.isfinite(R)).sum(0).tolist()
-    return n**3 + GEMM_FLOP_COST * sum(2 * n * n * m for m in missing) < sum((n - m) ** 3 for m in missing)
+    return any(missing) and n**3 + GEMM_FLOP_COST * sum(2 * n * n * m for m in missing) < sum((n - m) ** 3 for m in missing)
 
 
 def observed_groups(R: torch.Tensor, shared: bool) -> list[tuple[int, torch.Tensor, torch.Tensor | None]]:

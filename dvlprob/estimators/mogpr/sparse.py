@@ -103,14 +103,14 @@ def collapsed_nll(R: torch.Tensor, PP: torch.Tensor, PR: torch.Tensor, trace_K: 
     """``-sum_t F_t`` for residuals R (n, t) from ``P P^T`` (m, m) and ``P R`` (m, t), with
     ``P = L^-1 K_mn`` and ``L L^T = K_mm``, ``tr K = sum_i k(x_i, x_i)`` and the noise variances
     (t,) (``shared``: one value expanded): the collapsed bound of the module docstring. With no
-    kernel terms (P = 0, tr K = 0) it is the exact NLL of white noise,
+    inducing points (m = 0, tr K = 0: no kernel terms) it is the exact NLL of white noise,
     ``1/2 sum (r^2 / sigma^2 + log 2 pi sigma^2)``; with Z = X, the exact NLL of the GP."""
     n, t = R.shape
     # one factorisation per noise level: a shared noise (t,) is one value expanded
     levels = noise[:1] if shared else noise
     weight = t // len(levels)  # outputs per level
     LB = torch.linalg.cholesky(torch.eye(len(PP), dtype=R.dtype) + PP / levels[:, None, None])  # (levels, m, m)
-    rhs = (PR / levels[None, :]).T.reshape(len(levels), weight, -1).transpose(1, 2)  # (levels, m, weight)
+    rhs = (PR / levels[None, :]).T.reshape(len(levels), weight, len(PP)).transpose(1, 2)  # (levels, m, weight)
     c = torch.linalg.solve_triangular(LB, rhs, upper=False)
     logdet = weight * 2.0 * LB.diagonal(dim1=-2, dim2=-1).log().sum() + n * noise.log().sum()
     quad = ((R * R).sum(0) / noise).sum() - c.square().sum()
@@ -125,14 +125,13 @@ def spec_nll(X: torch.Tensor, R: torch.Tensor, Z: torch.Tensor, spec: KernelSpec
     matrices are computed once, for ``gp.select_terms``. P is solved for and ``P P^T`` formed
     as a Gram matrix, positive semi-definite whatever the conditioning of a subset's K_mm (the
     two-product form of ``sgpr_loss`` is not: on a subset of the trained terms it made
-    ``I + P P^T / sigma^2`` indefinite, ``benchmarks/mogpr_scale.py`` at n = 20,000). Every kernel here is stationary with
-    ``k(x, x) = s``, so ``tr K = n sum_k s_k``."""
-    if not spec:
-        PP, PR, trace_K = torch.zeros(1, 1, dtype=X.dtype), torch.zeros(1, R.shape[1], dtype=X.dtype), 0.0
-    else:
-        L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
-        P = torch.linalg.solve_triangular(L, cross_kernel(spec, Z, X), upper=False)  # (m, n)
-        PP, PR, trace_K = P @ P.T, P @ R, len(X) * sum(s for _, _, s, _ in spec)
+    ``I + P P^T / sigma^2`` indefinite, ``benchmarks/mogpr_scale.py`` at n = 20,000). Every
+    kernel here is stationary with ``k(x, x) = s``, so ``tr K = n sum_k s_k``. An empty spec
+    keeps no inducing point, as ``SparsePosterior.sgpr`` does."""
+    Z = Z if spec else Z[:0]
+    L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
+    P = torch.linalg.solve_triangular(L, cross_kernel(spec, Z, X), upper=False)  # (m, n)
+    PP, PR, trace_K = P @ P.T, P @ R, len(X) * sum(s for _, _, s, _ in spec)
     return lambda noise, shared: collapsed_nll(R, PP, PR, trace_K, noise, shared)
 
 
@@ -162,9 +161,8 @@ class SparsePosterior(Posterior):
         the cross-covariance k(X, x*) replaced by its Nystrom approximation ``P^T L^-1 k*``;
         ``select_mean`` keeps only the shared weights the data support. An empty spec (every
         term dropped) keeps no inducing point: the linear mean and its basis variance."""
-        if not spec:
-            Z = Z[:0]
-        L = psd_safe_cholesky(cross_kernel(spec, Z, Z)) if spec else torch.zeros(0, 0, dtype=Z.dtype)
+        Z = Z if spec else Z[:0]
+        L = psd_safe_cholesky(cross_kernel(spec, Z, Z))
         P = torch.linalg.solve_triangular(L, cross_kernel(spec, Z, X), upper=False)  # (m, n)
         lam, U = torch.linalg.eigh(P @ P.T)
         lam = lam.clamp_min(0.0)
