@@ -456,9 +456,9 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     ``overrides`` the job's overrides in a sweep (for the run's name).
 
     Returns None without work when a FINISHED run of the same config is already tracked; a run
-    left RUNNING by a killed job is marked KILLED first (``Tracker.finished``). A config whose
-    run folder is complete from an earlier job (whose tracking failed) is logged from that folder,
-    not computed again. Otherwise the job computes into ``out_dir``, rewriting ``metrics.json``
+    left RUNNING by a killed job is marked KILLED first (``Tracker.finished``). With tracking on,
+    a config whose run folder is complete from an earlier job (whose tracking failed) is logged
+    from that folder, not computed again. Otherwise the job computes into ``out_dir``, rewriting ``metrics.json``
     after every test trajectory so that a failure keeps what was done, and logs the folder. When
     the store does not answer the folder is still complete, and the job ends with the
     TrackingUnavailable that names the store.
@@ -472,7 +472,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
         if done:
             log.info("config %s already finished as MLflow run %s: skipped", key, done)
             return None
-        folder = completed_folder(cfg.cache_dir, key)
+        folder = completed_folder(cfg.cache_dir, key) if cfg.tracking.enabled else None
         if folder is not None:
             log.info("config %s is complete in %s: logged from there, not computed again", key, folder)
             with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
