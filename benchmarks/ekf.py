@@ -28,7 +28,7 @@ from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import gt_epochs
+from dvlprob.nav.mission import gt_epochs
 from dvlprob.nav import aiding
 from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.ins import NavState, first_epoch

@@ -111,20 +111,39 @@ def check_data_command(overrides: list[str]) -> int:
     root = resolve_root(cfg.data)
     trajs = {n: load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz)
              for n in list(cfg.data.train) + list(cfg.data.test)}
-    lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
-    if not lever.any():
-        lever = calibrate.calibrate([trajs[n] for n in cfg.data.train]).lever_arm
+    lever = calibrate.check_lever_arm(cfg.dvl.lever_arm_m, [trajs[n] for n in cfg.data.train])
     print(f"lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}")
     print(calibrate.check_table({n: calibrate.check(t, lever) for n, t in trajs.items()}))
     return 0
 
 
-COMMANDS = {"calibrate": calibrate_command, "check-data": check_data_command}
+def labels_command(overrides: list[str]) -> int:
+    """``dvlprob labels [overrides]``: the self-supervised labels of ``data.truth=smoothed`` on the
+    training trajectories (``data.labels``), and their error against GT beside raw LS's, per
+    trajectory and pooled: what the labels are worth before a model is trained on them."""
+    from dvlprob import labels
+    from dvlprob.experiment import synthesize_beams
+
+    cfg = compose_config(overrides)
+    root = resolve_root(cfg.data)
+    train = [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in cfg.data.train]
+    used, left_out = labels.select(train, cfg)
+    beams = [synthesize_beams(t, cfg)[0] for t in used]
+    velocity = [labels.label_velocity(t, b, cfg) for t, b in zip(used, beams)]
+    print(f"labels ({cfg.data.labels.source}) of trajectories {[t.number for t in used]} of {root}: "
+          f"aiding {list(cfg.data.labels.aiding)}, "
+          f"DVL states {list(cfg.data.labels.dvl_states)}; left out {sorted(left_out)}")
+    print(labels.quality_table({t.number: labels.label_quality([t], [v], [b], cfg) for t, v, b in zip(used, velocity, beams)}
+                               | {"all": labels.label_quality(used, velocity, beams, cfg)}))
+    return 0
+
+
+COMMANDS = {"calibrate": calibrate_command, "check-data": check_data_command, "labels": labels_command}
 
 
 def main() -> None:
-    """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate`` and
-    ``dvlprob check-data`` take Hydra overrides; anything else is a Hydra job."""
+    """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate``, ``dvlprob check-data``
+    and ``dvlprob labels`` take Hydra overrides; anything else is a Hydra job."""
     if len(sys.argv) > 1 and sys.argv[1] == "report":
         from dvlprob import report
 

@@ -168,6 +168,14 @@ def check(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
     return result
 
 
+def check_lever_arm(lever_arm, train: list[Trajectory]) -> np.ndarray:
+    """The lever arm the data checks use: ``dvl.lever_arm_m`` when set, else the one calibrated
+    on the training trajectories (eq. (1)), so that a DVL mounted off the IMU is not flagged for
+    the rotation its lever arm adds in turns. ``(3,)`` [m]."""
+    lever = np.asarray(lever_arm, dtype=float)
+    return lever if lever.any() else calibrate(train).lever_arm
+
+
 def check_table(results: dict[int, dict[str, object]]) -> str:
     rows = [f"{'traj':>5} {'dvl-gt raw x/y/z [m/s]':>24} {'after lever arm':>22} {'INS drift r/p/y [deg]':>22} "
             f"{'IMU-GT rate [deg/s]':>20}  flags"]

@@ -25,6 +25,8 @@ EKF_UPDATES = ("velocity", "beams")
 DVL_STATES = ("scale_factor", "misalignment", "beam_bias")
 AIDS = ("depth", "position_fix")
 SMOOTHERS = ("none", "rts")
+#: Where the self-supervised labels come from (``data.labels.source``).
+LABEL_SOURCES = ("smoother", "gt")
 
 
 class VelocityTruth(str, Enum):
@@ -32,6 +34,9 @@ class VelocityTruth(str, Enum):
 
     dvl = "dvl"  # the recorded DVL velocity (the paper's training pairs (beams, v^DVL))
     gt = "gt"  # GT velocity rotated into the body frame, C_n^b v^n
+    # self-supervised: beams and test reference as ``dvl``; the training labels are the RTS-smoothed
+    # velocity of the self-calibrating filter on each training trajectory (``dvlprob.labels``)
+    smoothed = "smoothed"
 
 
 @dataclass
@@ -71,6 +76,9 @@ class SimConfig:
     #: changes), ``depth`` (depth changes, with pitch). Empty: one straight leg at constant speed
     #: and depth, where a DVL scale factor is not observable online.
     manoeuvres: List[str] = field(default_factory=lambda: ["turn", "speed", "depth"])
+    #: Missions flown without manoeuvres whatever ``manoeuvres`` says: one straight leg at
+    #: constant speed and depth, as a survey line (a test mission that does not observe the DVL).
+    straight: List[int] = field(default_factory=list)
     #: Range of the mission's forward speeds [m/s] (A-KIT: 1-2.5).
     speed_min: float = 1.0
     speed_max: float = 2.5
@@ -87,6 +95,27 @@ class SimConfig:
 
 
 @dataclass
+class LabelsConfig:
+    """Self-supervised training labels (``data.truth=smoothed``, ``dvlprob.labels``): per training
+    trajectory, the RTS-smoothed velocity of LS with its honest R through the beam update, with
+    DVL error states and the aiding a survey has in post-processing. GT gives only the start and
+    the simulated aids (``ekf.depth_std_m``, ``ekf.fix_std_m``, ``ekf.fix_interval_s``)."""
+
+    #: ``smoother`` (the labels of a deployment) or ``gt`` (GT at the DVL: the labels a perfect
+    #: post-processing would give, the bound of any self-supervised label; a reference, not a
+    #: deployment setting).
+    source: str = "smoother"
+    #: Aids of the post-processing: depth and a USBL-like fix every 10 s at 2 m by default.
+    aiding: List[str] = field(default_factory=lambda: ["depth", "position_fix"])
+    #: DVL error states the labelling filter estimates (``ekf.dvl_states`` names): ``ls_selfcal``'s
+    #: scale factor and beam biases, and the misalignment (an uncalibrated install's first error).
+    dvl_states: List[str] = field(default_factory=lambda: ["scale_factor", "misalignment", "beam_bias"])
+    #: Training trajectories that ``check-data`` flags are left out of the labelled set unless
+    #: listed here (on purpose).
+    include_flagged: List[int] = field(default_factory=list)
+
+
+@dataclass
 class DataConfig:
     """Where trajectories come from and how they are split (``dvlprob.data``)."""
 
@@ -98,13 +127,16 @@ class DataConfig:
     train: List[int] = field(default_factory=lambda: list(PAPER_TRAIN))
     test: List[int] = field(default_factory=lambda: list(PAPER_TEST))
     #: The regression target and velocity reference: ``dvl`` (the recorded DVL velocity, the
-    #: paper's) or ``gt`` (GT velocity in the body frame).
+    #: paper's), ``gt`` (GT velocity in the body frame) or ``smoothed`` (beams and reference as
+    #: ``dvl``, trained on the smoother's labels, ``labels``: no reference velocity needed).
     truth: VelocityTruth = VelocityTruth.dvl
     #: Nominal IMU and DVL rates [Hz], checked on load.
     imu_rate_hz: float = 100.0
     dvl_rate_hz: float = 1.0
     #: When set, missions are simulated into ``root/<config key>`` and read from there.
     sim: Optional[SimConfig] = None
+    #: The training labels of ``truth: smoothed``.
+    labels: LabelsConfig = field(default_factory=LabelsConfig)
 
 
 @dataclass
@@ -134,6 +166,16 @@ class DVLConfig:
     #: value is shown to improve the filter on the data (``python -m dvlprob calibrate``).
     lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: Name of the DVL error scenario (``conf/dvl_error``), for reports.
+    error: str = "eqn7"
+    #: DVL error scenarios beyond eq. (eqn:7), simulated on the beams and unknown to every
+    #: estimator but the oracle (``dvlprob.dvl.simulate_beams``): the DVL frame's true roll,
+    #: pitch, yaw in the body frame [deg] (null: ``mounting_deg``, a calibrated install); a scale
+    #: error per beam [-] (transducer beam-angle errors); the growth c of the beam noise std
+    #: with the speed, ``noise_std + c |v|`` [m/s per m/s].
+    true_mounting_deg: Optional[List[float]] = None
+    beam_scale: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    noise_speed_coeff: float = 0.0
 
 
 class LSCovariance(str, Enum):
@@ -310,7 +352,8 @@ class MOGPRSensorConfig(GPConfig):
     noise: str = "shared"
     #: The GP's linear mean: ``common`` (eq. (eqn:7): one scale factor and one bias for all beams,
     #: so the weights' estimation error is common-mode and a common bias error stays out of the
-    #: horizontal velocity) or ``per_beam`` (each beam its own A_i, c_i); the GP learns the rest.
+    #: horizontal velocity), ``mounting`` (the same and the DVL's three misalignment angles, for
+    #: an uncalibrated install) or ``per_beam`` (each beam its own A_i, c_i); the GP learns the rest.
     linear_mean: str = "common"
     #: ``bic``: kernel terms and common linear-mean weights (scale factor, bias) the data do not
     #: support are dropped after training (``gp.select_terms``, ``cache.supported_weights``; exact
@@ -318,6 +361,10 @@ class MOGPRSensorConfig(GPConfig):
     #: modelled as structure fitted to the beam noise, nor a scale factor of 0 as a noisy
     #: estimate; ``none`` keeps every term.
     term_selection: str = "bic"
+    #: ``constant`` (one beam noise level) or ``speed`` (its std grows linearly with the speed,
+    #: the profile fitted to the training residuals: where the DVL's noise grows with speed, an R
+    #: that follows it).
+    noise_model: str = "constant"
     #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
     #: ``gn_max_iterations``.
     gn_max_iterations: int = 10
@@ -397,8 +444,23 @@ class Config:
 
 def validate(cfg: Config) -> None:
     """What the schema cannot say about a config: names out of their lists, a DVL state the
-    update cannot observe, a negative std. A ValueError that names the key, raised before any
-    data is loaded or model trained."""
+    update cannot observe, a negative std, a vector of the wrong length. A ValueError that names
+    the key, raised before any data is loaded or model trained."""
+    dvl, labels = cfg.dvl, cfg.data.labels
+    for key, value, size in (("dvl.true_mounting_deg", dvl.true_mounting_deg, 3), ("dvl.beam_scale", dvl.beam_scale, 4),
+                             ("dvl.mounting_deg", dvl.mounting_deg, 3), ("dvl.lever_arm_m", dvl.lever_arm_m, 3)):
+        if value is not None and len(value) != size:
+            raise ValueError(f"{key} must have {size} values, got {list(value)}")
+    if not all(k > -1 for k in dvl.beam_scale):
+        raise ValueError(f"dvl.beam_scale: each beam's scale error must be > -1, got {list(dvl.beam_scale)}")
+    if not dvl.noise_speed_coeff >= 0:
+        raise ValueError(f"dvl.noise_speed_coeff must be >= 0, got {dvl.noise_speed_coeff}")
+    for key, names, allowed in (("data.labels.source", [labels.source], LABEL_SOURCES),
+                                ("data.labels.aiding", labels.aiding, AIDS),
+                                ("data.labels.dvl_states", labels.dvl_states, DVL_STATES)):
+        unknown = [n for n in names if n not in allowed]
+        if unknown:
+            raise ValueError(f"{key}: unknown {', '.join(map(repr, unknown))} (one of {', '.join(allowed)})")
     ekf = cfg.ekf
     for key, names, allowed in (("ekf.update", [ekf.update], EKF_UPDATES), ("ekf.dvl_states", ekf.dvl_states, DVL_STATES),
                                 ("ekf.aiding", ekf.aiding, AIDS), ("ekf.smoother", [ekf.smoother], SMOOTHERS)):

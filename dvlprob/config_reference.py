@@ -19,9 +19,9 @@ from dvlprob import config
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 #: The schema of each conf group (``estimator`` has one per option family; ``dropout`` sets
-#: ``dvl`` keys and ``experiment`` whole sweeps, so they have none of their own).
+#: ``dvl`` keys, ``dvl_error`` too, and ``experiment`` whole sweeps, so they have none of their own).
 GROUP_SCHEMAS: dict[str, list[type]] = {
-    "data": [config.DataConfig, config.SimConfig, config.IMUErrorConfig],
+    "data": [config.DataConfig, config.LabelsConfig, config.SimConfig, config.IMUErrorConfig],
     "dvl": [config.DVLConfig],
     "estimator": [config.LSConfig, config.GPConfig, config.MOGPRConfig, config.MOGPRSensorConfig, config.BeamsNetConfig,
                   config.TrainerConfig],
@@ -31,7 +31,7 @@ GROUP_SCHEMAS: dict[str, list[type]] = {
 }
 #: Where a nested schema sits in the config tree.
 PREFIX = {config.SimConfig: "data.sim.", config.IMUErrorConfig: "data.sim.imu_errors.",
-          config.TrainerConfig: "estimator.trainer."}
+          config.LabelsConfig: "data.labels.", config.TrainerConfig: "estimator.trainer."}
 
 
 def field_comments(cls: type) -> dict[str, str]:

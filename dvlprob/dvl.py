@@ -37,16 +37,29 @@ def simulate_beams(
     noise_std: float,
     rng: np.random.Generator,
     T: np.ndarray | None = None,
+    C_rel: np.ndarray | None = None,
+    beam_scale: np.ndarray | None = None,
+    noise_speed_coeff: float = 0.0,
 ) -> np.ndarray:
-    """Beam measurements with errors, eq. (eqn:7): ``T [v (1 + s)] + b + n``.
+    """Beam measurements with errors: eq. (eqn:7), ``T [v (1 + s)] + b + n``, and the DVL error
+    scenarios beyond it,
+
+        v_beam,i = (1 + k_i) b_i^T C_rel v (1 + s) + b_i + (sigma + c |v|) n_i
+
+    with C_rel the DVL's true mounting against the configured one (v is in the configured DVL
+    frame; ``relative_mounting``), k_i a scale error per beam (a transducer's beam-angle error)
+    and beam noise whose std grows with the speed, n_i ~ N(0, 1).
 
     Args:
-        v: DVL-frame velocity, (N, 3) [m/s].
+        v: velocity in the configured DVL frame, (N, 3) [m/s].
         bias: beam bias b, scalar (all four beams) or (4,) [m/s].
         scale: scale factor s, scalar (all axes) or (3,) [-].
-        noise_std: white-noise std of n per beam [m/s].
-        rng: seeded generator for n.
+        noise_std: white-noise std sigma of n per beam [m/s].
+        rng: seeded generator for n (the same draws whatever the scenario).
         T: beam matrix (4, 3); default ``janus_matrix()``.
+        C_rel: true against configured DVL frame (3, 3); default the identity.
+        beam_scale: per-beam scale errors k (4,) [-]; default zero.
+        noise_speed_coeff: c [1/1], the noise std's growth with the speed.
 
     Returns:
         Beam velocities, (N, 4) [m/s].
@@ -59,7 +72,25 @@ def simulate_beams(
     T = janus_matrix() if T is None else T
     b = np.broadcast_to(np.asarray(bias, dtype=float), (4,))
     s = np.broadcast_to(np.asarray(scale, dtype=float), (3,))
-    return (v * (1.0 + s)) @ T.T + b + noise_std * rng.standard_normal((v.shape[0], 4))
+    k = np.zeros(4) if beam_scale is None else np.asarray(beam_scale, dtype=float)
+    C = np.eye(3) if C_rel is None else C_rel
+    std = noise_std + noise_speed_coeff * np.linalg.norm(v, axis=1, keepdims=True)
+    return (1.0 + k) * ((v * (1.0 + s)) @ C.T @ T.T) + b + std * rng.standard_normal((v.shape[0], 4))
+
+
+def relative_mounting(true_mounting_deg, mounting_deg) -> np.ndarray:
+    """C_rel = C_b^d,true (C_b^d)^T: a velocity in the configured DVL frame into the true one.
+    For small angles and a zero configured mounting, ``I - [delta x]`` with delta the true
+    mounting's (roll, pitch, yaw) [rad]: the EKF's misalignment state (``nav.measurements``)."""
+    return mounting_dcm(true_mounting_deg) @ mounting_dcm(mounting_deg).T
+
+
+def error_scenario(dvl) -> dict:
+    """``simulate_beams``' scenario arguments (``C_rel``, ``beam_scale``, ``noise_speed_coeff``)
+    from a ``dvl`` config (``dvlprob.config.DVLConfig``)."""
+    true = dvl.mounting_deg if dvl.true_mounting_deg is None else dvl.true_mounting_deg
+    return {"C_rel": relative_mounting(true, dvl.mounting_deg), "beam_scale": np.asarray(dvl.beam_scale, dtype=float),
+            "noise_speed_coeff": float(dvl.noise_speed_coeff)}
 
 
 def solvable_patterns(valid: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import fcntl
 import json
@@ -15,22 +16,22 @@ from typing import Any, Iterator
 import numpy as np
 import pandas as pd
 
-from dvlprob import figures, tracking
-from dvlprob.calibrate import check, recorded_dvl_error
+from dvlprob import figures, labels, tracking
+from dvlprob.calibrate import check, log_so3, recorded_dvl_error
 from dvlprob.config import Config, EKFConfig, VelocityTruth, validate
 from dvlprob.data import Trajectory, load_split, resolve_root
 from dvlprob.data.context import Context, build_context
-from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
+from dvlprob.dvl import drop_beams, error_scenario, janus_matrix, simulate_beams
 from dvlprob.estimators import Estimator, build_estimator, training_version
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.estimators.oracle import CalibratedLS
-from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, dead_reckoning_error_final,
-                             horizontal_error_final, horizontal_error_rmse, navigation_rmse, nees, velocity_error_stats,
-                             velocity_rmse)
-from dvlprob.nav import aiding
-from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement, Solution
-from dvlprob.nav.measurements import DVLMount, MotionConstraint, beam_updates, constrain, velocity_updates
-from dvlprob.nav.ins import NavState, dead_reckon, first_epoch
+from dvlprob.metrics import (NAV_KEYS, attitude_error, coverage_2sigma, coverage_by_speed,
+                             dead_reckoning_error_final, horizontal_error_final, horizontal_error_rmse, navigation_rmse,
+                             nees, velocity_error_stats, velocity_rmse)
+from dvlprob.nav.ekf import EKFResult, Measurement, Solution
+from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
+from dvlprob.nav.ins import dead_reckon
+from dvlprob.nav.mission import forward, gt_epochs, simulate_aiding
 from dvlprob.nav.smoother import smooth
 from dvlprob.nav.states import LABELS, StateLayout
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, wrap_angle
@@ -45,24 +46,17 @@ FLOOR_R_STD = 0.01
 
 
 def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:
-    """Beams of eq. (eqn:7) from the configured truth velocity, seeded by (seed, trajectory),
-    with the configured beams missing (NaN; their own stream, so the noise is the same with and
-    without them). Returns beams (M, 4), the target velocity (M, 3) and the pings' context."""
+    """Beams of eq. (eqn:7) and the DVL error scenario (``dvl.error``) from the configured truth
+    velocity, seeded by (seed, trajectory), with the configured beams missing (NaN; their own
+    stream, so the noise is the same with and without them). Returns beams (M, 4), the target
+    velocity (M, 3) and the pings' context."""
     v = traj.velocity(cfg.data.truth)
     rng = np.random.default_rng([BEAM_NOISE_STREAM, cfg.seed, traj.number])
     beams = simulate_beams(v, cfg.dvl.bias, cfg.dvl.scale_factor, cfg.dvl.noise_std, rng,
-                           janus_matrix(cfg.dvl.beam_pitch_deg))
+                           janus_matrix(cfg.dvl.beam_pitch_deg), **error_scenario(cfg.dvl))
     beams = drop_beams(beams, traj.dvl.t, cfg.dvl.missing_beam_prob, cfg.dvl.dead_beams, cfg.dvl.outages,
                        np.random.default_rng([MISSING_BEAM_STREAM, cfg.seed, traj.number]))
     return beams, v, build_context(traj, beams)
-
-
-def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
-    """Indices of the GT epochs at times t (the loader guarantees GT and DVL share epochs)."""
-    idx = np.searchsorted(traj.gt.t, t)
-    if not np.allclose(traj.gt.t[idx], t):
-        raise ValueError(f"trajectory {traj.number}: EKF epochs are not GT epochs")
-    return idx
 
 
 def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, v_hat: np.ndarray, cov: np.ndarray,
@@ -73,7 +67,8 @@ def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, 
     mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
     if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
         corrected, variance = estimator.predict_beams(beams, context)
-        return beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount)
+        T = janus_matrix(cfg.dvl.beam_pitch_deg) if estimator.beam_matrix is None else estimator.beam_matrix
+        return beam_updates(corrected, variance, T, mount)
     if cfg.ekf.update == "beams":
         log.warning("ekf.update=beams: %s has no beam-level output; it is used through the velocity update",
                     estimator.name)
@@ -83,10 +78,7 @@ def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, 
 def aiding_for(traj: Trajectory, cfg: Config) -> list[list[Measurement]] | None:
     """The configured aiding (``ekf.aiding``) at the trajectory's DVL epochs, simulated from GT
     on its own stream, seeded by (seed, trajectory): the same for every estimator."""
-    if not cfg.ekf.aiding:
-        return None
-    rng = np.random.default_rng([AIDING_STREAM, cfg.seed, traj.number])
-    return aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), cfg.ekf, rng)
+    return simulate_aiding(traj, cfg.ekf, np.random.default_rng([AIDING_STREAM, cfg.seed, traj.number]))
 
 
 def filter_run(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, cfg: EKFConfig,
@@ -109,19 +101,13 @@ def navigation_scores(traj: Trajectory, t: np.ndarray, pos: np.ndarray, v_ned: n
 
 def navigate(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig,
              aids: list[list[Measurement]] | None = None) -> tuple[EKFResult, dict[str, Any]]:
-    """Run the EKF through one measurement model per DVL ping from GT at the first covered
-    epoch (with the motion constraint below pings of fewer than 3 beams when
-    ``ekf.motion_constraint``, and each epoch's aiding ``aids``), and score it against GT:
+    """Run the EKF through one measurement model per DVL ping (``mission.forward``, with each
+    epoch's aiding ``aids``), and score it against GT:
     RMSEs, position RMSE and final error, NEES, the mean NIS of the DVL updates scaled to 3
     degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent filter), what happened to
     each measurement, and with ``ekf.smoother=rts`` the smoothed solution's scores (``smoothed``,
     see ``smoothed_scores``)."""
-    start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
-    if cfg.motion_constraint:
-        constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
-                                                      float(np.median(np.diff(traj.dvl.t))))
-        measurements = constrain(measurements, constraint)
-    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements, aids)
+    res = forward(traj, measurements, cfg, aids)
     gt, idx = traj.gt, gt_epochs(traj, res.t)
     err = np.concatenate([res.v_ned - gt.v_ned[idx],
                           attitude_error(res.C, euler_to_dcm(gt.euler[idx]))], axis=1)
@@ -147,27 +133,30 @@ def smoothed_scores(sm: Solution, traj: Trajectory) -> dict[str, Any]:
 
 def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, dict[str, Any]]:
     """The DVL states' final estimates and std beside the truth of the run's beams: eq. (eqn:7)'s
-    configured error and, when the beams come from the recorded DVL velocity (``data.truth=dvl``),
+    configured error and, when the beams come from the recorded DVL velocity (``data.truth`` dvl or smoothed),
     that velocity's own error against GT (``calibrate.recorded_dvl_error``), both parts recorded.
     Beams of eq. (eqn:7) from v_dvl = (1 + s_r)(I - [phi_r x]) u read (1 + s)(I - [phi x]) u + b with
-    s = (1 + s_c)(1 + s_r) - 1, phi = phi_r, b = b_c. Vectors are keyed by axis or beam number.
+    s = (1 + s_c)(1 + s_r) - 1, phi = phi_c + phi_r (phi_c: the true mounting of ``dvl.true_mounting_deg``
+    against the configured one, to first order), b = b_c. Vectors are keyed by axis or beam number.
     The truth is that of the raw beams: an estimator that corrects them leaves its own residual."""
     L, P, final = res.layout, res.P[-1], res.dvl[-1]
     recorded = {}
-    if VelocityTruth(cfg.data.truth) is VelocityTruth.dvl:
+    if VelocityTruth(cfg.data.truth) is not VelocityTruth.gt:
         mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
         recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(cfg.ekf.dvl_states))
     s_c, b_c = cfg.dvl.scale_factor, np.broadcast_to(np.asarray(cfg.dvl.bias, dtype=float), (4,))
+    phi_c = log_so3(error_scenario(cfg.dvl)["C_rel"].T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
     # the estimate (position in the (8,) DVL vector), the configured and recorded truth, the total, a unit, keys
     parts = {"scale_factor": (slice(0, 1), np.array([s_c]), recorded.get("scale_factor", np.zeros(1)), 1.0, ["value"]),
-             "misalignment": (slice(1, 4), np.zeros(3), recorded.get("misalignment", np.zeros(3)), np.rad2deg(1.0),
+             "misalignment": (slice(1, 4), phi_c, recorded.get("misalignment", np.zeros(3)), np.rad2deg(1.0),
                               ["roll", "pitch", "yaw"]),
              "beam_bias": (slice(4, 8), b_c, np.zeros(4), 1.0, ["1", "2", "3", "4"])}
     out = {}
     for name, (pos, configured, rec, unit, keys) in parts.items():
         if name not in L:
             continue
-        truth = {"scale_factor": (1 + s_c) * (1 + rec) - 1, "misalignment": rec, "beam_bias": configured}[name]
+        truth = {"scale_factor": (1 + s_c) * (1 + rec) - 1, "misalignment": configured + rec,
+                 "beam_bias": configured}[name]
         values = {"value": final[pos] * unit, "std": np.sqrt(np.diag(P)[L[name]]) * unit, "truth": truth * unit,
                   "truth_configured": configured * unit, "truth_recorded_dvl": rec * unit}
         label = "misalignment_deg" if name == "misalignment" else name
@@ -184,10 +173,12 @@ def ins_rmse(traj: Trajectory) -> dict[str, float]:
 
 def score_velocity(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, v: np.ndarray) -> dict[str, Any]:
     """Per-ping scores of an estimate (M, 3) with covariance (M, 3, 3) against the target v (M, 3):
-    RMSE, 2-sigma coverage, what a filter keeps of the error (mean, low-frequency RMSE, lag-1
-    autocorrelation) and the final error of DVL-only dead reckoning with the GT attitude."""
+    RMSE, 2-sigma coverage (also per third of the speed range), what a filter keeps of the error
+    (mean, low-frequency RMSE, lag-1 autocorrelation) and the final error of DVL-only dead
+    reckoning with the GT attitude."""
     gt_epochs(traj, traj.dvl.t)  # DVL pings are GT epochs, as dead reckoning assumes
     return {"velocity_rmse": velocity_rmse(v_hat, v), "coverage_2sigma": coverage_2sigma(v_hat, v, cov),
+            "coverage_2sigma_by_speed": coverage_by_speed(v_hat, v, cov),
             "velocity_error": velocity_error_stats(v_hat, v, traj.dvl.t),
             "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt)}
 
@@ -294,6 +285,29 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
 NOT_IN_KEY = ("tracking", "progress", "cache_dir", "figures")
 
 
+#: Config keys added after results and models were cached, at the value that reproduces what was
+#: computed before them (issue 19: the DVL error scenarios, the simulator's straight missions, the
+#: sensor's noise model):
+#: left out of every key at that value, so that earlier runs and models keep their keys.
+NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl", "beam_scale"): [0.0] * 4,
+           ("dvl", "noise_speed_coeff"): 0.0, ("data", "sim", "straight"): [], ("estimator", "noise_model"): "constant"}
+
+
+def keyed(params: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``params`` less the ``NEUTRAL`` keys at their neutral value, and less
+    ``data.labels`` unless the labels are used (``data.truth=smoothed``)."""
+    out = copy.deepcopy(params)
+    for *path, key in NEUTRAL:
+        node = out
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and key in node and node[key] == NEUTRAL[(*path, key)]:
+            del node[key]
+    if "data" in out and out["data"].get("truth") != VelocityTruth.smoothed.value:
+        out["data"].pop("labels", None)
+    return out
+
+
 def versioned_key(key: dict[str, Any], training_version: int) -> str:
     """The config key of ``key`` with the estimator's training version; version 1 adds nothing,
     so that models and runs made before versions existed keep their keys."""
@@ -302,16 +316,19 @@ def versioned_key(key: dict[str, Any], training_version: int) -> str:
 
 def result_key(params: dict[str, Any], training_version: int) -> str:
     """What a run's results depend on: the config, and the estimator's training version."""
-    return versioned_key({k: v for k, v in params.items() if k not in NOT_IN_KEY}, training_version)
+    return versioned_key({k: v for k, v in keyed(params).items() if k not in NOT_IN_KEY}, training_version)
 
 
 def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
     """What a trained model depends on: estimator (less its prediction-only settings, with its
     training version), beams, training split, seed and the data."""
-    data = {k: params["data"][k] for k in ("train", "truth", "sim")}
+    params = keyed(params)
+    data = {k: params["data"][k] for k in ("train", "truth", "sim", "labels") if k in params["data"]}
     settings = {k: v for k, v in params["estimator"].items() if k not in estimator.prediction_settings}
+    labelling = {"ekf": params["ekf"]} if "labels" in data else {}  # the smoother's settings make the labels
     return versioned_key({"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"],
-                          "data": data, "root": str(root.resolve()), "seed": params["seed"]}, estimator.training_version)
+                          "data": data, "root": str(root.resolve()), "seed": params["seed"], **labelling},
+                         estimator.training_version)
 
 
 def configured_estimator(cfg: Config) -> Estimator:
@@ -326,15 +343,50 @@ def configured_estimator(cfg: Config) -> Estimator:
     raise ValueError(f"error_model.name must be 'white' or 'gauss_markov', got {cfg.error_model.name!r}")
 
 
-def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]):
-    """The configured estimator fitted on ``train``, loaded from ``cfg.cache_dir`` when the
-    same config trained it before. Returns it and its training time (0 when cached). Parallel
-    sweep jobs that need the same model train it once: the first holds the model's lock while
-    it trains, the others wait for it and load the result."""
+#: A training set: per trajectory its beams (M, 4), labels (M, 3) and context.
+Pairs = list[tuple[np.ndarray, np.ndarray, Context]]
+
+
+def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]
+                 ) -> tuple[Pairs, dict[str, Any] | None]:
+    """The synthesised beams of ``train`` with their labels: the target velocity, or with
+    ``data.truth=smoothed`` the smoother's labels (``dvlprob.labels``) on the trajectories that
+    ``check-data`` passes, cached in ``cfg.cache_dir/labels`` by what makes them. Returns the
+    pairs, and for smoothed labels what they are: ``{rmse, mean, raw_ls, pings, trajectories,
+    left_out}`` (``labels.label_quality``)."""
+    if VelocityTruth(cfg.data.truth) is not VelocityTruth.smoothed:
+        return [synthesize_beams(t, cfg) for t in train], None
+    used, left_out = labels.select(train, cfg)
+    pairs = [synthesize_beams(t, cfg) for t in used]
+    p = keyed(params)
+    key = tracking.config_key({"data": {k: p["data"][k] for k in ("train", "sim", "labels")}, "dvl": p["dvl"],
+                               "ekf": p["ekf"], "seed": p["seed"], "root": str(root.resolve()),
+                               "labelled": [t.number for t in used]})
+    path = Path(cfg.cache_dir) / "labels" / f"{key}.npz" if cfg.cache_dir else None
+    if path is not None and path.is_file():
+        cached = np.load(path)
+        velocity = [cached[str(t.number)] for t in used]
+    else:
+        velocity = [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)]
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, **{str(t.number): v for t, v in zip(used, velocity)})
+            tmp.replace(path)  # atomic, like the model cache
+    info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
+            "trajectories": [t.number for t in used], "left_out": {str(n): f for n, f in left_out.items()}}
+    return [(b, v, c) for (b, _, c), v in zip(pairs, velocity)], info
+
+
+def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs):
+    """The configured estimator fitted on the training ``pairs`` (``training_set``), loaded from
+    ``cfg.cache_dir`` when the same config trained it before. Returns it and its training time
+    (0 when cached). Parallel sweep jobs that need the same model train it once: the first holds
+    the model's lock while it trains, the others wait for it and load the result."""
     estimator = configured_estimator(cfg)
     key = model_key(params, root, estimator)
     if not cfg.cache_dir:
-        return fitted(estimator, cfg, train)
+        return fitted(estimator, pairs)
     path = Path(cfg.cache_dir) / f"{estimator.name}-{key}.pt"
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path.with_suffix(".lock"), "w") as lock:
@@ -347,19 +399,23 @@ def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, train: li
             except (KeyError, RuntimeError, ValueError) as e:  # saved by an older version of the model
                 log.warning("cached model %s does not load (%r): training again", path, e)
                 estimator = configured_estimator(cfg)
-        estimator, seconds = fitted(estimator, cfg, train)
+        estimator, seconds = fitted(estimator, pairs)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         estimator.save(tmp)
         tmp.replace(path)  # atomic: a reader never sees half a file
     return estimator, seconds
 
 
-def fitted(estimator: Estimator, cfg: Config, train: list[Trajectory]) -> tuple[Estimator, float]:
-    """The estimator trained on the synthesised beams of ``train``, and the training time [s]."""
-    pairs = [synthesize_beams(t, cfg) for t in train]
+def fitted(estimator: Estimator, pairs: Pairs) -> tuple[Estimator, float]:
+    """The estimator trained on ``pairs`` less the pings without a label (NaN: the smoother's
+    GT start), and the training time [s]."""
+    beams, v = np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs])
+    context = Context.concat([c for _, _, c in pairs])
+    labelled = np.isfinite(v).all(1)
+    if not labelled.all():
+        beams, v, context = beams[labelled], v[labelled], context[labelled]
     start = time.perf_counter()
-    estimator.fit(np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs]),
-                  Context.concat([c for _, _, c in pairs]))
+    estimator.fit(beams, v, context)
     return estimator, time.perf_counter() - start
 
 
@@ -501,9 +557,12 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
     log.info("data from %s", root)
     train, test = load_split(cfg.data, root, progress=cfg.progress)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
-    estimator, seconds = trained_estimator(cfg, params, root, train)
+    pairs, label_info = training_set(cfg, params, root, train)
+    estimator, seconds = trained_estimator(cfg, params, root, pairs)
     metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
                                "model": estimator.describe(), "trajectories": {}}
+    if label_info is not None:
+        metrics["labels"] = label_info
     if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
         gm = estimator.model
         metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))

@@ -38,6 +38,21 @@ def coverage_2sigma(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarray
     return {a: float(np.mean(err[:, i] <= 2.0 * sd[:, i])) for i, a in enumerate(AXES)}
 
 
+#: Thirds of a trajectory's speed range for ``coverage_by_speed``.
+SPEED_THIRDS = ("low", "middle", "high")
+
+
+def coverage_by_speed(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarray) -> dict[str, dict[str, float]]:
+    """``coverage_2sigma`` in each third (low, middle, high) of the reference speed range
+    [min |v|, max |v|], split in equal widths: where the noise grows with the speed, a constant R
+    over-covers the slow third and under-covers the fast one. ``(N, 3), (N, 3), (N, 3, 3)``."""
+    speed = np.linalg.norm(reference, axis=1)
+    edges = np.linspace(speed.min(), speed.max(), len(SPEED_THIRDS) + 1)
+    third = np.clip(np.searchsorted(edges, speed, side="right") - 1, 0, len(SPEED_THIRDS) - 1)
+    return {name: coverage_2sigma(estimate[third == k], reference[third == k], cov[third == k])
+            for k, name in enumerate(SPEED_THIRDS)}
+
+
 def navigation_rmse(v_ned: np.ndarray, euler: np.ndarray, v_ref: np.ndarray, euler_ref: np.ndarray) -> dict[str, float]:
     """RMSE of NED velocity [m/s] and of roll, pitch, yaw [deg] (differences wrapped to
     (-180, 180]) as in the paper's Tables res12/res13. All inputs (E, 3)."""

@@ -21,7 +21,7 @@ import pandas as pd  # noqa: E402
 
 from dvlprob.earth import ned_displacement  # noqa: E402
 from dvlprob.figures import FIGSIZE, save  # noqa: E402
-from dvlprob.metrics import NAV_KEYS  # noqa: E402
+from dvlprob.metrics import AXES, NAV_KEYS, SPEED_THIRDS  # noqa: E402
 
 ESTIMATORS = ("ls", "beamsnet", "mogpr", "mogpr_sensor")
 #: Estimator settings a kernel ablation varies; runs that differ in them get the ablation table.
@@ -100,10 +100,14 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                         "scenario": param("dvl.scenario", "none"), "update": param("ekf.update", "velocity"),
                         "constraint": param("ekf.motion_constraint", "True"),
                         "dvl_states": param("ekf.dvl_states", "[]"), "aiding": param("ekf.aiding", "[]"),
+                        "error": param("dvl.error", "eqn7"), "truth": param("data.truth", "dvl"),
+                        "noise_model": param("estimator.noise_model", "constant"),
+                        "labels": param("data.labels.source", "smoother"),
+                        "linear_mean": param("estimator.linear_mean"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
-    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states"]]
-                    .itertuples(index=False)]
-    shown = ["label", "bias", "scale", "scenario", "aiding", *ABLATION_KEYS]
+    out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states",
+                                            "truth", "noise_model", "labels", "linear_mean"]].itertuples(index=False)]
+    shown = ["label", "bias", "scale", "scenario", "error", "aiding", *ABLATION_KEYS]
     keep = ~out[shown].astype(str).duplicated()  # runs are newest first
     runs, out = runs[keep.to_numpy()], out[keep]
     metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
@@ -112,14 +116,24 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
 
 
 def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity",
-          constraint: str | None = "True", dvl_states: str | None = "[]") -> str:
-    """A row's name: the estimator, ``(honest R)`` for LS with the propagated covariance, ``+ GM R``
-    with the Gauss-Markov error model, ``+ DVL states (...)`` with DVL error states in the filter
-    (``ls_selfcal``), ``[beams]`` with the tightly coupled update, ``[no MC]`` without the motion
-    constraint."""
+          constraint: str | None = "True", dvl_states: str | None = "[]", truth: str | None = "dvl",
+          noise_model: str | None = "constant", labels: str | None = "smoother",
+          linear_mean: str | None = None) -> str:
+    """A row's name: the estimator, ``(honest R)`` for LS with the propagated covariance,
+    ``(smoothed labels)`` for a model trained without a reference velocity (``data.truth=smoothed``;
+    ``(GT labels)`` with ``data.labels.source=gt``, their bound),
+    ``[speed noise]`` for a sensor whose beam noise grows with the speed, ``+ mounting`` for one
+    with the DVL's misalignment in its mean,
+    ``+ GM R`` with the Gauss-Markov error model, ``+ DVL states (...)`` with DVL error states in the
+    filter (``ls_selfcal``), ``[beams]`` with the tightly coupled update, ``[no MC]`` without the
+    motion constraint."""
     text = LABELS.get(estimator, estimator)
     if estimator == "ls" and covariance == "propagated":
         text += " (honest R)"
+    if truth == "smoothed" and estimator != "ls":
+        text += " (GT labels)" if labels == "gt" else " (smoothed labels)"
+    text += " + mounting" if linear_mean == "mounting" else ""
+    text += " [speed noise]" if noise_model == "speed" else ""
     text += " + GM R" if error_model == "gauss_markov" else ""
     states = json.loads(dvl_states) if isinstance(dvl_states, str) else []
     text += f" + DVL states ({', '.join(states)})" if states else ""
@@ -170,24 +184,39 @@ def dropout_table(runs: pd.DataFrame, traj: str) -> str:
     return "\n".join(lines)
 
 
-def dropout_figure(runs: pd.DataFrame, out: Path) -> Path:
-    """EKF v_N and final position error per missing-beam scenario for each estimator and update
-    type, with pure INS as the ceiling of v_N, one row of panels per trajectory."""
-    trajs, order = trajectories(runs), scenarios(runs)
+def scenario_figure(runs: pd.DataFrame, out: Path, column: str, order: list[str], metrics: tuple[str, str],
+                    name: str) -> Path:
+    """Two EKF metrics (``metrics``, e.g. v_N RMSE and final position error) per scenario of
+    ``column`` (in ``order``) for each estimator row, with pure INS as the ceiling of v_N, one row
+    of panels per trajectory."""
+    trajs = trajectories(runs)
     fig, axes = plt.subplots(len(trajs), 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.45 * len(trajs)), squeeze=False)
     x = np.arange(len(order))
     for row, traj in zip(axes, trajs):
-        for name, group in runs.groupby("label"):
-            group = group.set_index("scenario").reindex(order)
-            row[0].semilogy(x, group[f"traj{traj}/ekf_rmse_v_north"], "o-", label=name)
-            row[1].semilogy(x, group[f"traj{traj}/position_error_final_m"], "o-", label=name)
-        row[0].axhline(runs[f"traj{traj}/ins_rmse_v_north"].iloc[0], color="k", ls=":", label="pure INS")
-        for ax, ylabel in zip(row, ("EKF v_N RMSE [m/s]", "final position error [m]")):
+        for label_, group in runs.groupby("label"):
+            group = group.set_index(column).reindex(order)
+            for ax, metric in zip(row, metrics):
+                ax.semilogy(x, group[f"traj{traj}/{metric}"], "o-", label=label_)
+        if metrics[0] == "ekf_rmse_v_north":
+            row[0].axhline(runs[f"traj{traj}/ins_rmse_v_north"].iloc[0], color="k", ls=":", label="pure INS")
+        for ax, metric in zip(row, metrics):
             ax.set_xticks(x, order, rotation=30, fontsize=7)
-            ax.set(ylabel=ylabel, title=f"trajectory {traj}")
+            ax.set(ylabel=FIGURE_LABELS[metric], title=f"trajectory {traj}")
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    return save(fig, out / "dropout.png")
+    return save(fig, out / name)
+
+
+#: Axis labels of ``scenario_figure``'s metrics.
+FIGURE_LABELS = {"ekf_rmse_v_north": "EKF v_N RMSE [m/s]", "ekf_rmse_v_east": "EKF v_E RMSE [m/s]",
+                 "position_error_final_m": "final position error [m]", "position_rmse_m": "EKF position RMSE [m]"}
+#: DVL error scenarios (conf/dvl_error) in the order of the report; others follow in name order.
+ERROR_ORDER = ("eqn7", "misalignment", "beam_scale", "speed_noise")
+
+
+def error_scenarios(runs: pd.DataFrame) -> list[str]:
+    present = set(runs["error"])
+    return [s for s in ERROR_ORDER if s in present] + sorted(present - set(ERROR_ORDER))
 
 
 def ordered(block: pd.DataFrame) -> pd.DataFrame:
@@ -253,6 +282,28 @@ def navigation_table(runs: pd.DataFrame, traj: str) -> str:
             lines.append(f"{lead} *calibrated-LS oracle* (smoothed) | {cells(smoothed(first, 'oracle_'), '', EKF_COLUMNS)} |")
         floor = pd.Series({f"traj{traj}/{k}": first.get(f"traj{traj}/floor_{k}", np.nan) for k in EKF_COLUMNS})
         lines.append(f"{lead} *floor (perfect aiding)* | {cells(floor, '', EKF_COLUMNS)} |")
+    return "\n".join(lines)
+
+
+def coverage_table(runs: pd.DataFrame, traj: str) -> str:
+    """Per estimator and third of the speed range, the 2-sigma coverage of its covariance (the
+    lowest and highest over the axes; a calibrated Gaussian gives 0.954), with the EKF NIS, then
+    the oracle's (the true noise model)."""
+    lines = ["| Method | " + " | ".join(f"2σ coverage, {t} speeds" for t in SPEED_THIRDS) + " | NIS |",
+             "|" + " --- |" * (len(SPEED_THIRDS) + 2)]
+
+    def cells(row: pd.Series, prefix: str) -> str:
+        out = []
+        for third in SPEED_THIRDS:
+            values = [row.get(f"traj{traj}/{prefix}coverage_2sigma_by_speed_{third}_{a}", np.nan) for a in AXES]
+            out.append("" if pd.isna(values).all() else f"{np.nanmin(values):.3f}-{np.nanmax(values):.3f}")
+        nis = row.get(f"traj{traj}/{prefix}nis_mean", np.nan)
+        return " | ".join(out + ["" if pd.isna(nis) else f"{nis:.2f}"])
+
+    block = ordered(runs)
+    for _, row in block.iterrows():
+        lines.append(f"| {row['label']} | {cells(row, '')} |")
+    lines.append(f"| *calibrated-LS oracle* | {cells(block.iloc[0], 'oracle_')} |")
     return "\n".join(lines)
 
 
@@ -341,8 +392,12 @@ def write(uri: str, experiment: str, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     runs = collect(uri, experiment)
     ablation = any(runs[k].nunique() > 1 for k in ABLATION_KEYS)
+    errors = runs["error"].nunique() > 1
     what = ("Velocity RMSE of each MOGPR kernel configuration against the reference velocity, best per column "
             "in bold." if ablation else
+            "Each DVL error scenario (`conf/dvl_error`) judged per ping and through the EKF, beside the "
+            "calibrated-LS oracle that removes the scenario's true error. A-KIT IMU files are the documented "
+            "reconstruction (`PROVENANCE.md`)." if errors else
             "EKF RMSE against GT at the 1 Hz epochs; each cell is `ours (paper, ours - paper)`, best per bias and "
             "column in bold. A-KIT IMU files are the documented reconstruction (`PROVENANCE.md`).")
     lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}", ""]
@@ -350,13 +405,25 @@ def write(uri: str, experiment: str, out: Path) -> Path:
         lines += [f"![final position error vs scale factor]({position_vs_scale(runs, out).name})", ""]
     dropout = runs["scenario"].nunique() > 1
     if dropout:
-        lines += [f"![EKF v_N and final position per missing-beam scenario]({dropout_figure(runs, out).name})", ""]
+        fig = scenario_figure(runs, out, "scenario", scenarios(runs), ("ekf_rmse_v_north", "position_error_final_m"),
+                              "dropout.png")
+        lines += [f"![EKF v_N and final position per missing-beam scenario]({fig.name})", ""]
+    if errors:
+        fig = scenario_figure(runs, out, "error", error_scenarios(runs), ("ekf_rmse_v_east", "position_rmse_m"),
+                              "dvl_errors.png")
+        lines += [f"![EKF v_E and position RMSE per DVL error scenario]({fig.name})", ""]
     for traj in trajectories(runs):
         if ablation:
             lines += [f"## Trajectory {traj}: kernel ablation", "", ablation_table(runs, traj), ""]
             continue
         if dropout:
             lines += [f"## Trajectory {traj}: missing beams", "", dropout_table(runs, traj), ""]
+            continue
+        if errors:
+            for error in error_scenarios(runs):
+                block = runs[runs["error"] == error]
+                lines += [f"## Trajectory {traj}, DVL error scenario `{error}`", "", NAVIGATION_NOTE, "",
+                          navigation_table(block, traj), "", coverage_table(block, traj), ""]
             continue
         lines += [f"## Trajectory {traj}: per ping and through the EKF", "", NAVIGATION_NOTE, "",
                   navigation_table(runs, traj), ""]

@@ -12,10 +12,11 @@ from dvlprob.config import SimConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import gt_epochs, navigate
+from dvlprob.experiment import navigate
 from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav import aiding
 from dvlprob.nav.measurements import DVLMount, beam_updates
+from dvlprob.nav.mission import gt_epochs
 from dvlprob.nav.smoother import smooth
 from tests.conftest import SMALL_SIM, run_app
 from tests.test_ekf import MATCHED
@@ -98,6 +99,13 @@ def test_position_fixes_every_second_hold_the_position_at_their_noise():
     ("ekf.p0_scale_factor=-0.01", "ekf.p0_scale_factor must be >= 0"),
     ("ekf.update=foo", "ekf.update: unknown 'foo'"),
     ("ekf.smoother=ukf", "ekf.smoother: unknown 'ukf'"),
+    ("dvl.beam_scale=[0.01,0.01]", "dvl.beam_scale must have 4 values"),
+    ("dvl.beam_scale=[-1,0,0,0]", "dvl.beam_scale: each beam's scale error must be > -1"),
+    ("dvl.true_mounting_deg=[0,1]", "dvl.true_mounting_deg must have 3 values"),
+    ("dvl.noise_speed_coeff=-0.01", "dvl.noise_speed_coeff must be >= 0"),
+    ("data.labels.aiding=[gps]", "data.labels.aiding: unknown 'gps'"),
+    ("data.labels.source=survey", "data.labels.source: unknown 'survey'"),
+    ("data.labels.dvl_states=[heading]", "data.labels.dvl_states: unknown 'heading'"),
 ])
 def test_config_errors_name_their_key_before_any_work(tmp_path, override, key):
     """Exit 2 with the key named, before data is simulated or a model trained (an exact MOGPR

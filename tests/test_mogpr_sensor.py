@@ -6,10 +6,11 @@ import pytest
 import torch
 
 from dvlprob.config import MOGPRSensorConfig, TrainerConfig
-from dvlprob.dvl import janus_matrix, least_squares
+from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPRSensor
 from dvlprob.estimators.mogpr import fast, gp
 from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel, supported_weights
+from dvlprob.metrics import coverage_by_speed
 from tests.sensor_data import BIAS, MISSION_S, MISSIONS, SCALE, constant_error_missions, missions, oracle, toy
 
 
@@ -355,3 +356,28 @@ def test_supported_weights_is_the_bic_z_test():
     rhs = torch.tensor([40.0, 40.0], dtype=torch.float64)
     assert supported_weights(M, rhs, n).sum() == 1
     assert supported_weights(M, rhs * 0.1, n).sum() == 0
+
+
+def test_a_noise_that_grows_with_speed_gets_an_r_that_follows_it():
+    """Beam noise std 0.02 + 0.03 |v| over 0.5-2.5 m/s: ``noise_model=speed`` fits its profile
+    (the std within 10% of the truth at 0.5, 1.5 and 2.5 m/s) and covers the error at 2 sigma
+    in [0.90, 0.99] in each third of the speed range on every axis (measured 0.945-0.973), where
+    the constant noise over-covers the slow third and under-covers the fast one (0.992-0.995,
+    0.890-0.901)."""
+    def speed_noise(n, rng):
+        v = np.column_stack([rng.uniform(0.5, 2.5, n), rng.normal(0, 0.3, n), rng.normal(0, 0.05, n)])
+        return simulate_beams(v, 0.011, 0.01, 0.02, rng, janus_matrix(), noise_speed_coeff=0.03), v
+
+    beams, v = speed_noise(800, np.random.default_rng(0))
+    test_beams, test_v = speed_noise(3000, np.random.default_rng(1))
+    coverage = {}
+    for model in ("constant", "speed"):
+        est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, noise_model=model, trainer=TrainerConfig(iterations=30)))
+        est.fit(beams, v)
+        v_hat, cov = est.predict(test_beams)
+        coverage[model] = np.array([[c[a] for a in "xyz"] for c in coverage_by_speed(v_hat, test_v, cov).values()])
+    speeds = np.array([[0.5, 0, 0], [1.5, 0, 0], [2.5, 0, 0]])
+    std = np.sqrt(est.noise_variance()[0] * est.noise_factor(speeds))
+    assert np.allclose(std, 0.02 + 0.03 * speeds[:, 0], rtol=0.1), std
+    assert ((coverage["speed"] >= 0.90) & (coverage["speed"] <= 0.99)).all(), coverage["speed"]
+    assert (coverage["constant"][0] > 0.99).all() and (coverage["constant"][2] < 0.905).all(), coverage["constant"]

@@ -63,7 +63,7 @@ def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
     without the lock both would find no model and train."""
     calls = []
 
-    def slow_fit(estimator, cfg, train):
+    def slow_fit(estimator, pairs):
         calls.append(1)
         time.sleep(0.5)
         return estimator.fit(np.eye(4), np.zeros((4, 3))), 0.5
@@ -84,7 +84,7 @@ def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, sweep):
     assert "beam_pitch_deg must lie in (0, 90)" in proc.stdout + proc.stderr
 
 
-@pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration", "dropout"])
+@pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration", "dropout", "scenarios", "scenarios_sim"])
 def test_experiment_configs_compose(name):
     proc = run_app(f"+experiment={name}", "--cfg", "hydra", "-p", "hydra.sweeper")
     assert proc.returncode == 0, proc.stderr
@@ -93,6 +93,10 @@ def test_experiment_configs_compose(name):
         assert "ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest" in proc.stdout
     elif name == "dropout":
         assert "none,p10,p25,dead3,dead12,outage30,p25_outage30" in proc.stdout and "velocity,beams" in proc.stdout
+    elif name.startswith("scenarios"):
+        assert "eqn7,misalignment,beam_scale,speed_noise" in proc.stdout
+        assert ("ls_honest,ls_selfcal,mogpr_sensor_sweep,mogpr_sensor_mounting,mogpr_sensor_speed,mogpr_sensor_smoothed,"
+                "beamsnet,mogpr_sweep") in proc.stdout
     elif name == "calibration":
         assert "0.0,0.005,0.01" in proc.stdout and "ls_honest,ls_selfcal,mogpr_sweep,mogpr_sensor_sweep,beamsnet" in proc.stdout
     else:
@@ -135,7 +139,7 @@ def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, monkeypatc
     """A file in cache_dir that no longer loads (saved by an older version) is replaced, not fatal."""
     fits = []
 
-    def fit(estimator, cfg, train):
+    def fit(estimator, pairs):
         fits.append(1)
         return estimator.fit(np.eye(4), np.eye(4)[:, :3]), 1.0
 

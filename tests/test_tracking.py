@@ -172,7 +172,7 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path, monkeypatch
     fits = []
     monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
     monkeypatch.setattr(experiment, "model_key", lambda params, root, est: "k")
-    monkeypatch.setattr(experiment, "fitted", lambda est, cfg, train: (fits.append(1) or est, 1.0))
+    monkeypatch.setattr(experiment, "fitted", lambda est, pairs: (fits.append(1) or est, 1.0))
     cfg = SimpleNamespace(cache_dir=str(tmp_path / "cache"))
     pid = os.fork()
     if pid == 0:  # the writer

@@ -6,3 +6,11 @@ test: [12, 13]
 truth: dvl
 imu_rate_hz: 100.0
 dvl_rate_hz: 1.0
+labels:             # the training labels of truth=smoothed (self-supervised; dvlprob.labels)
+  source: smoother  # smoother | gt (GT at the DVL: the bound of any self-supervised label)
+  aiding: [depth, position_fix]
+  dvl_states: [scale_factor, misalignment, beam_bias]
+  # check-data flags every training trajectory. 2, 3 and 10 only for their DVL-GT velocity RMS
+  # (the DVL's lever arm in turns: an error of the beams, which labels should carry); their IMU
+  # checks pass. The others fail the IMU checks (PROVENANCE.md: the rebuilt IMU disagrees with GT).
+  include_flagged: [2, 3, 10]

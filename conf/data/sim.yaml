@@ -13,6 +13,7 @@ sim:
   imu_rate_hz: 100.0
   gt_samples: null    # one GT/DVL sample per second of duration_s (A-KIT: 400 over 400 s)
   manoeuvres: [turn, speed, depth]   # [] : one straight leg at constant speed and depth
+  straight: []        # missions flown as one straight leg whatever manoeuvres says, e.g. [13]
   speed_min: 1.0
   speed_max: 2.5
   dvl_noise_std: 0.0
@@ -26,3 +27,8 @@ sim:
     accel_bias_ug: 50.0
     accel_vrw_ug_rthz: 30.0
     quantization: 0.0
+labels:             # the training labels of truth=smoothed (self-supervised; dvlprob.labels)
+  source: smoother  # smoother | gt (GT at the DVL: the bound of any self-supervised label)
+  aiding: [depth, position_fix]
+  dvl_states: [scale_factor, misalignment, beam_bias]
+  include_flagged: []

@@ -7,6 +7,7 @@ kernels: [rbf, matern32, rq]
 ard: true
 max_lengthscale: null
 noise: shared       # shared (one sigma_n for the four beams) | per_task
+noise_model: constant   # constant | speed (beam noise std grows with |v|, profile fitted to the residuals)
 linear_mean: common # common (eq. 7: one scale factor and bias for all beams) | per_beam
 term_selection: bic # bic (drop kernel terms and mean weights the data do not support) | none
 inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp

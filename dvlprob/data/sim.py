@@ -17,7 +17,7 @@ import hashlib
 import json
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -188,9 +188,10 @@ def imu_errors(n: int, cfg: SimConfig, rng: np.random.Generator) -> tuple[np.nda
 
 
 def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
-    """Simulate trajectory ``number``; seeded by ``(cfg.seed, number)``."""
+    """Simulate trajectory ``number``; seeded by ``(cfg.seed, number)``; one straight leg when
+    ``number`` is in ``cfg.straight``."""
     rng = np.random.default_rng([cfg.seed, number])
-    mission = plan_mission(cfg, rng)
+    mission = plan_mission(replace(cfg, manoeuvres=[]) if number in cfg.straight else cfg, rng)
     n = int(round(cfg.duration_s * cfg.imu_rate_hz))
     t_half = np.arange(2 * n + 1) * (0.5 / cfg.imu_rate_hz)
     truth = navigation_truth(mission, t_half)
@@ -219,8 +220,10 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
 
 
 def config_key(cfg: SimConfig) -> str:
-    """Short hash of the simulator config: the cache folder name of its missions."""
-    return hashlib.sha1(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:10]
+    """Short hash of the simulator config: the cache folder name of its missions (``straight``
+    only when set, so that the missions simulated before it keep their folder)."""
+    params = {k: v for k, v in asdict(cfg).items() if not (k == "straight" and not v)}
+    return hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:10]
 
 
 def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:

@@ -51,5 +51,7 @@ class Trajectory:
     dvl: DVLData
 
     def velocity(self, truth: VelocityTruth) -> np.ndarray:
-        """The velocity chosen as target/reference (``data.truth``), (M, 3) [m/s]."""
-        return self.dvl.v if VelocityTruth(truth) is VelocityTruth.dvl else self.gt.v_body
+        """The velocity the beams are made from and the reference of per-ping scores
+        (``data.truth``): GT in the body frame for ``gt``, else the recorded DVL velocity (``dvl``;
+        ``smoothed``, which replaces it only as the training label). (M, 3) [m/s]."""
+        return self.gt.v_body if VelocityTruth(truth) is VelocityTruth.gt else self.dvl.v

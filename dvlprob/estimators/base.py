@@ -24,6 +24,10 @@ class Estimator(ABC):
     #: Part of the model cache key: raised when ``fit`` trains differently for the same config,
     #: so that a model cached by an older ``fit`` is trained again instead of reused.
     training_version: int = 1
+    #: The beam matrix that ``predict_beams``' corrected beams follow, against the configured DVL
+    #: frame; None: the configured Janus matrix (every model but the oracle, which knows the
+    #: DVL's true mounting).
+    beam_matrix: np.ndarray | None = None
 
     @abstractmethod
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":

@@ -30,6 +30,13 @@ covariance carries the model's own uncertainty besides the beam noise; the uncer
 GLS mean weights (O(sigma_n^2 / n)) is left out. With fewer than 3 beams the velocity is NaN.
 Because the solution satisfies the measurement equation rather than a regression onto the
 training velocities, it is conditionally unbiased wherever mu_r is right: no shrinkage.
+
+``noise_model=speed``: beam noise whose std grows with the speed (Doppler beam broadening),
+``sigma_n^2 (a + c |v|)^2`` in place of sigma_n^2. The profile (a, c) is fitted after training to
+the magnitude of the training residuals less mu_r (least squares of |r| on [1, |v|]: for Gaussian
+noise E|r| = sqrt(2 / pi) sigma(v)), and normalised to a mean of 1 over the training pings, so the
+GP's own sigma_n^2 keeps the level: the first step of a most-likely heteroscedastic GP (Kersting
+et al. 2007, ICML). ``constant``: a = 1, c = 0.
 """
 
 from __future__ import annotations
@@ -51,10 +58,15 @@ from dvlprob.estimators.training import History
 
 log = logging.getLogger(__name__)
 
-#: ``estimator.linear_mean``: eq. (eqn:7)'s scale factor and bias common to the beams, or each beam's own.
-LINEAR_MEANS = ("common", "per_beam")
+#: ``estimator.linear_mean``: eq. (eqn:7)'s scale factor and bias common to the beams, the same with the
+#: DVL's misalignment, or each beam's own.
+LINEAR_MEANS = ("common", "mounting", "per_beam")
+#: ``estimator.noise_model``: one beam noise level, or one that grows with the speed.
+NOISE_MODELS = ("constant", "speed")
 #: Standardisation keys saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained", "kept")
+#: The noise profile (a, c) of ``noise_model=constant``, also that of models saved before profiles.
+CONSTANT_PROFILE = (1.0, 0.0)
 
 
 class MOGPRSensor(Estimator):
@@ -80,24 +92,32 @@ class MOGPRSensor(Estimator):
         self.inference = "exact"  # resolved from cfg.inference by fit
         self.trained = np.ones(self.T.shape[0], dtype=bool)  # the beams the model has learned
         self.kept = np.ones(len(self.cfg.kernels), dtype=bool)  # the kernel terms kept by term selection
+        self.noise_profile = np.array(CONSTANT_PROFILE)  # (a, c): beam noise std factor a + c |v|
 
     def _x(self, velocity: np.ndarray) -> np.ndarray:
         return (velocity - self.x_mean) / self.x_std
 
     def shared_basis(self) -> SharedBasis | None:
         """``linear_mean=common``: eq. (eqn:7)'s error model as the mean, one scale factor s and
-        one bias b for all beams, ``r_i = s b_i^T v + b``, in each trained beam's standardised
-        units (``cache.SharedBasis``; v = x x_std + x_mean, y_i = (r_i - y_mean_i) / y_std_i).
-        None for ``per_beam`` (each beam its own A_i, c_i)."""
+        one bias b for all beams, ``r_i = s b_i^T v + b``; ``mounting``: with the DVL's small
+        misalignment phi too (the EKF's misalignment model, ``dvlprob.nav.measurements``),
+        ``r_i = s b_i^T v + b_i^T (v x phi) + b``, where ``b_i^T (v x e_j) = (e_j x b_i)^T v``.
+        Weights (s, [phi_x, phi_y, phi_z,] b) in each trained beam's standardised units
+        (``cache.SharedBasis``; v = x x_std + x_mean, y_i = (r_i - y_mean_i) / y_std_i). None for
+        ``per_beam`` (each beam its own A_i, c_i)."""
         if self.cfg.linear_mean not in LINEAR_MEANS:
             raise ValueError(f"estimator.linear_mean must be one of {LINEAR_MEANS}, got {self.cfg.linear_mean!r}")
         if self.cfg.linear_mean == "per_beam":
             return None
         T = self.T[self.trained]
-        G = np.zeros((len(T), T.shape[1] + 1, 2))
-        G[:, :-1, 0] = T * self.x_std / self.y_std[:, None]
-        G[:, -1, 0] = T @ self.x_mean / self.y_std
-        G[:, -1, 1] = 1.0 / self.y_std
+        slopes = [T]  # d r_i / d v per weight, (beams, 3) each
+        if self.cfg.linear_mean == "mounting":
+            slopes += [np.cross(e, T) for e in np.eye(3)]
+        G = np.zeros((len(T), T.shape[1] + 1, len(slopes) + 1))
+        for q, a in enumerate(slopes):
+            G[:, :-1, q] = a * self.x_std / self.y_std[:, None]
+            G[:, -1, q] = a @ self.x_mean / self.y_std
+        G[:, -1, -1] = 1.0 / self.y_std
         return SharedBasis(torch.as_tensor(G, dtype=gp.DTYPE), torch.as_tensor(-self.y_mean / self.y_std, dtype=gp.DTYPE))
 
     def build_model(self, X: torch.Tensor, Y: torch.Tensor, inducing: torch.Tensor | None = None) -> MOGPRModel:
@@ -152,7 +172,32 @@ class MOGPRSensor(Estimator):
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
         self.kept = self.select_terms()
         self.cache = self.posterior()
+        self.noise_profile = self.fit_noise_profile(velocity, residual)
         return self
+
+    def fit_noise_profile(self, velocity: np.ndarray, residual: np.ndarray) -> np.ndarray:
+        """(a, c) of ``noise_model=speed`` from the training velocities (n, 3) and residuals (n, k)
+        (NaN: not received) less mu_r: least squares of |r| on [1, |v|] over the received beams,
+        scaled to a mean of 1 of (a + c |v|)^2 over the pings; c >= 0. CONSTANT_PROFILE for
+        ``constant``."""
+        if self.cfg.noise_model not in NOISE_MODELS:
+            raise ValueError(f"estimator.noise_model must be one of {NOISE_MODELS}, got {self.cfg.noise_model!r}")
+        if self.cfg.noise_model == "constant":
+            return np.array(CONSTANT_PROFILE)
+        r = np.abs(residual - self.systematic_mean(velocity)[:, self.trained])
+        speed = np.broadcast_to(np.linalg.norm(velocity, axis=1)[:, None], r.shape)
+        ok = np.isfinite(r)
+        (a, c), *_ = np.linalg.lstsq(np.column_stack([np.ones(ok.sum()), speed[ok]]), r[ok], rcond=None)
+        if c < 0:  # noise that falls with the speed is not this model: a constant level
+            a, c = 1.0, 0.0
+        factor = a + c * np.linalg.norm(velocity, axis=1)
+        profile = np.array([a, c]) / np.sqrt(np.mean(factor**2))
+        log.info("mogpr_sensor: beam noise std factor %.3f + %.3f |v| (noise_model=speed)", *profile)
+        return profile
+
+    def noise_factor(self, velocity: np.ndarray) -> np.ndarray:
+        """(a + c |v|)^2 at velocities (M, 3), the factor on sigma_n^2, ``(M,)``."""
+        return (self.noise_profile[0] + self.noise_profile[1] * np.linalg.norm(velocity, axis=1)) ** 2
 
     def select_terms(self) -> np.ndarray:
         """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL or
@@ -218,7 +263,8 @@ class MOGPRSensor(Estimator):
             return v, cov
         b = np.where(valid, beams, 0.0)
         mu, var, dmu = self.systematic_error(v[active])
-        W = np.where(valid[active], 1.0 / (self.noise_variance() + var), 0.0)  # S^-1 on received beams, 0 elsewhere
+        noise = self.noise_variance() * self.noise_factor(v[active])[:, None]
+        W = np.where(valid[active], 1.0 / (noise + var), 0.0)  # S^-1 on received beams, 0 elsewhere
         J = T[None] + dmu  # (m, 4, 3)
         JtW = np.swapaxes(J, 1, 2) * W[:, None, :]
         cov[active] = np.linalg.inv(JtW @ J)  # (J^T S^-1 J)^-1
@@ -253,7 +299,7 @@ class MOGPRSensor(Estimator):
         groups = context.trajectory if context is not None else np.zeros(len(beams))
         held = pd.DataFrame(v).groupby(groups).ffill().fillna(dict(enumerate(self.x_mean))).to_numpy()
         mu, var, _ = self.systematic_error(held)
-        return beams - mu, self.noise_variance() + var
+        return beams - mu, self.noise_variance() * self.noise_factor(held)[:, None] + var
 
     def describe(self) -> dict[str, Any]:
         return {**gp.describe(self.model, self.inference),
@@ -261,7 +307,8 @@ class MOGPRSensor(Estimator):
 
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
-                **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}
+                **{k: torch.as_tensor(getattr(self, k)) for k in STATS},
+                "noise_profile": torch.as_tensor(self.noise_profile)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
@@ -269,6 +316,7 @@ class MOGPRSensor(Estimator):
         self.T = janus_matrix(self.cfg.beam_pitch_deg)
         for k in STATS:
             setattr(self, k, state[k].numpy())
+        self.noise_profile = state["noise_profile"].numpy() if "noise_profile" in state else np.array(CONSTANT_PROFILE)
         self.model = self.build_model(state["X"], state["Y"], gp.saved_inducing(state))
         self.model.load_state_dict(state["model"])  # includes the GLS mean weights
         self.cache = self.posterior()  # the same GLS weights again

@@ -1,0 +1,138 @@
+"""Self-supervised training labels (``data.truth=smoothed``): learn the DVL where no reference
+velocity exists.
+
+For each training trajectory the label is the RTS-smoothed velocity of the self-calibrating
+filter run on that trajectory's own beams and IMU: LS with its honest R through the beam update
+(``ls_selfcal``), with the DVL error states of ``data.labels.dvl_states`` and the aiding a survey
+has in post-processing (``data.labels.aiding``: depth, and a position fix every
+``ekf.fix_interval_s`` at ``ekf.fix_std_m``, as from a USBL). GT gives only the initial state and
+the simulated aids, as at a surface start with GNSS. The label is what the DVL should have read:
+the smoothed velocity at the DVL's point in its configured frame,
+``C_b^d (C_hat^T v_hat^n + (w_ib - b_g) x l)`` (``dvlprob.dvl.velocity_at_dvl``).
+``data.labels.source=gt`` gives GT there instead: what a perfect post-processing would give, the
+bound on what any self-supervised label can do for a model.
+
+A trajectory that ``check-data`` flags (``dvlprob.calibrate.check``) is left out of the labelled
+set unless ``data.labels.include_flagged`` lists it. ``label_quality`` compares the labels with
+GT, where GT exists, so that every result can be traced to the quality of its labels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import Any
+
+import numpy as np
+
+from dvlprob.calibrate import check, check_lever_arm, gt_body_rate
+from dvlprob.config import Config, LSCovariance
+from dvlprob.data.trajectory import Trajectory
+from dvlprob.dvl import janus_matrix, least_squares, velocity_at_dvl
+from dvlprob.estimators.base import Estimator
+from dvlprob.estimators.ls import LeastSquares
+from dvlprob.nav.measurements import DVLMount, beam_updates
+from dvlprob.nav.mission import forward, gt_epochs, simulate_aiding
+from dvlprob.nav.smoother import smooth
+
+log = logging.getLogger(__name__)
+#: Random stream of the labelling filter's aids (the experiment's streams are 1-3).
+LABEL_AIDING_STREAM = 4
+
+
+def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict[int, list[str]]]:
+    """The training trajectories that get labels, and those left out with the ``check-data``
+    flags that left them out (the checks' lever arm as ``check-data``'s, ``calibrate.check_lever_arm``;
+    a flagged trajectory listed in ``data.labels.include_flagged`` is kept, and logged as such). Raises when none is left, naming the key."""
+    lever_arm = check_lever_arm(cfg.dvl.lever_arm_m, train)
+    used, left_out = [], {}
+    for traj in train:
+        flags = check(traj, lever_arm)["flags"]
+        if flags and traj.number not in cfg.data.labels.include_flagged:
+            left_out[traj.number] = flags
+            log.warning("trajectory %d left out of the self-supervised training set (check-data: %s)",
+                        traj.number, "; ".join(flags))
+            continue
+        if flags:
+            log.warning("trajectory %d is flagged (check-data: %s) and labelled on purpose "
+                        "(data.labels.include_flagged)", traj.number, "; ".join(flags))
+        used.append(traj)
+    if not used:
+        raise ValueError(f"data.truth=smoothed: check-data flags every training trajectory ({sorted(left_out)}); "
+                         "list those to label anyway in data.labels.include_flagged")
+    log.info("self-supervised labels from trajectories %s", [t.number for t in used])
+    return used, left_out
+
+
+def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarray:
+    """The labels of ``data.labels.source``: ``smoothed_velocity``, or GT at the DVL (``gt``, the
+    bound of any self-supervised label). ``(M, 3)`` [m/s]."""
+    if cfg.data.labels.source == "gt":
+        return gt_at_dvl(traj, cfg)
+    return smoothed_velocity(traj, beams, cfg)
+
+
+def gt_at_dvl(traj: Trajectory, cfg: Config) -> np.ndarray:
+    """GT's velocity at the DVL in its configured frame at the DVL pings, ``(M, 3)`` [m/s]."""
+    mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
+    idx = gt_epochs(traj, traj.dvl.t)
+    return velocity_at_dvl(traj.gt.v_body[idx], gt_body_rate(traj.gt)[idx], mount.lever_arm, mount.C_bd)
+
+
+def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: Estimator | None = None
+                      ) -> np.ndarray:
+    """The label of each ping of ``traj`` from its beams (M, 4): the smoothed velocity at the DVL
+    (M, 3) [m/s], NaN on pings before the filter starts (the first epoch is its GT start). The
+    beams go into the filter as LS with its honest R sees them, or corrected by ``sensor``'s
+    ``predict_beams`` with its variances (an EM-style second pass, ``benchmarks/label_iteration.py``)."""
+    ekf = dataclasses.replace(cfg.ekf, update="beams", dvl_states=list(cfg.data.labels.dvl_states),
+                              aiding=list(cfg.data.labels.aiding), smoother="rts")
+    if sensor is None:
+        sensor = LeastSquares(cfg.dvl.beam_pitch_deg, covariance=LSCovariance.propagated,
+                              beam_noise_std=cfg.dvl.noise_std)
+    corrected, variance = sensor.predict_beams(beams)
+    mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
+    aids = simulate_aiding(traj, ekf, np.random.default_rng([LABEL_AIDING_STREAM, cfg.seed, traj.number]))
+    res = forward(traj, beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount), ekf, aids)
+    sm = smooth(res)
+    imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
+    v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
+    label = np.full((len(traj.dvl.t), 3), np.nan)
+    label[np.searchsorted(traj.dvl.t, sm.t)] = velocity_at_dvl(v_body, traj.imu.gyro[imu] - sm.b_g, mount.lever_arm,
+                                                               mount.C_bd)
+    return label
+
+
+def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list[np.ndarray], cfg: Config
+                  ) -> dict[str, Any]:
+    """The labels' error against GT at the DVL (``velocity_at_dvl`` of GT, the configured mount),
+    pooled over the labelled pings: ``{rmse, mean}`` per axis, and the same for raw LS on the
+    same beams (what the labels improve on)."""
+    T = janus_matrix(cfg.dvl.beam_pitch_deg)
+    label_err, ls_err = [], []
+    for traj, label, b in zip(trajs, labels, beams):
+        u = gt_at_dvl(traj, cfg)
+        ok = np.isfinite(label).all(1)
+        label_err.append(label[ok] - u[ok])
+        ls_err.append(least_squares(b, T).velocity[ok] - u[ok])
+
+    def stats(errors: list[np.ndarray]) -> dict[str, dict[str, float]]:
+        e = np.concatenate(errors)
+        e = e[np.isfinite(e).all(1)]
+        return {"rmse": dict(zip("xyz", map(float, np.sqrt(np.mean(e**2, 0))))),
+                "mean": dict(zip("xyz", map(float, e.mean(0))))}
+
+    return {**stats(label_err), "raw_ls": stats(ls_err), "pings": int(sum(np.isfinite(x).all(1).sum() for x in labels))}
+
+
+def quality_table(rows: dict[Any, dict[str, Any]]) -> str:
+    """``label_quality`` results as a table: per row (a trajectory, or all) the labels' RMSE and
+    mean error per axis beside raw LS's."""
+    def cells(q: dict[str, Any]) -> str:
+        return "  ".join(" ".join(f"{q[k][a]:+.4f}" if k == "mean" else f"{q[k][a]:.4f}" for a in "xyz")
+                         for k in ("rmse", "mean"))
+
+    out = [f"{'traj':>5} {'labels RMSE x/y/z':>22} {'labels mean x/y/z':>24}   {'raw LS RMSE x/y/z':>22} "
+           f"{'raw LS mean x/y/z':>24}  [m/s]"]
+    out += [f"{n!s:>5} {cells(q)}   {cells(q['raw_ls'])}" for n, q in rows.items()]
+    return "\n".join(out)

@@ -1,0 +1,43 @@
+"""The filter over one trajectory: from GT at its first covered epoch, through one DVL
+measurement model per ping (with the motion constraint below pings of fewer than 3 beams), and
+the aiding sensors simulated from GT. Shared by the experiment (scored runs) and the
+self-supervised labels (``dvlprob.labels``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dvlprob.config import EKFConfig
+from dvlprob.data.trajectory import Trajectory
+from dvlprob.nav import aiding
+from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement
+from dvlprob.nav.ins import NavState, first_epoch
+from dvlprob.nav.measurements import MotionConstraint, constrain
+
+
+def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
+    """Indices of the GT epochs at times t (the loader guarantees GT and DVL share epochs)."""
+    idx = np.searchsorted(traj.gt.t, t)
+    if not np.allclose(traj.gt.t[idx], t):
+        raise ValueError(f"trajectory {traj.number}: EKF epochs are not GT epochs")
+    return idx
+
+
+def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) -> list[list[Measurement]] | None:
+    """The aiding of ``cfg.aiding`` at the trajectory's DVL epochs, from GT with the noise of
+    ``rng`` (``aiding.simulate``); None without aiding."""
+    if not cfg.aiding:
+        return None
+    return aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), cfg, rng)
+
+
+def forward(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig,
+            aids: list[list[Measurement]] | None = None) -> EKFResult:
+    """``INSDVLFilter(cfg).run`` over the trajectory from its GT state at the first epoch the
+    IMU covers, with ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams."""
+    start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
+    if cfg.motion_constraint:
+        constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
+                                                      float(np.median(np.diff(traj.dvl.t))))
+        measurements = constrain(measurements, constraint)
+    return INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements, aids)
