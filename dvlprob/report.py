@@ -187,26 +187,35 @@ def dropout_table(runs: pd.DataFrame, traj: str) -> str:
 def scenario_figure(runs: pd.DataFrame, out: Path, column: str, order: list[str], metrics: tuple[str, str],
                     name: str) -> Path:
     """Two EKF metrics (``metrics``, e.g. v_N RMSE and final position error) per scenario of
-    ``column`` (in ``order``) for each estimator row, with pure INS as the ceiling of v_N, one row
-    of panels per trajectory."""
+    ``column`` (in ``order``) for each estimator row, with the calibrated-LS oracle of each
+    scenario's beams (dashed) and pure INS as the ceiling of v_N, one row of panels per
+    trajectory; the legend above the panels."""
     trajs = trajectories(runs)
-    fig, axes = plt.subplots(len(trajs), 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.45 * len(trajs)), squeeze=False)
+    fig, axes = plt.subplots(len(trajs), 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.45 * len(trajs) + LEGEND_IN),
+                             squeeze=False)
     x = np.arange(len(order))
     for row, traj in zip(axes, trajs):
         for label_, group in runs.groupby("label"):
             group = group.set_index(column).reindex(order)
             for ax, metric in zip(row, metrics):
                 ax.semilogy(x, group[f"traj{traj}/{metric}"], "o-", label=label_)
+        oracle = runs.drop_duplicates(column).set_index(column).reindex(order)
+        for ax, metric in zip(row, metrics):
+            if f"traj{traj}/oracle_{metric}" in oracle:
+                ax.semilogy(x, oracle[f"traj{traj}/oracle_{metric}"], "k--", label="calibrated-LS oracle")
         if metrics[0] == "ekf_rmse_v_north":
             row[0].axhline(runs[f"traj{traj}/ins_rmse_v_north"].iloc[0], color="k", ls=":", label="pure INS")
         for ax, metric in zip(row, metrics):
             ax.set_xticks(x, order, rotation=30, fontsize=7)
             ax.set(ylabel=FIGURE_LABELS[metric], title=f"trajectory {traj}")
             ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    return save(fig, out / name)
+    fig.tight_layout(rect=(0, 0, 1, 1 - LEGEND_IN / fig.get_figheight()))
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="upper center", ncol=3, fontsize=7)
+    return save(fig, out / name, tight=False)
 
 
+#: Height kept above ``scenario_figure``'s panels for its legend (three rows of labels) [in].
+LEGEND_IN = 0.7
 #: Axis labels of ``scenario_figure``'s metrics.
 FIGURE_LABELS = {"ekf_rmse_v_north": "EKF v_N RMSE [m/s]", "ekf_rmse_v_east": "EKF v_E RMSE [m/s]",
                  "position_error_final_m": "final position error [m]", "position_rmse_m": "EKF position RMSE [m]"}
