@@ -135,6 +135,28 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path, sweep):
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
 
 
+def test_scenario_report_has_a_table_per_dvl_error_with_its_oracle(tmp_path, sweep):
+    """One navigation table and one coverage table per DVL error scenario, in the report's order,
+    and the figure. The oracle is told the true mounting, so on the same noise its EKF is that of
+    eq. (eqn:7) alone, where LS's is not."""
+    sweep("estimator=ls_honest", "+dvl_error=speed_noise,misalignment,eqn7")
+    text = report.write(f"sqlite:///{tmp_path}/mlflow.db", "tiny", tmp_path / "report").read_text()
+    heads = [line for line in text.splitlines() if line.startswith("## ")]
+    assert heads == [f"## Trajectory 3, DVL error scenario `{e}`" for e in ("eqn7", "misalignment", "speed_noise")]
+    sections = {h.split("`")[1]: body for h, body in zip(heads, text.split("## ")[1:])}
+
+    def row(error, method):
+        line = next(x for x in sections[error].splitlines() if x.startswith(f"| 0 | 0.011 | none | {method} |"))
+        return [float(c) for c in line.strip("|").split("|")[8:11]]  # EKF v_N, v_E, v_D
+
+    # the oracle's error is its beam noise, here rotated by 1 deg into the configured frame: within
+    # 2%; LS turns a 1 deg yaw at ~2 m/s into 0.035 m/s of cross-track error (v_N 0.0153 -> 0.0446)
+    assert np.allclose(row("eqn7", "*calibrated-LS oracle*"), row("misalignment", "*calibrated-LS oracle*"), rtol=0.02)
+    assert row("misalignment", "LS (honest R)")[0] > 2 * row("eqn7", "LS (honest R)")[0]
+    assert all("2σ coverage, low speeds" in body for body in sections.values())
+    assert (tmp_path / "report" / "dvl_errors.png").stat().st_size > 1000
+
+
 def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, monkeypatch, caplog):
     """A file in cache_dir that no longer loads (saved by an older version) is replaced, not fatal."""
     fits = []
