@@ -177,5 +177,6 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     register_configs()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         keys = [experiment.result_key(OmegaConf.to_container(compose("config", overrides=o), resolve=True), 1)
-                for o in (["data=sim"], ["data=akit", "estimator=mogpr_sensor", "dvl.scale_factor=0.01"])]
+                for o in (["data=sim"], ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor",
+                                         "dvl.scale_factor=0.01"])]  # the root as given, whatever DVLPROB_DATA is
     assert keys == ["8a911f136ed1d155", "607999eeb676a6b9"]
