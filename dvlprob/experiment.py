@@ -287,8 +287,8 @@ NOT_IN_KEY = ("tracking", "progress", "cache_dir", "figures")
 
 #: Config keys added after results and models were cached, at the value that reproduces what was
 #: computed before them (issue 19: the DVL error scenarios, the simulator's straight missions, the
-#: sensor's noise model):
-#: left out of every key at that value, so that earlier runs and models keep their keys.
+#: sensor's noise model): left out of every key at that value, so that earlier runs and models keep
+#: their keys.
 NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl", "beam_scale"): [0.0] * 4,
            ("dvl", "noise_speed_coeff"): 0.0, ("data", "sim", "straight"): [], ("estimator", "noise_model"): "constant"}
 
