@@ -54,6 +54,12 @@ def gt_body_rate(gt: GroundTruth) -> np.ndarray:
     return log_so3(np.swapaxes(C[lo], -1, -2) @ C[hi]) / (gt.t[hi] - gt.t[lo])[:, None]
 
 
+def gt_at_dvl(traj: Trajectory, lever_arm, C_bd: np.ndarray) -> np.ndarray:
+    """What a perfect DVL at ``lever_arm`` turned by ``C_bd`` would read at the GT epochs:
+    ``C_b^d (v^b + w x l)`` of GT (``dvlprob.dvl.velocity_at_dvl``), ``(M, 3)`` [m/s]."""
+    return velocity_at_dvl(traj.gt.v_body, gt_body_rate(traj.gt), lever_arm, C_bd)
+
+
 def design(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (1) for one trajectory: A (3M, 7), y (3M,)."""
     v_b, w = traj.gt.v_body, gt_body_rate(traj.gt)
@@ -104,7 +110,7 @@ def recorded_dvl_error(traj: Trajectory, lever_arm: np.ndarray, C_bd: np.ndarray
     least squares through the origin over the trajectory, for the blocks of ``states`` among
     ``scale_factor`` and ``misalignment`` (``{name: (1,) or (3,) [rad]}``). A velocity says
     nothing of beam biases, so they are not fitted."""
-    u = velocity_at_dvl(traj.gt.v_body, gt_body_rate(traj.gt), lever_arm, C_bd)
+    u = gt_at_dvl(traj, lever_arm, C_bd)
     columns = {"scale_factor": u[:, :, None], "misalignment": skew(u)}
     fitted = [k for k in columns if k in states]
     if not fitted:
@@ -145,9 +151,8 @@ def check(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
     """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw and after the
     lever arm; the worst attitude error of pure INS from the GT start; the RMS of the IMU gyro
     (mean over each GT interval) against the GT-derived body rate; and the failed checks."""
-    w = gt_body_rate(traj.gt)
     raw = traj.dvl.v - traj.gt.v_body
-    after = traj.dvl.v - velocity_at_dvl(traj.gt.v_body, w, lever_arm, np.eye(3))
+    after = traj.dvl.v - gt_at_dvl(traj, lever_arm, np.eye(3))
     idx, ins = dead_reckon(traj.imu, traj.gt)
     drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
     edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]

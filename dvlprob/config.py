@@ -455,15 +455,12 @@ def validate(cfg: Config) -> None:
         raise ValueError(f"dvl.beam_scale: each beam's scale error must be > -1, got {list(dvl.beam_scale)}")
     if not dvl.noise_speed_coeff >= 0:
         raise ValueError(f"dvl.noise_speed_coeff must be >= 0, got {dvl.noise_speed_coeff}")
-    for key, names, allowed in (("data.labels.source", [labels.source], LABEL_SOURCES),
-                                ("data.labels.aiding", labels.aiding, AIDS),
-                                ("data.labels.dvl_states", labels.dvl_states, DVL_STATES)):
-        unknown = [n for n in names if n not in allowed]
-        if unknown:
-            raise ValueError(f"{key}: unknown {', '.join(map(repr, unknown))} (one of {', '.join(allowed)})")
     ekf = cfg.ekf
     for key, names, allowed in (("ekf.update", [ekf.update], EKF_UPDATES), ("ekf.dvl_states", ekf.dvl_states, DVL_STATES),
-                                ("ekf.aiding", ekf.aiding, AIDS), ("ekf.smoother", [ekf.smoother], SMOOTHERS)):
+                                ("ekf.aiding", ekf.aiding, AIDS), ("ekf.smoother", [ekf.smoother], SMOOTHERS),
+                                ("data.labels.source", [labels.source], LABEL_SOURCES),
+                                ("data.labels.aiding", labels.aiding, AIDS),
+                                ("data.labels.dvl_states", labels.dvl_states, DVL_STATES)):
         unknown = [n for n in names if n not in allowed]
         if unknown:
             raise ValueError(f"{key}: unknown {', '.join(map(repr, unknown))} (one of {', '.join(allowed)})")

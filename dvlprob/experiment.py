@@ -102,12 +102,16 @@ def navigation_scores(traj: Trajectory, t: np.ndarray, pos: np.ndarray, v_ned: n
 def navigate(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig,
              aids: list[list[Measurement]] | None = None) -> tuple[EKFResult, dict[str, Any]]:
     """Run the EKF through one measurement model per DVL ping (``mission.forward``, with each
-    epoch's aiding ``aids``), and score it against GT:
-    RMSEs, position RMSE and final error, NEES, the mean NIS of the DVL updates scaled to 3
-    degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent filter), what happened to
-    each measurement, and with ``ekf.smoother=rts`` the smoothed solution's scores (``smoothed``,
-    see ``smoothed_scores``)."""
+    epoch's aiding ``aids``), smooth it with ``ekf.smoother=rts``, and score it (``filter_scores``)."""
     res = forward(traj, measurements, cfg, aids)
+    return res, filter_scores(traj, res, smooth(res) if cfg.smoother == "rts" else None)
+
+
+def filter_scores(traj: Trajectory, res: EKFResult, smoothed: Solution | None = None) -> dict[str, Any]:
+    """A forward run against GT: RMSEs, position RMSE and final error, NEES, the mean NIS of the
+    DVL updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent
+    filter), what happened to each measurement, and the scores of its ``smoothed`` solution when
+    given (``smoothed``, see ``smoothed_scores``)."""
     gt, idx = traj.gt, gt_epochs(traj, res.t)
     err = np.concatenate([res.v_ned - gt.v_ned[idx],
                           attitude_error(res.C, euler_to_dcm(gt.euler[idx]))], axis=1)
@@ -120,9 +124,9 @@ def navigate(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig,
         "nis_mean": float(3.0 * res.nis[used].sum() / res.dof[used].sum()) if used.any() else float("nan"),
         "ekf_measurements": res.counts,
     }
-    if cfg.smoother == "rts":
-        scores["smoothed"] = smoothed_scores(smooth(res), traj)
-    return res, scores
+    if smoothed is not None:
+        scores["smoothed"] = smoothed_scores(smoothed, traj)
+    return scores
 
 
 def smoothed_scores(sm: Solution, traj: Trajectory) -> dict[str, Any]:
@@ -343,6 +347,16 @@ def configured_estimator(cfg: Config) -> Estimator:
     raise ValueError(f"error_model.name must be 'white' or 'gauss_markov', got {cfg.error_model.name!r}")
 
 
+@contextmanager
+def replaced_atomically(path: Path, suffix: str = "") -> Iterator[Path]:
+    """A temporary file of this process beside ``path`` (ending in ``suffix``, for writers that
+    append one), renamed onto ``path`` once the block has written it: a reader never sees half a
+    file, and a killed writer leaves only the temporary one."""
+    tmp = path.with_suffix(f".{os.getpid()}.tmp{suffix}")
+    yield tmp
+    tmp.replace(path)
+
+
 #: A training set: per trajectory its beams (M, 4), labels (M, 3) and context.
 Pairs = list[tuple[np.ndarray, np.ndarray, Context]]
 
@@ -370,9 +384,8 @@ def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Tr
         velocity = [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)]
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(tmp, **{str(t.number): v for t, v in zip(used, velocity)})
-            tmp.replace(path)  # atomic, like the model cache
+            with replaced_atomically(path, ".npz") as tmp:  # np.savez appends .npz to a name without it
+                np.savez(tmp, **{str(t.number): v for t, v in zip(used, velocity)})
     info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
             "trajectories": [t.number for t in used], "left_out": {str(n): f for n, f in left_out.items()}}
     return [(b, v, c) for (b, _, c), v in zip(pairs, velocity)], info
@@ -400,9 +413,8 @@ def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pa
                 log.warning("cached model %s does not load (%r): training again", path, e)
                 estimator = configured_estimator(cfg)
         estimator, seconds = fitted(estimator, pairs)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        estimator.save(tmp)
-        tmp.replace(path)  # atomic: a reader never sees half a file
+        with replaced_atomically(path) as tmp:
+            estimator.save(tmp)
     return estimator, seconds
 
 
@@ -450,9 +462,8 @@ def record_completed(cache_dir: str | None, key: str, folder: Path) -> None:
         return
     pointer = Path(cache_dir) / "results" / f"{key}.json"
     pointer.parent.mkdir(parents=True, exist_ok=True)
-    tmp = pointer.with_suffix(f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"run_dir": str(folder.resolve())}))
-    tmp.replace(pointer)
+    with replaced_atomically(pointer) as tmp:
+        tmp.write_text(json.dumps({"run_dir": str(folder.resolve())}))
 
 
 #: Where each file of a run folder goes among the MLflow run's artifacts (by name prefix).
@@ -583,13 +594,14 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
             figures.plot_r_trace(r_trace, f"R std, {estimator.name}, trajectory {n}", out_dir / f"R_traj{n}.png")
         aids = aiding_for(traj, cfg)
         if cfg.ekf.enabled:
-            res, nav = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf, aids)
-            result.update(nav, ins_rmse=ins_rmse(traj))
+            res = forward(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf, aids)
+            smoothed = smooth(res) if cfg.ekf.smoother == "rts" else None
+            result.update(filter_scores(traj, res, smoothed), ins_rmse=ins_rmse(traj))
             if cfg.ekf.dvl_states:
                 result["dvl_calibration"] = dvl_calibration(res, traj, cfg)
             frames = {"ekf": ekf_frame(res, traj, res.layout)}
-            if cfg.ekf.smoother == "rts":
-                frames["smoothed"] = ekf_frame(smooth(res), traj, res.layout)
+            if smoothed is not None:
+                frames["smoothed"] = ekf_frame(smoothed, traj, res.layout)
             for name, frame in frames.items():
                 frame.to_csv(out_dir / f"{name}_traj{n}.csv", index=False)
                 if cfg.figures:

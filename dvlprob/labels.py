@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from dvlprob.calibrate import check, check_lever_arm, gt_body_rate
+from dvlprob.calibrate import check, check_lever_arm, gt_at_dvl
 from dvlprob.config import Config, LSCovariance
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl import janus_matrix, least_squares, velocity_at_dvl
@@ -68,15 +68,15 @@ def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarr
     """The labels of ``data.labels.source``: ``smoothed_velocity``, or GT at the DVL (``gt``, the
     bound of any self-supervised label). ``(M, 3)`` [m/s]."""
     if cfg.data.labels.source == "gt":
-        return gt_at_dvl(traj, cfg)
+        return gt_labels(traj, cfg)
     return smoothed_velocity(traj, beams, cfg)
 
 
-def gt_at_dvl(traj: Trajectory, cfg: Config) -> np.ndarray:
-    """GT's velocity at the DVL in its configured frame at the DVL pings, ``(M, 3)`` [m/s]."""
+def gt_labels(traj: Trajectory, cfg: Config) -> np.ndarray:
+    """GT's velocity at the DVL in its configured frame at the DVL pings (``calibrate.gt_at_dvl``),
+    ``(M, 3)`` [m/s]."""
     mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
-    idx = gt_epochs(traj, traj.dvl.t)
-    return velocity_at_dvl(traj.gt.v_body[idx], gt_body_rate(traj.gt)[idx], mount.lever_arm, mount.C_bd)
+    return gt_at_dvl(traj, mount.lever_arm, mount.C_bd)[gt_epochs(traj, traj.dvl.t)]
 
 
 def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: Estimator | None = None
@@ -111,7 +111,7 @@ def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list
     T = janus_matrix(cfg.dvl.beam_pitch_deg)
     label_err, ls_err = [], []
     for traj, label, b in zip(trajs, labels, beams):
-        u = gt_at_dvl(traj, cfg)
+        u = gt_labels(traj, cfg)
         ok = np.isfinite(label).all(1)
         label_err.append(label[ok] - u[ok])
         ls_err.append(least_squares(b, T).velocity[ok] - u[ok])

@@ -153,11 +153,6 @@ DROPOUT_TABLE = [("ekf_rmse_v_north", "EKF v_N [m/s]", ".4f"), ("ekf_rmse_v_east
 DROPOUT_ORDER = ("none", "p10", "p25", "dead3", "dead12", "outage30", "p25_outage30")
 
 
-def scenarios(runs: pd.DataFrame) -> list[str]:
-    present = set(runs["scenario"])
-    return [s for s in DROPOUT_ORDER if s in present] + sorted(present - set(DROPOUT_ORDER))
-
-
 def dropout_table(runs: pd.DataFrame, traj: str) -> str:
     """EKF errors and measurement counts per missing-beam scenario, estimator and update type,
     each scenario closed by the calibrated-LS oracle on the same beams with each update type;
@@ -170,7 +165,7 @@ def dropout_table(runs: pd.DataFrame, traj: str) -> str:
         values = [row.get(f"traj{traj}/{prefix}{k}", np.nan) for k, _, _ in DROPOUT_TABLE]
         return " | ".join("" if pd.isna(x) else format(x, f) for x, (_, _, f) in zip(values, DROPOUT_TABLE))
 
-    for scenario in scenarios(runs):
+    for scenario in in_order(runs, "scenario", DROPOUT_ORDER):
         block = ordered(runs[runs["scenario"] == scenario])
         for _, row in block.iterrows():
             lines.append(f"| {scenario} | {row['label']} | {cells(row, '')} |")
@@ -199,7 +194,9 @@ def scenario_figure(runs: pd.DataFrame, out: Path, column: str, order: list[str]
             group = group.set_index(column).reindex(order)
             for ax, metric in zip(row, metrics):
                 ax.semilogy(x, group[f"traj{traj}/{metric}"], "o-", label=label_)
-        oracle = runs.drop_duplicates(column).set_index(column).reindex(order)
+        # each scenario's oracle row of the tables: that of its first run in the tables' order
+        oracle = pd.DataFrame([ordered(runs[runs[column] == s]).iloc[0] for s in order if (runs[column] == s).any()])
+        oracle = oracle.set_index(column).reindex(order)
         for ax, metric in zip(row, metrics):
             if f"traj{traj}/oracle_{metric}" in oracle:
                 ax.semilogy(x, oracle[f"traj{traj}/oracle_{metric}"], "k--", label="calibrated-LS oracle")
@@ -223,9 +220,11 @@ FIGURE_LABELS = {"ekf_rmse_v_north": "EKF v_N RMSE [m/s]", "ekf_rmse_v_east": "E
 ERROR_ORDER = ("eqn7", "misalignment", "beam_scale", "speed_noise")
 
 
-def error_scenarios(runs: pd.DataFrame) -> list[str]:
-    present = set(runs["error"])
-    return [s for s in ERROR_ORDER if s in present] + sorted(present - set(ERROR_ORDER))
+def in_order(runs: pd.DataFrame, column: str, order: tuple[str, ...]) -> list[str]:
+    """The values of ``column`` in the runs, those of ``order`` first in its order, then the rest
+    by name (``DROPOUT_ORDER`` for ``scenario``, ``ERROR_ORDER`` for ``error``)."""
+    present = set(runs[column])
+    return [s for s in order if s in present] + sorted(present - set(order))
 
 
 def ordered(block: pd.DataFrame) -> pd.DataFrame:
@@ -414,12 +413,12 @@ def write(uri: str, experiment: str, out: Path) -> Path:
         lines += [f"![final position error vs scale factor]({position_vs_scale(runs, out).name})", ""]
     dropout = runs["scenario"].nunique() > 1
     if dropout:
-        fig = scenario_figure(runs, out, "scenario", scenarios(runs), ("ekf_rmse_v_north", "position_error_final_m"),
-                              "dropout.png")
+        fig = scenario_figure(runs, out, "scenario", in_order(runs, "scenario", DROPOUT_ORDER),
+                              ("ekf_rmse_v_north", "position_error_final_m"), "dropout.png")
         lines += [f"![EKF v_N and final position per missing-beam scenario]({fig.name})", ""]
     if errors:
-        fig = scenario_figure(runs, out, "error", error_scenarios(runs), ("ekf_rmse_v_east", "position_rmse_m"),
-                              "dvl_errors.png")
+        fig = scenario_figure(runs, out, "error", in_order(runs, "error", ERROR_ORDER),
+                              ("ekf_rmse_v_east", "position_rmse_m"), "dvl_errors.png")
         lines += [f"![EKF v_E and position RMSE per DVL error scenario]({fig.name})", ""]
     for traj in trajectories(runs):
         if ablation:
@@ -429,7 +428,7 @@ def write(uri: str, experiment: str, out: Path) -> Path:
             lines += [f"## Trajectory {traj}: missing beams", "", dropout_table(runs, traj), ""]
             continue
         if errors:
-            for error in error_scenarios(runs):
+            for error in in_order(runs, "error", ERROR_ORDER):
                 block = runs[runs["error"] == error]
                 lines += [f"## Trajectory {traj}, DVL error scenario `{error}`", "", NAVIGATION_NOTE, "",
                           navigation_table(block, traj), "", coverage_table(block, traj), ""]

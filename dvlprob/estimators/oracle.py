@@ -44,8 +44,9 @@ class CalibratedLS(Estimator):
         return self  # it is told the error model, it learns nothing
 
     def corrected(self, beams: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """z (M, 4), the weights diag D (4,) and the velocity (M, 3) and covariance (M, 3, 3) of
-        the weighted LS above, NaN on pings with fewer than 3 beams."""
+        """The corrected beams z (M, 4), the weighted-LS velocity (M, 3) and its covariance per unit
+        beam variance ``(A^T D A)^-1`` (M, 3, 3) with A = T C_rel, NaN on pings with fewer than 3
+        beams."""
         beams = np.asarray(beams, dtype=float)
         z = (beams - self.bias) / ((1.0 + self.scale) * (1.0 + self.beam_scale))
         D = (1.0 + self.beam_scale) ** 2
@@ -78,7 +79,8 @@ class CalibratedLS(Estimator):
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"T": torch.from_numpy(self.T), "bias": torch.tensor(self.bias), "scale": torch.tensor(self.scale),
                 "noise_std": torch.tensor(self.noise_std), "C_rel": torch.from_numpy(self.C_rel),
-                "beam_scale": torch.from_numpy(self.beam_scale), "noise_speed_coeff": torch.tensor(self.noise_speed_coeff)}
+                "beam_scale": torch.from_numpy(self.beam_scale),
+                "noise_speed_coeff": torch.tensor(self.noise_speed_coeff)}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.T, self.C_rel, self.beam_scale = (state[k].numpy() for k in ("T", "C_rel", "beam_scale"))
