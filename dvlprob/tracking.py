@@ -230,9 +230,11 @@ def pid_alive(pid: int) -> bool:
 def is_stale(tags: dict[str, str], stale_after_s: float, now: float) -> bool:
     """A RUNNING run nobody runs: its heartbeat is older than ``stale_after_s``, or it was
     started on this host by a process that is gone."""
-    beat = float(tags.get(HEARTBEAT_TAG, 0.0))
-    if now - beat > stale_after_s:
-        return True
+    return now - float(tags.get(HEARTBEAT_TAG, 0.0)) > stale_after_s or gone_on_this_host(tags)
+
+
+def gone_on_this_host(tags: dict[str, str]) -> bool:
+    """A run's process (its host and pid tags) ran on this host and is gone."""
     return tags.get(HOST_TAG) == socket.gethostname() and not pid_alive(int(tags.get(PID_TAG, "-1")))
 
 
@@ -389,8 +391,7 @@ def reap_stale_sweeps(c: MlflowClient, cfg: TrackingConfig, experiment: str, swe
     found = retrying(cfg.uri, c.search_runs, [experiment], filter_string=f"attributes.status = 'RUNNING'")
     for run in found:
         tags = run.data.tags
-        if tags.get(SWEEP_DIR_TAG) == sweep_dir and tags.get(HOST_TAG) == socket.gethostname() \
-                and not pid_alive(int(tags.get(PID_TAG, "-1"))):
+        if tags.get(SWEEP_DIR_TAG) == sweep_dir and gone_on_this_host(tags):
             retrying(cfg.uri, c.set_terminated, run.info.run_id, RunStatus.to_string(RunStatus.KILLED))
             log.warning("MLflow parent run %s of %s was left RUNNING by a sweep that died: marked KILLED",
                         run.info.run_id, sweep_dir)
