@@ -20,12 +20,12 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from dvlprob import labels
-from dvlprob.config import Config, DataConfig, DVLConfig, LSConfig, MOGPRSensorConfig, SimConfig
+from dvlprob.beams import synthesize_beams
+from dvlprob.config import Config, DataConfig, DVLConfig, LSConfig, SimConfig
+from dvlprob.config.store import CONF_DIR
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix
 from dvlprob.estimators import MOGPRSensor
-from dvlprob.experiment import synthesize_beams
-from dvlprob.config_reference import CONF_DIR
 
 
 def scenario(name: str) -> dict:
@@ -45,7 +45,7 @@ def main() -> None:
     parser.add_argument("--missions", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6])
     parser.add_argument("--scenario", default="misalignment")
     args = parser.parse_args()
-    cfg = Config(data=DataConfig(name="sim", root="unused"), estimator=LSConfig(),
+    cfg = Config(data=DataConfig(name="sim", root="unused"), estimator=vars(LSConfig()),
                  dvl=DVLConfig(bias=0.011, scale_factor=0.01, noise_std=0.02, **scenario(args.scenario)))
     trajs = [simulate_trajectory(n, SimConfig()) for n in args.missions]
     beams = [synthesize_beams(t, cfg)[0] for t in trajs]
@@ -58,7 +58,7 @@ def main() -> None:
         q = labels.label_quality(trajs, velocity, beams, cfg)
         v, b = np.concatenate(velocity), np.concatenate(beams)
         ok = np.isfinite(v).all(1)
-        sensor = MOGPRSensor(MOGPRSensorConfig(linear_mean="mounting", subsample=2)).fit(b[ok], v[ok])
+        sensor = MOGPRSensor(linear_mean="mounting", subsample=2).fit(b[ok], v[ok])
         print(f"{step:>4} {axes(q['rmse'], '.4f'):>24} {axes(q['mean'], '+.4f'):>26} {sensor_scale(sensor):9.4f} "
               f"{time.perf_counter() - start:9.1f}")
     print(f"raw LS on the same beams: RMSE {axes(q['raw_ls']['rmse'], '.4f')}, mean {axes(q['raw_ls']['mean'], '+.4f')}")

@@ -29,12 +29,12 @@ import torch
 
 from mogpr_sensor import latency_ms  # the same one-ping timing (beside this script)
 from mogpr_train import pings  # the same A-KIT pings as the other benchmarks
-from dvlprob.config import MOGPRConfig, MOGPRSensorConfig, SimConfig
+from dvlprob.config import SimConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import MOGPR, MOGPRSensor
 
-ESTIMATORS = {"mogpr": (MOGPR, MOGPRConfig), "mogpr_sensor": (MOGPRSensor, MOGPRSensorConfig)}
+ESTIMATORS = {"mogpr": MOGPR, "mogpr_sensor": MOGPRSensor}
 #: Memory the benchmark lets an exact model use (of the 24 GiB machine, leaving the rest to the
 #: data, the posterior cache and the OS).
 MEMORY_BUDGET_GIB = 18.0
@@ -69,8 +69,7 @@ def scores(est, beams: np.ndarray, v: np.ndarray) -> dict:
 def evaluate(name: str, inference: str, m: int | None, beams, v, tests: dict[str, tuple]) -> dict:
     """Train one model; score it on each test set (``{label: (beams, v)}``; the first one's
     scores are unprefixed) and time its per-ping predict."""
-    cls, config = ESTIMATORS[name]
-    est = cls(config(inference=inference, **({"inducing": m} if m else {})))
+    est = ESTIMATORS[name](inference=inference, **({"inducing": m} if m else {}))
     t0 = time.perf_counter()
     est.fit(beams, v)
     row = {"estimator": name, "n": len(beams), "inference": est.inference, "m": m or "",
@@ -134,7 +133,7 @@ def main() -> None:
     order = np.random.default_rng(args.seed).permutation(len(beams))
     rows = []
     for name in args.estimators:
-        cfg = ESTIMATORS[name][1]()
+        cfg = ESTIMATORS[name]().cfg
         for n in args.n:
             if n > len(beams):
                 raise SystemExit(f"--n {n} exceeds the {len(beams)} simulated training pings (raise --duration)")

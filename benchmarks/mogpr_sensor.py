@@ -21,7 +21,6 @@ import numpy as np
 import torch
 
 from mogpr_train import pings  # the same A-KIT pings (beside this script)
-from dvlprob.config import MOGPRConfig, MOGPRSensorConfig
 from dvlprob.estimators import MOGPR, MOGPRSensor
 
 GOAL_LATENCY_MS = 1.0
@@ -46,10 +45,10 @@ def main() -> None:
     beams, v = pings(args.data, range(1, 12))
     test_beams, _ = pings(args.data, [12, 13])
     print(f"n = {len(beams)} training pings, float64, {torch.get_num_threads()} threads")
-    sensor = MOGPRSensor(MOGPRSensorConfig(noise=args.noise, cache_rank=0)).fit(beams, v)
+    sensor = MOGPRSensor(noise=args.noise, cache_rank=0).fit(beams, v)
     print(f"MOGPRSensor ({args.noise} noise, 50 iterations): {sensor.history.seconds:.1f} s training")
     if not args.skip_mogpr:
-        mogpr = MOGPR(MOGPRConfig()).fit(beams, v)
+        mogpr = MOGPR().fit(beams, v)
         print(f"MOGPR (paper settings, per_task noise, 50 iterations): {mogpr.history.seconds:.1f} s training; "
               f"sensor / MOGPR = {sensor.history.seconds / mogpr.history.seconds:.2f}")
         median, p95 = latency_ms(mogpr, test_beams[:300])
@@ -59,7 +58,7 @@ def main() -> None:
     sensor.predict(test_beams[:1])
     print(f"MOGPRSensor exact covariance, one ping: {1e3 * (time.perf_counter() - t0):.1f} ms")
     for rank in args.ranks:
-        cached = MOGPRSensor(dataclasses.replace(sensor.cfg, cache_rank=rank))
+        cached = MOGPRSensor(**vars(dataclasses.replace(sensor.cfg, cache_rank=rank)))
         cached.load_state_dict(sensor.state_dict())
         median, p95 = latency_ms(cached, test_beams[:300])
         t0 = time.perf_counter()

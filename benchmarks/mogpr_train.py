@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dvlprob.config import MOGPRConfig, SimConfig, TrainerConfig
+from dvlprob.config import SimConfig, TrainerConfig
 from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
@@ -65,11 +65,11 @@ def main() -> None:
     print(f"n = {n} training pings, float64, {torch.get_num_threads()} threads")
     for noise in args.noise:
         levels = 1 if noise == "shared" else 3
-        plain = MOGPR(MOGPRConfig(noise=noise, engine="gpytorch", trainer=TrainerConfig(iterations=args.plain_iterations)))
+        plain = MOGPR(noise=noise, engine="gpytorch", trainer=TrainerConfig(iterations=args.plain_iterations))
         t0 = time.perf_counter()
         plain.fit(beams, v)
         plain_50 = plain.history.seconds / args.plain_iterations * ITERATIONS
-        fast = MOGPR(MOGPRConfig(noise=noise, trainer=TrainerConfig(iterations=ITERATIONS)))
+        fast = MOGPR(noise=noise, trainer=TrainerConfig(iterations=ITERATIONS))
         fast.fit(beams, v)
         bound = bound_seconds(n, levels)
         print(f"[{noise}] plain gpytorch: {plain.history.seconds / args.plain_iterations:.1f} s/iteration "
@@ -83,7 +83,7 @@ def main() -> None:
               f"{plain.history.loss[-1]:.4f}")
         del plain
     # per-ping latency and cache accuracy, on the last fast model
-    exact = MOGPR(dataclasses.replace(fast.cfg, cache_rank=0))
+    exact = MOGPR(**vars(dataclasses.replace(fast.cfg, cache_rank=0)))
     exact.load_state_dict(fast.state_dict())
     times = []
     for b in test_beams[:300]:

@@ -1,4 +1,4 @@
-# Root config. Schema: dvlprob.config.Config. One conf group per swappable part.
+# Root config. Schema: dvlprob.config.root.Config. One conf group per swappable part.
 defaults:
   - schema
   - data: sim
@@ -22,6 +22,10 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  job_logging:      # the log on stderr (and in the run folder's app.log), the results on stdout
+    handlers:
+      console:
+        stream: ext://sys.stderr
   callbacks:
     mlflow_sweep:
-      _target_: dvlprob.tracking.SweepCallback
+      _target_: dvlprob.sweep.SweepCallback

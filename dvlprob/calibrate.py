@@ -1,5 +1,6 @@
 """DVL installation calibration from trajectories with GT: lever arm, mounting and scale factor
-by linear least squares, and the per-trajectory data checks that say which trajectories to trust.
+by linear least squares; the recorded DVL's own error in the filter's terms; the statistics of
+the EKF's motion constraint.
 
 The DVL measures its own point's velocity in its frame (``dvlprob.dvl.velocity_at_dvl``),
 ``v_d = (1 + s) C_b^d (v^b + w x l)``. With C_b^d = I - [delta x] for a small mounting
@@ -24,25 +25,9 @@ import numpy as np
 
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.dvl import velocity_at_dvl
-from dvlprob.metrics import attitude_error
-from dvlprob.nav.ins import dead_reckon
-from dvlprob.rotations import euler_to_dcm, skew
+from dvlprob.rotations import euler_to_dcm, log_so3, skew
 
 PARAMETERS = ("scale", "mount_roll_deg", "mount_pitch_deg", "mount_yaw_deg", "lever_x_m", "lever_y_m", "lever_z_m")
-#: check-data thresholds, from PROVENANCE.md's consistency table of A-KIT: the clean test
-#: trajectories 12 and 13 have DVL-GT RMS <= 0.018 m/s (y), INS yaw drift <= 0.35 deg and gyro
-#: mismatch <= 0.08 deg/s; the flagged ones are several times that.
-MAX_DVL_GT_RMS = 0.05  # m/s, worst axis, after the lever arm (2.5x the clean trajectories')
-MAX_INS_ATTITUDE_DRIFT_DEG = 2.0  # deg, worst axis over the trajectory (PROVENANCE: 0.02-0.35 clean)
-MAX_RATE_RMS_DPS = 0.2  # deg/s, IMU gyro vs GT rate per interval, worst axis (PROVENANCE: <= 0.08 clean)
-
-
-def log_so3(C: np.ndarray) -> np.ndarray:
-    """Rotation vector of rotation matrices C (..., 3, 3) (angles below pi)."""
-    vee = 0.5 * np.stack([C[..., 2, 1] - C[..., 1, 2], C[..., 0, 2] - C[..., 2, 0], C[..., 1, 0] - C[..., 0, 1]], -1)
-    s = np.linalg.norm(vee, axis=-1, keepdims=True)
-    angle = np.arctan2(s, 0.5 * (np.trace(C, axis1=-2, axis2=-1)[..., None] - 1.0))
-    return np.where(s > 1e-12, vee * angle / np.where(s > 1e-12, s, 1.0), vee)
 
 
 def gt_body_rate(gt: GroundTruth) -> np.ndarray:
@@ -145,47 +130,3 @@ def motion_statistics(trajectories: list[Trajectory]) -> tuple[np.ndarray, np.nd
     dt = float(np.median(np.concatenate([np.diff(t.gt.t) for t in trajectories])))
     rms = np.sqrt(np.mean(np.concatenate(v) ** 2, 0))
     return rms, np.array([correlation_time([x[:, j] for x in v], dt) for j in range(2)])
-
-
-def check(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
-    """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw and after the
-    lever arm; the worst attitude error of pure INS from the GT start; the RMS of the IMU gyro
-    (mean over each GT interval) against the GT-derived body rate; and the failed checks."""
-    raw = traj.dvl.v - traj.gt.v_body
-    after = traj.dvl.v - gt_at_dvl(traj, lever_arm, np.eye(3))
-    idx, ins = dead_reckon(traj.imu, traj.gt)
-    drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
-    edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
-    rate = np.stack([traj.imu.gyro[a:b].mean(0) if b > a else np.full(3, np.nan) for a, b in zip(edges[:-1], edges[1:])])
-    C = euler_to_dcm(traj.gt.euler)
-    gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
-    rate_rms = np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))
-    result = {"dvl_gt_rms_raw": np.sqrt(np.mean(raw**2, 0)), "dvl_gt_rms_lever_arm": np.sqrt(np.mean(after**2, 0)),
-              "ins_attitude_drift_deg": drift, "imu_rate_rms_dps": rate_rms}
-    flags = []
-    if result["dvl_gt_rms_lever_arm"].max() > MAX_DVL_GT_RMS:
-        flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_lever_arm'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
-    if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:
-        flags.append(f"pure-INS attitude drift {drift.max():.2f} deg > {MAX_INS_ATTITUDE_DRIFT_DEG}")
-    if rate_rms.max() > MAX_RATE_RMS_DPS:
-        flags.append(f"IMU-GT rate RMS {rate_rms.max():.3f} deg/s > {MAX_RATE_RMS_DPS}")
-    result["flags"] = flags
-    return result
-
-
-def check_lever_arm(lever_arm, train: list[Trajectory]) -> np.ndarray:
-    """The lever arm the data checks use: ``dvl.lever_arm_m`` when set, else the one calibrated
-    on the training trajectories (eq. (1)), so that a DVL mounted off the IMU is not flagged for
-    the rotation its lever arm adds in turns. ``(3,)`` [m]."""
-    lever = np.asarray(lever_arm, dtype=float)
-    return lever if lever.any() else calibrate(train).lever_arm
-
-
-def check_table(results: dict[int, dict[str, object]]) -> str:
-    rows = [f"{'traj':>5} {'dvl-gt raw x/y/z [m/s]':>24} {'after lever arm':>22} {'INS drift r/p/y [deg]':>22} "
-            f"{'IMU-GT rate [deg/s]':>20}  flags"]
-    for n, r in results.items():
-        cells = [" ".join(f"{x:.3f}" for x in r[k]) for k in ("dvl_gt_rms_raw", "dvl_gt_rms_lever_arm",
-                                                                 "ins_attitude_drift_deg", "imu_rate_rms_dps")]
-        rows.append(f"{n:>5} {cells[0]:>24} {cells[1]:>22} {cells[2]:>22} {cells[3]:>20}  {'; '.join(r['flags']) or 'ok'}")
-    return "\n".join(rows)

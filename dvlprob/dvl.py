@@ -13,8 +13,8 @@ from dvlprob.rotations import cross, euler_to_dcm
 
 #: Beam pitch of the Snapir's DVL [deg]: the value the same authors' BeamsNet code uses.
 DEFAULT_BEAM_PITCH_DEG = 20.0
-#: Fewest valid beams that determine a 3-D velocity.
-MIN_BEAMS = 3
+#: Beams of a Janus DVL, and the fewest valid ones that determine a 3-D velocity.
+N_BEAMS, MIN_BEAMS = 4, 3
 
 
 def janus_matrix(theta_deg: float = DEFAULT_BEAM_PITCH_DEG) -> np.ndarray:
@@ -24,8 +24,8 @@ def janus_matrix(theta_deg: float = DEFAULT_BEAM_PITCH_DEG) -> np.ndarray:
     ``psi_i = (i - 1) 90 deg + 45 deg`` (eq. (eqn:5)). Returns T of shape (4, 3).
     """
     if not 0.0 < theta_deg < 90.0:
-        raise ValueError(f"dvl.beam_pitch_deg must lie in (0, 90), got {theta_deg}")
-    psi = np.deg2rad(45.0 + 90.0 * np.arange(4))
+        raise ValueError(f"a Janus beam pitch lies in (0, 90) deg, got {theta_deg}")
+    psi = np.deg2rad(45.0 + 90.0 * np.arange(N_BEAMS))
     th = np.deg2rad(theta_deg)
     return np.stack([np.cos(psi) * np.sin(th), np.sin(psi) * np.sin(th), np.full(4, np.cos(th))], 1)
 
@@ -67,8 +67,6 @@ def simulate_beams(
     v = np.asarray(v, dtype=float)
     if v.ndim != 2 or v.shape[1] != 3:
         raise ValueError(f"velocity must have shape (N, 3), got {v.shape}")
-    if noise_std < 0:
-        raise ValueError(f"dvl.noise_std must be >= 0, got {noise_std}")
     T = janus_matrix() if T is None else T
     b = np.broadcast_to(np.asarray(bias, dtype=float), (4,))
     s = np.broadcast_to(np.asarray(scale, dtype=float), (3,))
@@ -163,8 +161,6 @@ def drop_beams(beams: np.ndarray, t: np.ndarray, missing_prob: float, dead_beams
     missing = rng.random(beams.shape) < missing_prob
     missing[:, [b - 1 for b in dead_beams]] = True
     for outage in outages:
-        if len(outage) != 2 or outage[1] <= 0:
-            raise ValueError(f"dvl.outages: each outage is [start_s, duration_s > 0], got {list(outage)}")
         start = t[0] + outage[0]
         missing[(t >= start) & (t < start + outage[1])] = True
     return np.where(missing, np.nan, beams)

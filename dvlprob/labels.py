@@ -12,7 +12,7 @@ the smoothed velocity at the DVL's point in its configured frame,
 ``data.labels.source=gt`` gives GT there instead: what a perfect post-processing would give, the
 bound on what any self-supervised label can do for a model.
 
-A trajectory that ``check-data`` flags (``dvlprob.calibrate.check``) is left out of the labelled
+A trajectory that ``check-data`` flags (``dvlprob.checks.check_trajectory``) is left out of the labelled
 set unless ``data.labels.include_flagged`` lists it. ``label_quality`` compares the labels with
 GT, where GT exists, so that every result can be traced to the quality of its labels.
 """
@@ -25,19 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from dvlprob.calibrate import check, check_lever_arm, gt_at_dvl
+from dvlprob.calibrate import gt_at_dvl
+from dvlprob.checks import check_lever_arm, check_trajectory
 from dvlprob.config import Config, LSCovariance
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl import janus_matrix, least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.nav.measurements import DVLMount, beam_updates
-from dvlprob.nav.mission import forward, gt_epochs, simulate_aiding
-from dvlprob.nav.smoother import smooth
+from dvlprob.nav.mission import gt_epochs, navigate, simulate_aiding
+from dvlprob.streams import LABEL_AIDING, stream
 
 log = logging.getLogger(__name__)
-#: Random stream of the labelling filter's aids (the experiment's streams are 1-3).
-LABEL_AIDING_STREAM = 4
 
 
 def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict[int, list[str]]]:
@@ -47,7 +46,7 @@ def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict
     lever_arm = check_lever_arm(cfg.dvl.lever_arm_m, train)
     used, left_out = [], {}
     for traj in train:
-        flags = check(traj, lever_arm)["flags"]
+        flags = check_trajectory(traj, lever_arm)["flags"]
         if flags and traj.number not in cfg.data.labels.include_flagged:
             left_out[traj.number] = flags
             log.warning("trajectory %d left out of the self-supervised training set (check-data: %s)",
@@ -75,7 +74,7 @@ def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarr
 def gt_labels(traj: Trajectory, cfg: Config) -> np.ndarray:
     """GT's velocity at the DVL in its configured frame at the DVL pings (``calibrate.gt_at_dvl``),
     ``(M, 3)`` [m/s]."""
-    mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
+    mount = DVLMount.from_config(cfg.dvl)
     return gt_at_dvl(traj, mount.lever_arm, mount.C_bd)[gt_epochs(traj, traj.dvl.t)]
 
 
@@ -88,13 +87,12 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     ekf = dataclasses.replace(cfg.ekf, update="beams", dvl_states=list(cfg.data.labels.dvl_states),
                               aiding=list(cfg.data.labels.aiding), smoother="rts")
     if sensor is None:
-        sensor = LeastSquares(cfg.dvl.beam_pitch_deg, covariance=LSCovariance.propagated,
-                              beam_noise_std=cfg.dvl.noise_std)
+        sensor = LeastSquares(covariance=LSCovariance.propagated, beam_noise_std=cfg.dvl.noise_std,
+                              beam_pitch_deg=cfg.dvl.beam_pitch_deg)
     corrected, variance = sensor.predict_beams(beams)
-    mount = DVLMount.from_config(cfg.dvl.lever_arm_m, cfg.dvl.mounting_deg)
-    aids = simulate_aiding(traj, ekf, np.random.default_rng([LABEL_AIDING_STREAM, cfg.seed, traj.number]))
-    res = forward(traj, beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount), ekf, aids)
-    sm = smooth(res)
+    mount = DVLMount.from_config(cfg.dvl)
+    aids = simulate_aiding(traj, ekf, stream(LABEL_AIDING, cfg.seed, traj.number))
+    _, sm = navigate(traj, beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount), ekf, aids)
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)

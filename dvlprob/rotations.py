@@ -99,6 +99,21 @@ def rotate(phi: np.ndarray, x: np.ndarray) -> np.ndarray:
     return x * (1.0 - b * angle2) + a * cross(phi, x) + b * phi * np.einsum("...i,...i->...", phi, x)[..., None]
 
 
+#: Below this sin(angle), ``log_so3`` returns the skew part itself: angle / sin(angle) - 1 is
+#: angle^2 / 6 < 2e-25 there, far below float64's resolution.
+LOG_SERIES_MAX_SIN = 1e-12
+
+
+def log_so3(C: np.ndarray) -> np.ndarray:
+    """Rotation vector of rotation matrices C (..., 3, 3) (angles below pi), the inverse of
+    ``rotvec_to_dcm``. ``(..., 3, 3) -> (..., 3)``."""
+    vee = 0.5 * np.stack([C[..., 2, 1] - C[..., 1, 2], C[..., 0, 2] - C[..., 2, 0], C[..., 1, 0] - C[..., 0, 1]], -1)
+    s = np.linalg.norm(vee, axis=-1, keepdims=True)
+    angle = np.arctan2(s, 0.5 * (np.trace(C, axis1=-2, axis2=-1)[..., None] - 1.0))
+    big = s > LOG_SERIES_MAX_SIN
+    return np.where(big, vee * angle / np.where(big, s, 1.0), vee)
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles [rad] to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)

@@ -3,7 +3,7 @@
 The store is a SQLite file (default ``runs/mlflow.db``, artifacts under ``runs/mlartifacts``)
 or a tracking server (``tracking.uri=http://host:port``, ``make server``: artifacts proxied, so
 jobs need no shared filesystem). A Hydra multirun is one parent run (opened by
-``SweepCallback``) with a child run per job; each run carries the key of the config that
+``dvlprob.sweep.SweepCallback``) with a child run per job; each run carries the key of the config that
 produced it (``CONFIG_KEY_TAG``), so a rerun can skip what already finished.
 
 Many writers, one store. Everything that touches MLflow goes through here, so the help SQLite
@@ -26,8 +26,6 @@ found stale (``reap_stale``) and marked KILLED.
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
 import json
 import logging
 import os
@@ -40,13 +38,12 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Callable, Iterator, TypeVar
 
-from hydra.experimental.callback import Callback
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, RunStatus, RunTag
 from mlflow.exceptions import MlflowException
-from omegaconf import DictConfig, OmegaConf
 
 from dvlprob.config import TrackingConfig
+from dvlprob.files import file_lock
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -55,10 +52,6 @@ MAX_PARAM_LENGTH = 6000
 CONFIG_KEY_TAG = "dvlprob.config_key"
 HEARTBEAT_TAG, HOST_TAG, PID_TAG = "dvlprob.heartbeat", "dvlprob.host", "dvlprob.pid"
 SWEEP_DIR_TAG = "dvlprob.sweep_dir"
-PARENT_RUN_FILE = "mlflow_parent_run_id"
-#: The sweep's varying keys (command-line sweeps and the experiment's sweeper params), for the
-#: jobs' run names.
-SWEEP_KEYS_FILE = "sweep_keys.json"
 #: MLflow 3's experiment-kind tag: the UI then opens the experiment on its runs, as a model
 #: training experiment, not on the GenAI overview.
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"
@@ -98,11 +91,6 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, str]:
     return {prefix[:-1]: (json.dumps(value) if isinstance(value, list) else str(value))[:MAX_PARAM_LENGTH]}
 
 
-def config_key(params: dict[str, Any]) -> str:
-    """Hash of a resolved config (as a plain dict): what identifies a result."""
-    return hashlib.sha1(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
 def sqlite_path(uri: str) -> Path | None:
     """The file of a ``sqlite:///`` store, else None."""
     return Path(uri[len("sqlite:///"):].split("?")[0]) if uri.startswith("sqlite:///") else None
@@ -123,9 +111,7 @@ def store_lock(uri: str) -> Iterator[None]:
     if path is None:
         yield
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+    with file_lock(path.with_name(path.name + ".lock")):
         yield
 
 
@@ -382,67 +368,3 @@ class Tracker:
     def raise_if_unavailable(self) -> None:
         if self.error is not None:
             raise self.error
-
-
-def reap_stale_sweeps(c: MlflowClient, cfg: TrackingConfig, experiment: str, sweep_dir: str) -> None:
-    """Mark KILLED the parent runs of this sweep folder left RUNNING by a sweep process that
-    died (its jobs' runs are reaped by the jobs themselves, ``Tracker.reap_stale``). A parent has
-    no heartbeat thread, so only its host and pid tell."""
-    found = retrying(cfg.uri, c.search_runs, [experiment], filter_string=f"attributes.status = 'RUNNING'")
-    for run in found:
-        tags = run.data.tags
-        if tags.get(SWEEP_DIR_TAG) == sweep_dir and gone_on_this_host(tags):
-            retrying(cfg.uri, c.set_terminated, run.info.run_id, RunStatus.to_string(RunStatus.KILLED))
-            log.warning("MLflow parent run %s of %s was left RUNNING by a sweep that died: marked KILLED",
-                        run.info.run_id, sweep_dir)
-
-
-def sweep_keys(config: DictConfig) -> list[str]:
-    """The keys a multirun varies: its command-line sweeps (``dvl.bias=0.001,0.011``) and the
-    sweeper's params (an experiment config's ``hydra.sweeper.params``)."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    parsed = OverridesParser.create().parse_overrides(list(config.hydra.overrides.task))
-    keys = [o.key_or_group for o in parsed if o.is_sweep_override()]
-    params = config.hydra.sweeper.get("params") or {}
-    return keys + [k for k in params if k not in keys]
-
-
-def job_label(keys: list[str], overrides: list[str]) -> str:
-    """The job's values of the sweep's varying keys, ``"dvl.bias=0.001 estimator=ls"``."""
-    values = dict(o.split("=", 1) for o in overrides if "=" in o)
-    return " ".join(f"{k}={values[k]}" for k in keys if k in values)
-
-
-class SweepCallback(Callback):
-    """Hydra callback: a multirun is one MLflow parent run; its id is left in the sweep folder
-    for the jobs (which may run in other processes) to attach their child runs to. The store is
-    opened, migrated and the experiment created here, once, before any job starts; a parent run
-    that cannot be opened stops the sweep (SystemExit, which Hydra does not turn into a warning)."""
-
-    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        cfg = TrackingConfig(**OmegaConf.to_container(config.tracking, resolve=True))
-        if not cfg.enabled:
-            return
-        sweep_dir = Path(config.hydra.sweep.dir)
-        sweep_dir.mkdir(parents=True, exist_ok=True)
-        try:
-            c = client(cfg.uri)
-            exp = experiment_id(cfg, c)
-            reap_stale_sweeps(c, cfg, exp, str(sweep_dir.resolve()))
-            run = retrying(cfg.uri, c.create_run, exp, run_name=f"sweep {sweep_dir.name}",
-                           tags={SWEEP_DIR_TAG: str(sweep_dir.resolve()), HOST_TAG: socket.gethostname(),
-                                 PID_TAG: str(os.getpid()), HEARTBEAT_TAG: str(time.time())})
-        except Exception as e:
-            raise SystemExit(f"tracking: the sweep cannot open its parent run in the MLflow store {cfg.uri}: {e}") from e
-        (sweep_dir / PARENT_RUN_FILE).write_text(run.info.run_id)
-        (sweep_dir / SWEEP_KEYS_FILE).write_text(json.dumps(sweep_keys(config)))
-
-    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        path = Path(config.hydra.sweep.dir) / PARENT_RUN_FILE
-        if path.is_file():
-            uri = config.tracking.uri
-            try:
-                retrying(uri, client(uri).set_terminated, path.read_text(), RunStatus.to_string(RunStatus.FINISHED))
-            except Exception as e:
-                raise SystemExit(f"tracking: the sweep cannot close its parent run in the MLflow store {uri}: {e}") from e

@@ -110,22 +110,20 @@ def sim_root(tmp_path_factory) -> Path:
 def mission_sensor():
     """MOGPRSensor (defaults, exact variance) trained on the simulated MISSIONS with per-beam
     biases and a 1% scale factor (``tests.sensor_data``)."""
-    from dvlprob.config import MOGPRSensorConfig
     from dvlprob.estimators import MOGPRSensor
     from tests.sensor_data import MISSION_S, MISSIONS, missions
 
-    return MOGPRSensor(MOGPRSensorConfig(cache_rank=0)).fit(*missions(MISSIONS, (1.0, 2.5), duration=MISSION_S))
+    return MOGPRSensor(cache_rank=0).fit(*missions(MISSIONS, (1.0, 2.5), duration=MISSION_S))
 
 
 @pytest.fixture(scope="session")
 def constant_error_sensor():
     """MOGPRSensor (defaults, exact variance) trained on a constant beam error
     (``tests.sensor_data.constant_error_missions``)."""
-    from dvlprob.config import MOGPRSensorConfig
     from dvlprob.estimators import MOGPRSensor
     from tests.sensor_data import constant_error_missions
 
-    return MOGPRSensor(MOGPRSensorConfig(cache_rank=0)).fit(*constant_error_missions())
+    return MOGPRSensor(cache_rank=0).fit(*constant_error_missions())
 
 
 #: What ``make server`` sets: no GenAI job runner (eight huey worker processes the store does not need).
@@ -219,7 +217,7 @@ def fork_app(log: Path, *args: str) -> int:
     child's pid (``os.waitpid`` it). For jobs that run no parallel torch code: a forked child
     must not use a thread pool the parent started."""
     import dvlprob.app  # noqa: F401  (what the child would import: in the parent, before the fork)
-    import dvlprob.experiment  # noqa: F401
+    import dvlprob.run.job  # noqa: F401
 
     pid = os.fork()
     if pid == 0:  # the child

@@ -6,13 +6,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dvlprob.config import EKFConfig, IMUErrorConfig, SimConfig
+from dvlprob.config import DVLConfig, EKFConfig, IMUErrorConfig, SimConfig
+from dvlprob.config.dvl import check as dvl_check
+from dvlprob.config.ekf import check as ekf_check
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import drop_beams, janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.data.akit import load_trajectory
-from dvlprob.experiment import filter_run, ins_rmse, navigate
-from dvlprob.nav.measurements import DVLMount, MotionConstraint, beam_updates, velocity_updates
+from dvlprob.run.scores import ins_rmse
+from tests.filters import filter_run, scored
+from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
 from tests.test_ekf import MATCHED
 
 SIGMA = 0.02
@@ -37,9 +40,10 @@ def test_missing_beam_scenarios():
     assert np.isnan(dead[:, :2]).all() and np.isfinite(dead[:, 2:]).all()
     out = drop_beams(beams, t, 0.0, [], [[150.0, 30.0]], np.random.default_rng(0))
     assert np.isnan(out[150:180]).all() and np.isfinite(out[:150]).all() and np.isfinite(out[180:]).all()
-    for args, key in (((1.5, [], []), "missing_beam_prob"), ((0.0, [5], []), "dead_beams"), ((0.0, [], [[10.0]]), "outages")):
-        with pytest.raises(ValueError, match=key):
-            drop_beams(beams, t, *args, np.random.default_rng(0))
+    for keys, key in (({"missing_beam_prob": 1.5}, "missing_beam_prob"), ({"dead_beams": [5]}, "dead_beams"),
+                      ({"dead_beams": [2, 2]}, "dead_beams"), ({"outages": [[10.0]]}, "outages")):
+        with pytest.raises(ValueError, match=key):  # the values drop_beams takes, checked with the config
+            dvl_check(DVLConfig(**keys))
 
 
 @pytest.mark.parametrize("dead", [[], [3]])
@@ -51,7 +55,7 @@ def test_beam_update_equals_the_ls_velocity_update(dead):
     beams = drop_beams(beams, traj.dvl.t, 0.0, dead, [], np.random.default_rng(0))
     v, R = LeastSquares(covariance="propagated", beam_noise_std=SIGMA).predict(beams)
     res_v, m_v = filter_run(traj, v, R, MATCHED)
-    res_b, m_b = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), MATCHED)
+    res_b, m_b = scored(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), MATCHED)
     np.testing.assert_allclose(res_b.v_ned, res_v.v_ned, atol=1e-9)
     np.testing.assert_allclose(res_b.P, res_v.P, rtol=1e-6, atol=1e-15)
     assert m_b["ekf_measurements"]["beams_used"] == (4 - len(dead)) * m_b["ekf_measurements"]["updated"]
@@ -64,7 +68,7 @@ def test_partial_updates_and_an_outage():
     traj, beams = sim()
     two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [[60.0, 30.0]], np.random.default_rng(0))
     unconstrained = dataclasses.replace(MATCHED, motion_constraint=False)
-    res, m = navigate(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), unconstrained)
+    res, m = scored(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), unconstrained)
     counts = m["ekf_measurements"]
     outage = (traj.dvl.t[1:] >= 60.0) & (traj.dvl.t[1:] < 90.0)  # the epochs after the first
     assert counts["nan"] == outage.sum() and counts["partial"] == len(res.t) - outage.sum()
@@ -78,7 +82,7 @@ def test_partial_updates_and_an_outage():
     counts_v = filter_run(traj, v, R, unconstrained)[1]["ekf_measurements"]
     assert counts_v["updated"] == 0 and counts_v["nan"] == len(res.t)
     # with the motion constraint, the outage's pings update with it alone, the others below the beams
-    counts_c = navigate(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), MATCHED)[1]["ekf_measurements"]
+    counts_c = scored(traj, beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount()), MATCHED)[1]["ekf_measurements"]
     assert counts_c["constraint"] == outage.sum() and counts_c["partial"] == counts["partial"] and counts_c["nan"] == 0
     counts_v = filter_run(traj, v, R, MATCHED)[1]["ekf_measurements"]
     assert counts_v["updated"] == 0 and counts_v["constraint"] == len(res.t)
@@ -92,9 +96,9 @@ def test_motion_constraint_observes_what_two_beams_leave_out():
     two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [], np.random.default_rng(0))
     updates = beam_updates(two, np.full(two.shape, SIGMA**2), T, DVLMount())
     cfg = dataclasses.replace(MATCHED, p0_accel_bias_ug=TACTICAL.accel_bias_ug, p0_gyro_bias_dph=TACTICAL.gyro_bias_dph)
-    off = navigate(traj, updates, dataclasses.replace(cfg, motion_constraint=False))[1]
-    on = navigate(traj, updates, cfg)[1]
-    full = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), cfg)[1]
+    off = scored(traj, updates, dataclasses.replace(cfg, motion_constraint=False))[1]
+    on = scored(traj, updates, cfg)[1]
+    full = scored(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T, DVLMount()), cfg)[1]
     # measured: on / off = 0.77, 0.66, 0.63 on v_N, v_E, v_D and 0.69 in final position (the
     # mission's turns make the unobserved direction rotate, so some of it is observed anyway)
     for k in ("v_north", "v_east", "v_down"):
@@ -110,7 +114,7 @@ def test_two_beams_on_akit_trajectory_12_stay_far_below_pure_ins(akit_root):
     beams = simulate_beams(traj.dvl.v, 0.011, 0.0, SIGMA, np.random.default_rng(0))
     two = drop_beams(beams, traj.dvl.t, 0.0, [1, 2], [], np.random.default_rng(0))
     ls = LeastSquares(covariance="propagated", beam_noise_std=SIGMA)
-    m = navigate(traj, beam_updates(*ls.predict_beams(two), T, DVLMount()), EKFConfig())[1]
+    m = scored(traj, beam_updates(*ls.predict_beams(two), T, DVLMount()), EKFConfig())[1]
     ins = ins_rmse(traj)
     for k in ("v_north", "v_east"):  # measured: 0.03 x and 0.03 x
         assert m["ekf_rmse"][k] < 0.2 * ins[k], k
@@ -123,16 +127,16 @@ def test_lever_arm_compensation_on_a_turning_mission():
     lever = [-1.5, 0.0, -0.3]
     traj, beams = sim(seconds=400.0, lever_arm_m=lever)
     v, R = LeastSquares(covariance="propagated", beam_noise_std=SIGMA).predict(beams)
-    updates = velocity_updates(v, R, DVLMount.from_config(lever, [0, 0, 0]))
-    compensated = navigate(traj, updates, MATCHED)[1]["ekf_rmse"]
+    updates = velocity_updates(v, R, DVLMount(np.asarray(lever, dtype=float)))
+    compensated = scored(traj, updates, MATCHED)[1]["ekf_rmse"]
     ignored = filter_run(traj, v, R, MATCHED)[1]["ekf_rmse"]
     assert compensated["v_east"] < 0.7 * ignored["v_east"], (compensated, ignored)
-    beam_comp = navigate(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T,
-                                            DVLMount.from_config(lever, [0, 0, 0])), MATCHED)[1]["ekf_rmse"]
+    beam_comp = scored(traj, beam_updates(beams, np.full(beams.shape, SIGMA**2), T,
+                                            DVLMount(np.asarray(lever, dtype=float))), MATCHED)[1]["ekf_rmse"]
     assert beam_comp["v_east"] < 0.7 * ignored["v_east"]
 
 
 def test_motion_constraint_config_errors_name_the_key():
     for std, tau, key in (([0.2], [30.0, 4.0], "ekf.constraint_std_mps"), ([0.2, 0.05], [30.0, -1.0], "ekf.constraint_time_s")):
         with pytest.raises(ValueError, match=key):
-            MotionConstraint.from_statistics(std, tau, 1.0)
+            ekf_check(EKFConfig(constraint_std_mps=std, constraint_time_s=tau))

@@ -53,7 +53,7 @@ def trained():
     b = np.concatenate([x for x, _, _ in train])
     v = np.concatenate([x for _, x, _ in train])
     c = Context.concat([x for _, _, x in train])
-    return BeamsNet(cfg).fit(b, v, c), (b, v, c), cfg
+    return BeamsNet(**vars(cfg)).fit(b, v, c), (b, v, c), cfg
 
 
 def test_beamsnet_learns_to_remove_the_beam_bias(trained):
@@ -78,9 +78,9 @@ REPRODUCIBLE_RTOL = 1e-9
 def test_beamsnet_is_reproducible_and_round_trips(trained, tmp_path):
     net, (b, v, c), cfg = trained
     v_hat = net.predict(b[:50], c[:50])[0]
-    again = BeamsNet(cfg).fit(b, v, c)
+    again = BeamsNet(**vars(cfg)).fit(b, v, c)
     np.testing.assert_allclose(again.predict(b[:50], c[:50])[0], v_hat, rtol=REPRODUCIBLE_RTOL, atol=0)
-    other = BeamsNet(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, seed=1))).fit(b, v, c)
+    other = BeamsNet(**vars(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, seed=1)))).fit(b, v, c)
     assert np.abs(other.predict(b[:50], c[:50])[0] - v_hat).max() > 1e6 * REPRODUCIBLE_RTOL * np.abs(v_hat).max()
     net.save(tmp_path / "bn.pt")
     loaded = BeamsNet().load(tmp_path / "bn.pt")

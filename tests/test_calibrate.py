@@ -41,10 +41,10 @@ def test_correlation_time_of_a_gauss_markov_process():
 
 
 def test_log_so3_inverts_the_rotation_vector():
-    from dvlprob.rotations import rotvec_to_dcm
+    from dvlprob.rotations import log_so3, rotvec_to_dcm
 
     phi = np.array([[0.3, -0.2, 1.1], [1e-9, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    np.testing.assert_allclose(calibrate.log_so3(rotvec_to_dcm(phi)), phi, atol=1e-12)
+    np.testing.assert_allclose(log_so3(rotvec_to_dcm(phi)), phi, atol=1e-12)
 
 
 def test_check_data_flags_a_corrupted_trajectory(tmp_path):

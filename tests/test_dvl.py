@@ -12,7 +12,7 @@ def test_janus_matrix_hand_computed():
 
 
 def test_janus_matrix_rejects_bad_pitch():
-    with pytest.raises(ValueError, match="beam_pitch_deg"):
+    with pytest.raises(ValueError, match="beam pitch"):
         janus_matrix(90.0)
 
 

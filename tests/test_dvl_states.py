@@ -12,7 +12,7 @@ from dvlprob.config import SimConfig
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import navigate
+from tests.filters import scored
 from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav import aiding
 from dvlprob.nav.measurements import DVLMount, beam_updates
@@ -36,7 +36,7 @@ def run(seed: int, cfg=CALIBRATING, sim=SimConfig()):
     traj = simulate_trajectory(12, dataclasses.replace(sim, seed=seed, mounting_deg=[0.0, 0.0, YAW_DEG]))
     beams = simulate_beams(traj.dvl.v, BEAM_BIAS, SCALE, 0.02, np.random.default_rng([7, seed]))
     aids = aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), cfg, np.random.default_rng([3, seed]))
-    return traj, *navigate(traj, beam_updates(*LS.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
+    return traj, *scored(traj, beam_updates(*LS.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,7 @@ def test_position_fixes_every_second_hold_the_position_at_their_noise():
     assert m["position_rmse_m"] < cfg.fix_std_m, m["position_rmse_m"]
     depth_error = -res.pos[:, 2] + traj.gt.alt[gt_epochs(traj, res.t)]
     assert np.sqrt(np.mean(depth_error**2)) < cfg.depth_std_m
-    sparse = navigate(traj, beam_updates(*LS.predict_beams(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02,
+    sparse = scored(traj, beam_updates(*LS.predict_beams(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02,
                                                                           np.random.default_rng(1))), janus_matrix(),
                                          DVLMount()), dataclasses.replace(cfg, fix_interval_s=10.0),
                       aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), dataclasses.replace(cfg, fix_interval_s=10.0),

@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from dvlprob.config import AIDS, DVL_STATES, EKFConfig, SimConfig
+from dvlprob.config import AIDS, DVL_STATES, DVLConfig, EKFConfig, SimConfig
 from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.experiment import filter_run, ins_rmse, navigate
+from dvlprob.run.scores import ins_rmse
+from tests.filters import filter_run, scored
 from dvlprob.metrics import NAV_KEYS, attitude_error
 from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.aiding import DepthMeasurement, PositionFix
@@ -90,7 +91,7 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     layout = StateLayout.from_config(FULL)
     x = FilterState(NavState(0.0, np.array([0.57, 0.61, -20.0]), v, C), layout, np.zeros(6),
                     DVLCalibration(0.01, np.deg2rad([0.3, -0.2, 1.0]), np.array([0.01, -0.01, 0.005, 0.0])))
-    mount = DVLMount.from_config(lever_arm, mounting_deg)
+    mount = DVLMount.from_config(DVLConfig(lever_arm_m=lever_arm, mounting_deg=mounting_deg))
     T = janus_matrix()
     models = {"velocity": VelocityUpdate(np.zeros(3), np.eye(3), mount),
               "beams": BeamUpdate.received(np.array([1.0, np.nan, 1.0, 1.0]), np.ones(4), T, mount),
@@ -216,11 +217,11 @@ def test_without_extra_states_the_filter_is_todays(akit_root):
     traj = load_trajectory(akit_root, 12)
     beams = simulate_beams(traj.dvl.v, 0.011, 0.01, 0.02, np.random.default_rng(0))
     ls = LeastSquares(covariance="propagated", beam_noise_std=0.02)
-    mount = DVLMount.from_config([-1.6, 0.0, -0.7], [0.0, 0.0, 0.5])
+    mount = DVLMount.from_config(DVLConfig(lever_arm_m=[-1.6, 0.0, -0.7], mounting_deg=[0.0, 0.0, 0.5]))
     updates = {"velocity": velocity_updates(*ls.predict(beams), mount, beams),
                "beams": beam_updates(*ls.predict_beams(beams), janus_matrix(), mount)}
     for name, measurements in updates.items():
-        res, m = navigate(traj, measurements, EKFConfig())
+        res, m = scored(traj, measurements, EKFConfig())
         assert res.layout.n == 12
         scores, P_diag = TODAY[name]
         np.testing.assert_allclose([m["ekf_rmse"][k] for k in NAV_KEYS] + [m["position_error_final_m"], m["nis_mean"]],

@@ -9,7 +9,7 @@ from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.estimators.gauss_markov import GaussMarkov, GaussMarkovR, identify
-from dvlprob.experiment import filter_run
+from tests.filters import filter_run
 from tests.test_ekf import MATCHED, nees_band
 
 

@@ -65,3 +65,42 @@ def test_no_module_imports_one_that_imports_it_back():
 def test_the_walk_finds_a_cycle():
     assert cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
     assert cycle({"a": {"b"}, "b": set()}) is None
+
+
+#: Layers that are library code: usable without the app, so they import neither Hydra nor MLflow
+#: (nor anything of dvlprob that does).
+LIBRARY = ("dvlprob.nav", "dvlprob.data", "dvlprob.dvl", "dvlprob.estimators")
+APP_ONLY = ("hydra", "mlflow")
+#: The longest module (lines) that stays readable in one sitting.
+MAX_MODULE_LINES = 400
+
+
+def external_imports(path: Path) -> set[str]:
+    """The top-level packages a file imports, outside dvlprob."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+    return out - {"dvlprob"}
+
+
+def test_the_library_layers_import_no_hydra_and_no_mlflow():
+    files = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+    edges = graph()
+    seen, todo = set(), [m for m in files if m.startswith(LIBRARY)]
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += edges[m]
+    offenders = {m: sorted(external_imports(files[m]) & set(APP_ONLY)) for m in sorted(seen)}
+    assert "dvlprob.config.store" not in seen and "dvlprob.nav.ekf" in seen
+    assert not {m: bad for m, bad in offenders.items() if bad}
+    assert external_imports(files["dvlprob.config.store"]) & {"hydra"}  # the walk sees what it looks for
+
+
+def test_no_module_is_longer_than_a_sitting():
+    lengths = {module_name(p): len(p.read_text().splitlines()) for p in PACKAGE.rglob("*.py")}
+    assert max(lengths.values()) > 250 and not {m: n for m, n in lengths.items() if n > MAX_MODULE_LINES}

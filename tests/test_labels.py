@@ -4,11 +4,13 @@
 import dataclasses
 import json
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from dvlprob import experiment, labels
+from dvlprob import labels
+from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, DataConfig, DVLConfig, LabelsConfig, LSConfig, MOGPRSensorConfig, SimConfig
 from dvlprob.data.sim import config_key, simulate_trajectory
 from dvlprob.data.trajectory import DVLData
@@ -75,7 +77,7 @@ def test_the_oracle_removes_every_scenario_error(velocities):
 
 
 def small_config(**dvl) -> Config:
-    return Config(data=DataConfig(name="sim", root="unused"), estimator=LSConfig(), dvl=DVLConfig(**dvl))
+    return Config(data=DataConfig(name="sim", root="unused"), estimator=vars(LSConfig()), dvl=DVLConfig(**dvl))
 
 
 def test_a_flagged_trajectory_is_left_out_unless_listed_and_the_log_says_so(caplog):
@@ -112,14 +114,14 @@ def test_smoothed_labels_on_the_simulator_recover_a_scale_factor_and_a_misalignm
     standard error at most the per-beam one (0.0011)."""
     cfg = small_config(scale_factor=SCALE, true_mounting_deg=[0.0, 0.0, 1.0])
     trajs = [simulate_trajectory(n, SimConfig(duration_s=250.0, gt_samples=250)) for n in (1, 2, 3)]
-    pairs = [experiment.synthesize_beams(t, cfg) for t in trajs]
+    pairs = [synthesize_beams(t, cfg) for t in trajs]
     velocity = [labels.smoothed_velocity(t, b, cfg) for t, (b, _, _) in zip(trajs, pairs)]
     quality = labels.label_quality(trajs, velocity, [b for b, _, _ in pairs], cfg)
     for axis in "xyz":
         assert abs(quality["mean"][axis]) < 0.1 * abs(quality["raw_ls"]["mean"][axis]), quality
     beams, v = np.concatenate([b for b, _, _ in pairs]), np.concatenate(velocity)
     ok = np.isfinite(v).all(1)
-    est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, linear_mean="mounting")).fit(beams[ok], v[ok])
+    est = MOGPRSensor(cache_rank=0, linear_mean="mounting").fit(beams[ok], v[ok])
     T, cache = janus_matrix(), est.cache
     slope = cache.mean_A[:, 0] * est.y_std / est.x_std[0]  # d(beam residual)/d(v_x)
     se = np.sqrt(cache.basis_Minv[:, 0, 0]) * est.y_std / est.x_std[0]
@@ -162,21 +164,28 @@ def test_smoothed_labels_equal_to_the_truth_give_the_truth_trained_model(tmp_pat
 def test_a_straight_mission_and_keys_from_before_the_scenarios():
     """``data.sim.straight`` flies the listed missions as one leg at constant speed and heading; the
     scenario keys at their neutral values leave the keys of results, models and simulated missions
-    as they were before them (literals from the commit before issue 19)."""
+    as they were before them, and estimators as plug-ins (their ``_target_``) leave them too."""
     sim = SimConfig(duration_s=200.0, gt_samples=200, straight=[2])
     straight, other = simulate_trajectory(2, sim), simulate_trajectory(3, sim)
     assert np.ptp(straight.gt.v_body[:, 0]) < 1e-9 and np.ptp(straight.gt.euler[:, 2]) < 1e-9
     assert np.ptp(other.gt.v_body[:, 0]) > 0.1 or np.ptp(other.gt.euler[:, 2]) > 0.1
     assert config_key(SimConfig()) == "47e6387a80"
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from dvlprob.config import register_configs
-    from tests.conftest import ROOT
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.run import job, store
 
-    register_configs()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-        keys = [experiment.result_key(OmegaConf.to_container(compose("config", overrides=o), resolve=True), 1)
-                for o in (["data=sim"], ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor",
-                                         "dvl.scale_factor=0.01"])]  # the root as given, whatever DVLPROB_DATA is
-    assert keys == ["8a911f136ed1d155", "607999eeb676a6b9"]
+    keys, models = [], []
+    for overrides in (["data=sim"], ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor",
+                                     "dvl.scale_factor=0.01"],  # the root as given, whatever DVLPROB_DATA is
+                      ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor_smoothed"],
+                      ["data=akit", "data.root=../shared/data/A-KIT", "estimator=beamsnet", "+dropout=p25"]):
+        node = composed(overrides)
+        params = OmegaConf.to_container(node, resolve=True)
+        keys.append(store.result_key(params, 1))
+        # a root that resolves to itself anywhere, so that the model keys do not depend on the checkout
+        models.append(store.model_key(params, Path("/data/A-KIT"), job.build_estimator(config.load(node))))
+    # result keys from the commit before issue 19, model keys from the one before issue 23
+    assert keys == ["8a911f136ed1d155", "607999eeb676a6b9", "34c835bf9245cad4", "a751cdf4cf5b29ff"]
+    assert models == ["84a7f524bc2fca8c", "e5dd3460ba2c18f6", "74c89bb5d9d9fa83", "76d569020adc6258"]

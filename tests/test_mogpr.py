@@ -23,7 +23,7 @@ def toy(n, seed=0, speed=(1.0, 2.5)):
 
 def model_for(cfg, n=60, perturb=0.3):
     beams, v = toy(n)
-    est = MOGPR(cfg)
+    est = MOGPR(**vars(cfg))
     est._standardize(beams, v)
     model = est.build_model(torch.as_tensor(est._x(beams)), torch.as_tensor((v - est.y_mean) / est.y_std))
     with torch.no_grad():  # away from the initial values, so every gradient is generic
@@ -71,7 +71,7 @@ def reference_prediction(est, beams):
 def test_exact_predictions_match_gpytorch(noise):
     beams, v = toy(120)
     test_beams, _ = toy(30, seed=5)
-    est = MOGPR(MOGPRConfig(noise=noise, mean="ls", cache_rank=0, trainer=TrainerConfig(iterations=15))).fit(beams, v)
+    est = MOGPR(noise=noise, mean="ls", cache_rank=0, trainer=TrainerConfig(iterations=15)).fit(beams, v)
     mean, lat, pred = reference_prediction(est, test_beams)
     m, cov_pred = est.predict(test_beams)
     est.cfg.covariance = "latent"
@@ -85,7 +85,7 @@ def test_exact_predictions_match_gpytorch(noise):
 def test_cached_variance_bounds_and_approaches_the_exact_one():
     beams, v = toy(600)
     test_beams, _ = toy(100, seed=7)
-    est = MOGPR(MOGPRConfig(cache_rank=0, covariance="latent", trainer=TrainerConfig(iterations=30))).fit(beams, v)
+    est = MOGPR(cache_rank=0, covariance="latent", trainer=TrainerConfig(iterations=30)).fit(beams, v)
     exact = np.diagonal(est.predict(test_beams)[1], axis1=1, axis2=2)
     errors = []
     for rank in (32, 128):
@@ -110,8 +110,8 @@ def akit_pings(root, numbers, every=1):
 @pytest.mark.parametrize("mean", ["zero", "ls"])
 def test_fifty_iterations_from_the_documented_init_converge(akit_root, mean):
     beams, v = akit_pings(akit_root, range(1, 12), every=9)
-    short = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50))).fit(beams, v)
-    long = MOGPR(MOGPRConfig(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=200))).fit(beams, v)
+    short = MOGPR(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50)).fit(beams, v)
+    long = MOGPR(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=200)).fit(beams, v)
     assert short.history.loss[-1] < long.history.loss[-1] + 0.01, (short.history.loss[-1], long.history.loss[-1])
     assert float(short.model.likelihood.noise.detach()) < 0.1  # gpytorch's default init stays near 0.7
 
@@ -119,7 +119,7 @@ def test_fifty_iterations_from_the_documented_init_converge(akit_root, mean):
 def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
     beams, v = akit_pings(akit_root, range(1, 12), every=6)
     test_beams, test_v = akit_pings(akit_root, [12, 13])
-    est = MOGPR(MOGPRConfig()).fit(beams, v)
+    est = MOGPR().fit(beams, v)
     mean, cov = est.predict(test_beams)
     ls = least_squares(test_beams, janus_matrix()).velocity
     rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
@@ -147,14 +147,14 @@ def test_distribution_shift_ls_mean_falls_back_to_ls():
     test_b, test_v = pings([5, 6], (2.1, 2.5))
     rmse = lambda e: np.sqrt(np.mean(np.sum(e**2, 1)))  # noqa: E731
     ls = rmse(least_squares(test_b, janus_matrix()).velocity - test_v)
-    local_ls = MOGPR(MOGPRConfig(mean="ls", noise="shared", max_lengthscale=1.0)).fit(train_b, train_v)
-    zero = MOGPR(MOGPRConfig(mean="zero", noise="shared")).fit(train_b, train_v)
+    local_ls = MOGPR(mean="ls", noise="shared", max_lengthscale=1.0).fit(train_b, train_v)
+    zero = MOGPR(mean="zero", noise="shared").fit(train_b, train_v)
     assert rmse(local_ls.predict(test_b)[0] - test_v) < 1.05 * ls
     assert rmse(zero.predict(test_b)[0] - test_v) > 3 * ls
 
 
 def test_bad_kernel_config_is_a_clear_error():
     with pytest.raises(ValueError, match="estimator.kernels"):
-        MOGPR(MOGPRConfig(kernels=["rbf", "linear"])).fit(*toy(20))
+        MOGPR(kernels=["rbf", "linear"]).fit(*toy(20))
     with pytest.raises(ValueError, match="estimator.kernels"):
-        MOGPR(MOGPRConfig(kernels=[])).fit(*toy(20))
+        MOGPR(kernels=[]).fit(*toy(20))

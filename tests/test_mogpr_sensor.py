@@ -16,7 +16,7 @@ from tests.sensor_data import BIAS, MISSION_S, MISSIONS, SCALE, constant_error_m
 
 def trained(n=300, iterations=30, **kw):
     beams, v = toy(n)
-    return MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=iterations), **kw)).fit(beams, v)
+    return MOGPRSensor(cache_rank=0, trainer=TrainerConfig(iterations=iterations), **kw).fit(beams, v)
 
 
 @pytest.mark.parametrize("linear_mean", ["per_beam", "common"])
@@ -76,7 +76,7 @@ def test_fast_nll_matches_gpytorch_on_the_sensor_model(noise, missing, downdate)
     beams, v = toy(60)
     beams[np.random.default_rng(5).random(beams.shape) < missing] = np.nan
     cfg = MOGPRSensorConfig(cache_rank=0, noise=noise, trainer=TrainerConfig(iterations=1))
-    est = MOGPRSensor(cfg).fit(beams, v)
+    est = MOGPRSensor(**vars(cfg)).fit(beams, v)
     assert torch.isnan(est.model.train_targets).any() == (missing > 0)
     assert fast.downdate_is_cheaper(est.model.train_targets) == downdate
     model = est.model.train()
@@ -107,7 +107,7 @@ def test_recovers_a_known_bias_and_scale_factor_on_the_simulator(linear_mean, mi
     if linear_mean == "common":
         est = mission_sensor
     else:
-        est = MOGPRSensor(MOGPRSensorConfig(linear_mean=linear_mean, cache_rank=0)).fit(
+        est = MOGPRSensor(linear_mean=linear_mean, cache_rank=0).fit(
             *missions(MISSIONS, (1.0, 2.5), duration=MISSION_S))
     test_beams, test_v = missions([7, 8], (1.0, 2.5), duration=MISSION_S)
     mu, _, jac = est.systematic_error(test_v)
@@ -178,7 +178,7 @@ def test_other_beam_pitch_and_save_load(tmp_path):
     T = janus_matrix(30.0)
     beams, v = toy(300)
     beams = v @ T.T + BIAS + 0.02 * np.random.default_rng(1).standard_normal(beams.shape)
-    est = MOGPRSensor(beam_pitch_deg=30.0, cfg=MOGPRSensorConfig(trainer=TrainerConfig(iterations=20))).fit(beams, v)
+    est = MOGPRSensor(beam_pitch_deg=30.0, trainer=TrainerConfig(iterations=20)).fit(beams, v)
     v_hat, cov = est.predict(beams)
     assert np.sqrt(np.mean((v_hat - v) ** 2)) < 1.1 * np.sqrt(np.mean(((beams - BIAS) @ np.linalg.pinv(T).T - v) ** 2))
     est.save(tmp_path / "sensor.pt")
@@ -217,7 +217,7 @@ def test_a_beam_dead_in_the_training_data_is_left_out(tmp_path):
     beams, v = toy(300)
     beams[:, 2] = np.nan
     beams[::7, 0] = np.nan  # and some pings of beam 1 missing: beam 1 trains without them
-    est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=30))).fit(beams, v)
+    est = MOGPRSensor(cache_rank=0, trainer=TrainerConfig(iterations=30)).fit(beams, v)
     np.testing.assert_array_equal(est.trained, [True, True, False, True])
     Y = est.model.train_targets
     assert Y.shape == (300, 3) and torch.isnan(Y[:, 0]).sum() == len(range(0, 300, 7)) and torch.isfinite(Y[:, 1:]).all()
@@ -241,8 +241,8 @@ def test_each_beam_is_the_gp_on_its_own_pings(rank):
     too (rank above the rows: exact); the basis mean then comes from those rows as well."""
     beams, v = toy(150, seed=4)
     beams[np.random.default_rng(6).random(beams.shape) < 0.25] = np.nan
-    est = MOGPRSensor(MOGPRSensorConfig(cache_rank=rank, linear_mean="per_beam",
-                                        trainer=TrainerConfig(iterations=10))).fit(beams, v)
+    est = MOGPRSensor(cache_rank=rank, linear_mean="per_beam",
+                                        trainer=TrainerConfig(iterations=10)).fit(beams, v)
     cache, spec = est.cache, est.cache.spec
     X, Y = est.model.train_inputs[0], est.model.train_targets
     Xs = torch.as_tensor(np.random.default_rng(3).normal(size=(10, 3)))
@@ -270,9 +270,9 @@ def test_training_on_each_beams_own_pings_beats_complete_pings_only():
     beams, v = missions([1, 2, 3], (1.0, 2.5), duration=300.0)
     beams[np.random.default_rng(8).random(beams.shape) < 0.25] = np.nan
     cfg = lambda: MOGPRSensorConfig(cache_rank=0, trainer=TrainerConfig(iterations=30))  # noqa: E731
-    per_beam = MOGPRSensor(cfg()).fit(beams, v)
+    per_beam = MOGPRSensor(**vars(cfg())).fit(beams, v)
     complete = np.isfinite(beams).all(1)
-    only_complete = MOGPRSensor(cfg()).fit(beams[complete], v[complete])
+    only_complete = MOGPRSensor(**vars(cfg())).fit(beams[complete], v[complete])
     test_v = missions([7, 8], (1.0, 2.5), duration=MISSION_S)[1]
     truth = (SCALE * test_v) @ janus_matrix().T + BIAS
     err = [np.sqrt(np.mean((m.systematic_error(test_v)[0] - truth) ** 2)) for m in (per_beam, only_complete)]
@@ -288,7 +288,7 @@ def test_a_constant_beam_error_is_not_modelled_as_structure(constant_error_senso
     beams 0.0010 m/s per test ping on average, up to 0.0018, against 0)."""
     beams, v = constant_error_missions()
     selected = constant_error_sensor  # term_selection=bic, the default
-    kept_all = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, term_selection="none")).fit(beams, v)
+    kept_all = MOGPRSensor(cache_rank=0, term_selection="none").fit(beams, v)
     assert not selected.kept.any() and kept_all.kept.all() and selected.describe()["kernels_kept"] == []
     test_beams, test_v = missions([7, 8], (1.0, 2.5), duration=MISSION_S)
     mu, var, _ = selected.systematic_error(test_v)
@@ -310,14 +310,14 @@ def test_term_selection_keeps_structure_the_data_hold(mission_sensor):
     tests): BIC keeps a term, and the learned error is as near the truth as without selection."""
     beams, v = missions(MISSIONS, (1.0, 2.5), duration=MISSION_S)
     cfg = lambda selection: MOGPRSensorConfig(cache_rank=0, term_selection=selection)  # noqa: E731
-    selected, kept_all = mission_sensor, MOGPRSensor(cfg("none")).fit(beams, v)
+    selected, kept_all = mission_sensor, MOGPRSensor(**vars(cfg("none"))).fit(beams, v)
     assert selected.kept.any()
     test_v = missions([7, 8], (1.0, 2.5), duration=MISSION_S)[1]
     truth = (SCALE * test_v) @ janus_matrix().T + BIAS
     err = [np.sqrt(np.mean((m.systematic_error(test_v)[0] - truth) ** 2)) for m in (selected, kept_all)]
     assert err[0] < 1.1 * err[1] + 1e-4, err
     with pytest.raises(ValueError, match="estimator.term_selection"):
-        MOGPRSensor(cfg("aic")).fit(beams[:50], v[:50])
+        MOGPRSensor(**vars(cfg("aic"))).fit(beams[:50], v[:50])
 
 
 def test_posterior_without_kernel_terms_is_generalised_least_squares():
@@ -372,7 +372,7 @@ def test_a_noise_that_grows_with_speed_gets_an_r_that_follows_it():
     test_beams, test_v = speed_noise(3000, np.random.default_rng(1))
     coverage = {}
     for model in ("constant", "speed"):
-        est = MOGPRSensor(MOGPRSensorConfig(cache_rank=0, noise_model=model, trainer=TrainerConfig(iterations=30)))
+        est = MOGPRSensor(cache_rank=0, noise_model=model, trainer=TrainerConfig(iterations=30))
         est.fit(beams, v)
         v_hat, cov = est.predict(test_beams)
         coverage[model] = np.array([[c[a] for a in "xyz"] for c in coverage_by_speed(v_hat, test_v, cov).values()])

@@ -149,18 +149,18 @@ def test_svgp_posterior_cache_is_gpytorchs_prediction():
 
 
 @pytest.mark.parametrize("inference", ["sgpr", "svgp"])
-@pytest.mark.parametrize("cls,config", [(MOGPRSensor, MOGPRSensorConfig), (MOGPR, MOGPRConfig)])
-def test_sparse_estimators_save_and_load(cls, config, inference):
+@pytest.mark.parametrize("cls", [MOGPRSensor, MOGPR])
+def test_sparse_estimators_save_and_load(cls, inference):
     """A trained sparse model round-trips through save/load (its inference, inducing points and
     variational state included) and predicts the same."""
     beams, v = toy(300)
     trainer = TrainerConfig(iterations=3, batch_size=100 if inference == "svgp" else None)
-    est = cls(config(inference=inference, inducing=20, trainer=trainer)).fit(beams, v)
+    est = cls(inference=inference, inducing=20, trainer=trainer).fit(beams, v)
     assert est.inference == inference
     buf = io.BytesIO()
     est.save(buf)
     buf.seek(0)
-    loaded = cls(config()).load(buf)
+    loaded = cls().load(buf)
     assert loaded.inference == inference and loaded.cfg.inducing == 20
     test_beams, _ = toy(40, seed=1)
     for a, b in zip(est.predict(test_beams), loaded.predict(test_beams)):
@@ -175,7 +175,7 @@ def test_sparse_sensor_is_as_accurate_as_the_exact_one():
     rmse, cover = {}, {}
     for inference in ("exact", "sgpr"):
         cfg = MOGPRSensorConfig(inference=inference, inducing=64, cache_rank=0, trainer=TrainerConfig(iterations=30))
-        v_hat, cov = MOGPRSensor(cfg).fit(beams, v).predict(test_beams)
+        v_hat, cov = MOGPRSensor(**vars(cfg)).fit(beams, v).predict(test_beams)
         err = v_hat - test_v
         rmse[inference] = np.sqrt((err ** 2).sum(1).mean())
         cover[inference] = (np.abs(err) < 2 * np.sqrt(np.diagonal(cov, 0, 1, 2))).mean(0)
@@ -186,7 +186,7 @@ def test_sparse_sensor_is_as_accurate_as_the_exact_one():
 
 def test_inference_choice():
     """auto: exact up to EXACT_MAX_N, SGPR above, SVGP when n m passes SGPR_MAX_NM; unknown
-    names and an empty inducing set are errors naming the config key."""
+    names and an empty inducing set are errors naming the config key (the schema's check)."""
     cfg = MOGPRConfig()
     assert gp.inference_for(cfg, gp.EXACT_MAX_N) == "exact"
     assert gp.inference_for(cfg, gp.EXACT_MAX_N + 1) == "sgpr"
@@ -194,9 +194,9 @@ def test_inference_choice():
     assert gp.inference_for(MOGPRConfig(inference="exact"), 10**6) == "exact"
     assert gp.inference_for(MOGPRConfig(inference="sparse"), 100) == "sgpr"
     with pytest.raises(ValueError, match="estimator.inference"):
-        gp.inference_for(MOGPRConfig(inference="nystrom"), 100)
+        MOGPRConfig(inference="nystrom").check()
     with pytest.raises(ValueError, match="estimator.inducing"):
-        gp.inference_for(MOGPRConfig(inference="sparse", inducing=0), 100)
+        MOGPRConfig(inference="sparse", inducing=0).check()
 
 
 @pytest.mark.parametrize("keep", [[True, True, True], [True, False, True], [False, False, False]])
@@ -232,9 +232,9 @@ def test_sparse_sensor_drops_the_terms_a_constant_error_does_not_need(constant_e
     beams, v = constant_error_missions()
     cfg = lambda selection="bic": MOGPRSensorConfig(  # noqa: E731
         inference="sgpr", inducing=64, cache_rank=0, term_selection=selection)
-    sparse_sel, exact_sel = MOGPRSensor(cfg()).fit(beams, v), constant_error_sensor
+    sparse_sel, exact_sel = MOGPRSensor(**vars(cfg())).fit(beams, v), constant_error_sensor
     assert sparse_sel.describe()["kernels_kept"] == [] == exact_sel.describe()["kernels_kept"]
-    assert MOGPRSensor(cfg("none")).fit(beams, v).kept.all()
+    assert MOGPRSensor(**vars(cfg("none"))).fit(beams, v).kept.all()
     test_beams = missions([7, 8], (1.0, 2.5), duration=MISSION_S)[0]
     (v_s, cov_s), (v_e, cov_e) = sparse_sel.predict(test_beams), exact_sel.predict(test_beams)
     # the same model; the noise each refits differs by the trained starting point

@@ -3,15 +3,15 @@ launcher (the joblib and submitit launchers' process boundaries are in test_trac
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from types import SimpleNamespace
 
 import mlflow
 import numpy as np
 import torch
 import pytest
 
-from dvlprob import experiment, report
+from dvlprob import report
 from dvlprob.estimators import LeastSquares
+from dvlprob.run import store
 from tests.conftest import SMALL_SIM, run_app
 
 
@@ -47,30 +47,27 @@ def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path,
     assert len(list((tmp_path / "cache").glob("beamsnet-*.pt"))) == 2
 
 
-def ls_training(monkeypatch, tmp_path, key, fit):
-    """``experiment.trained_estimator`` on an LS model with this cache key, trained by ``fit``;
-    returns the config that caches it under ``tmp_path/cache``."""
-    monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
-    monkeypatch.setattr(experiment, "model_key", lambda params, root, estimator: key)
-    monkeypatch.setattr(experiment, "fitted", fit)
-    return SimpleNamespace(cache_dir=str(tmp_path / "cache"))
+def cached_ls(tmp_path, key, fit):
+    """``store.cached_model`` of an LS model with this key under ``tmp_path/cache``, trained by
+    ``fit`` (which returns the training time)."""
+    return store.cached_model(str(tmp_path / "cache"), key, LeastSquares(), LeastSquares, fit)
 
 
-def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path, monkeypatch):
+def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
     """Two jobs that need the same model, side by side (threads here; the lock is an flock on
     the model's file, which separate opens contend for like separate processes): one trains it
     under the lock, the other waits for it and loads the result. Training takes 0.5 s, so
     without the lock both would find no model and train."""
     calls = []
 
-    def slow_fit(estimator, pairs):
+    def slow_fit(estimator):
         calls.append(1)
         time.sleep(0.5)
-        return estimator.fit(np.eye(4), np.zeros((4, 3))), 0.5
+        estimator.fit(np.eye(4), np.zeros((4, 3)))
+        return 0.5
 
-    cfg = ls_training(monkeypatch, tmp_path, "shared", slow_fit)
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(lambda _: experiment.trained_estimator(cfg, {}, tmp_path, []), range(2)))
+        results = list(pool.map(lambda _: cached_ls(tmp_path, "shared", slow_fit), range(2)))
     assert len(calls) == 1 and sorted(seconds for _, seconds in results) == [0.0, 0.5]
     assert [p.name for p in (tmp_path / "cache").glob("*.pt")] == ["ls-shared.pt"]
 
@@ -157,23 +154,23 @@ def test_scenario_report_has_a_table_per_dvl_error_with_its_oracle(tmp_path, swe
     assert (tmp_path / "report" / "dvl_errors.png").stat().st_size > 1000
 
 
-def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, monkeypatch, caplog):
+def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, caplog):
     """A file in cache_dir that no longer loads (saved by an older version) is replaced, not fatal."""
     fits = []
 
-    def fit(estimator, pairs):
+    def fit(estimator):
         fits.append(1)
-        return estimator.fit(np.eye(4), np.eye(4)[:, :3]), 1.0
+        estimator.fit(np.eye(4), np.eye(4)[:, :3])
+        return 1.0
 
-    cfg = ls_training(monkeypatch, tmp_path, "old", fit)
     path = tmp_path / "cache" / "ls-old.pt"
     path.parent.mkdir()
     torch.save({"T": torch.eye(3)}, path)  # a state without the keys the current LS saves
     with caplog.at_level("WARNING", logger="dvlprob"):
-        _, seconds = experiment.trained_estimator(cfg, {}, tmp_path, [])
+        _, seconds = cached_ls(tmp_path, "old", fit)
     assert "does not load" in caplog.text and fits == [1] and seconds == 1.0
     LeastSquares().load(path)  # rewritten by the current version
-    assert experiment.trained_estimator(cfg, {}, tmp_path, [])[1] == 0.0 and fits == [1]
+    assert cached_ls(tmp_path, "old", fit)[1] == 0.0 and fits == [1]
 
 
 def test_report_labels_name_the_update_and_a_disabled_motion_constraint():

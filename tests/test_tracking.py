@@ -18,7 +18,8 @@ import mlflow
 import pytest
 from mlflow import MlflowClient
 
-from dvlprob import report, tracking
+from dvlprob import report, sweep, tracking
+from dvlprob.metrics import NAV_KEYS
 from tests.conftest import ROOT, SMALL_SIM, Server, fork_app, free_port, run_app, wait_status
 
 #: A down server is found in seconds: MLflow's own HTTP retries off in the job processes.
@@ -122,7 +123,7 @@ def test_many_writers_at_once_on_a_fresh_sqlite_store(tmp_path):
         bias = float(r.data.params["dvl.bias"])
         row = next(line for line in text.splitlines() if line.startswith(f"| {bias:.3f} | LS |"))
         cells = [re.sub(r"\*", "", c).split()[0] for c in row.strip("|").split("|")[2:]]
-        assert cells == [f"{r.data.metrics[f'traj3/ekf_rmse_{k}']:.3f}" for k in report.NAV_KEYS]
+        assert cells == [f"{r.data.metrics[f'traj3/ekf_rmse_{k}']:.3f}" for k in NAV_KEYS]
     for name in ("rmse_vs_bias_traj3.png", "r_std_traj3.png", "tracks_traj3.png"):
         assert (tmp_path / "report" / name).stat().st_size > 1000 and name in text
 
@@ -144,7 +145,9 @@ def test_a_job_killed_mid_fit_is_marked_killed_and_recomputed(tmp_path):
                         "estimator.trainer.iterations=200", "estimator.cache_rank=16")
     proc = popen(*args)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (children(uri, status="FINISHED") and children(uri, status="RUNNING")):
+    # the second's run is RUNNING with its params logged (they follow the run's creation)
+    while time.monotonic() < deadline and not (children(uri, status="FINISHED") and any(
+            "estimator.kernels" in r.data.params for r in children(uri, status="RUNNING"))):
         time.sleep(0.1)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -160,20 +163,19 @@ def test_a_job_killed_mid_fit_is_marked_killed_and_recomputed(tmp_path):
     assert len(list((tmp_path / "cache").glob("mogpr-*.pt"))) == 2
 
 
-def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path, monkeypatch):
+def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path):
     """A process killed while it writes a model to the cache leaves at most its temporary file;
     the next job finds no model, trains and writes one that loads. (The writer is a child forked
     from this process, whose save writes the first bytes of a torch file and then SIGKILLs it.)"""
-    from types import SimpleNamespace
-
-    from dvlprob import experiment
     from dvlprob.estimators import LeastSquares
+    from dvlprob.run import store
 
     fits = []
-    monkeypatch.setattr(experiment, "configured_estimator", lambda cfg: LeastSquares())
-    monkeypatch.setattr(experiment, "model_key", lambda params, root, est: "k")
-    monkeypatch.setattr(experiment, "fitted", lambda est, pairs: (fits.append(1) or est, 1.0))
-    cfg = SimpleNamespace(cache_dir=str(tmp_path / "cache"))
+
+    def cached():
+        return store.cached_model(str(tmp_path / "cache"), "k", LeastSquares(), LeastSquares,
+                                  lambda est: fits.append(1) or 1.0)
+
     pid = os.fork()
     if pid == 0:  # the writer
         def save_half(self, path):
@@ -182,12 +184,12 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path, monkeypatch
 
         LeastSquares.save = save_half
         try:
-            experiment.trained_estimator(cfg, {}, tmp_path, [])
+            cached()
         finally:
             os._exit(1)
     assert wait_status(pid) == -signal.SIGKILL
     assert not (tmp_path / "cache" / "ls-k.pt").exists() and list((tmp_path / "cache").glob("ls-k.*.tmp"))
-    assert experiment.trained_estimator(cfg, {}, tmp_path, [])[1] == 1.0 and fits == [1]
+    assert cached()[1] == 1.0 and fits == [1]
     LeastSquares().load(tmp_path / "cache" / "ls-k.pt")
 
 
@@ -254,5 +256,5 @@ def test_a_parent_run_left_by_a_dead_sweep_is_marked_killed(tmp_path, store):
     mine = c.create_run(exp, tags={**tags, tracking.SWEEP_DIR_TAG: "/sweeps/a"}).info.run_id
     other_folder = c.create_run(exp, tags={**tags, tracking.SWEEP_DIR_TAG: "/sweeps/b"}).info.run_id
     live = c.create_run(exp, tags={**tags, tracking.PID_TAG: str(os.getpid()), tracking.SWEEP_DIR_TAG: "/sweeps/a"}).info.run_id
-    tracking.reap_stale_sweeps(c, cfg, exp, "/sweeps/a")
+    sweep.reap_stale_sweeps(c, cfg, exp, "/sweeps/a")
     assert [c.get_run(r).info.status for r in (mine, other_folder, live)] == ["KILLED", "RUNNING", "RUNNING"]

@@ -1,6 +1,7 @@
-# BeamsNet (Cohen & Klein 2022). Schema and defaults: dvlprob.config.BeamsNetConfig.
+# BeamsNet (Cohen & Klein 2022). Schema and defaults: dvlprob.config.estimator.BeamsNetConfig.
 defaults:
   - schema_beamsnet
+_target_: dvlprob.estimators.BeamsNet
 name: beamsnet
 version: v2         # v2: current + 3 past beam samples (the paper's comparison) | v1: IMU windows
 trainer:

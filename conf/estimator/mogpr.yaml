@@ -1,6 +1,7 @@
-# MOGPR (paper sections MOGPR, Proposed Approach). Schema and defaults: dvlprob.config.MOGPRConfig.
+# MOGPR (paper sections MOGPR, Proposed Approach). Schema and defaults: dvlprob.config.estimator.MOGPRConfig.
 defaults:
   - schema_mogpr
+_target_: dvlprob.estimators.MOGPR
 name: mogpr
 kernels: [rbf, matern32, rq]
 ard: true

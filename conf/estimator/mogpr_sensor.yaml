@@ -1,7 +1,8 @@
 # MOGPRSensor: the GP as the DVL's forward error model, velocity -> beam residual, inverted per
-# ping by weighted Gauss-Newton (dvlprob.estimators.mogpr_sensor). Schema: dvlprob.config.MOGPRSensorConfig.
+# ping by weighted Gauss-Newton (dvlprob.estimators.mogpr_sensor). Schema: dvlprob.config.estimator.MOGPRSensorConfig.
 defaults:
   - schema_mogpr_sensor
+_target_: dvlprob.estimators.MOGPRSensor
 name: mogpr_sensor
 kernels: [rbf, matern32, rq]
 ard: true

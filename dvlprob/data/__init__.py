@@ -28,9 +28,6 @@ def resolve_root(cfg: DataConfig) -> Path:
 
 def load_split(cfg: DataConfig, root: Path, progress: bool = False) -> tuple[list[Trajectory], list[Trajectory]]:
     """Load ``data.train`` and ``data.test`` trajectories from ``root``."""
-    overlap = set(cfg.train) & set(cfg.test)
-    if overlap:
-        raise ValueError(f"data.train and data.test share trajectories {sorted(overlap)}")
     numbers = list(cfg.train) + list(cfg.test)
     loaded = {n: load_trajectory(root, n, cfg.imu_rate_hz, cfg.dvl_rate_hz)
               for n in tqdm(numbers, desc="load", disable=not progress)}

@@ -13,7 +13,6 @@ the convention the INS (``dvlprob.nav.ins``) assumes. Navigation-grade errors ar
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import tempfile
@@ -23,10 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from dvlprob import earth
-from dvlprob.config import SimConfig
+from dvlprob.config.data import MANOEUVRES, SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
 from dvlprob.dvl import mounting_dcm, velocity_at_dvl
+from dvlprob.files import digest
 from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 
@@ -49,8 +49,11 @@ SWAY_PER_TURN_RATE = -2.0
 SWAY_AMPLITUDE, HEAVE_AMPLITUDE, OSCILLATION_PERIOD_S = 0.05, 0.02, 80.0
 #: Straight-leg duration between manoeuvres [s].
 LEG_S = (8.0, 30.0)
-#: How often the planner draws each manoeuvre (relative weights).
-MANOEUVRE_WEIGHTS = {"turn": 0.5, "speed": 0.25, "depth": 0.25}
+#: How often the planner draws each manoeuvre (relative weights, in ``MANOEUVRES`` order:
+#: turn, speed, depth).
+MANOEUVRE_WEIGHTS = dict(zip(MANOEUVRES, (0.5, 0.25, 0.25)))
+#: Hex digits of a simulated mission set's folder name (``config_key``).
+SIM_KEY_LENGTH = 10
 
 
 @dataclass
@@ -115,9 +118,6 @@ def plan_mission(cfg: SimConfig, rng: np.random.Generator) -> Mission:
                       np.deg2rad(START_LON_DEG + rng.uniform(-0.01, 0.01)),
                       -depth, rng.uniform(-np.pi, np.pi), u, [], [], [],
                       (rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)))
-    unknown = set(cfg.manoeuvres) - set(MANOEUVRE_WEIGHTS)
-    if unknown:
-        raise ValueError(f"data.sim.manoeuvres: unknown {sorted(unknown)} (one of {', '.join(MANOEUVRE_WEIGHTS)})")
     if not cfg.manoeuvres:
         return mission
     kinds = [k for k in MANOEUVRE_WEIGHTS if k in cfg.manoeuvres]
@@ -222,8 +222,7 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
 def config_key(cfg: SimConfig) -> str:
     """Short hash of the simulator config: the cache folder name of its missions (``straight``
     only when set, so that the missions simulated before it keep their folder)."""
-    params = {k: v for k, v in asdict(cfg).items() if not (k == "straight" and not v)}
-    return hashlib.sha1(json.dumps(params, sort_keys=True).encode()).hexdigest()[:10]
+    return digest({k: v for k, v in asdict(cfg).items() if not (k == "straight" and not v)}, SIM_KEY_LENGTH)
 
 
 def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:

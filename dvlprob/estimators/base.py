@@ -16,9 +16,22 @@ class Estimator(ABC):
     ``context`` carries what the data layer builds for models that need more than the current
     ping (past beam windows, IMU windows), in time order per trajectory; models that use only
     the current ping ignore it.
+
+    The app builds an estimator from its YAML (``conf/estimator/<option>.yaml``): the class that
+    ``_target_`` names, called with the YAML's other keys (``name`` among them) and
+    ``beam_pitch_deg``. A user's own estimator is a subclass in their own package whose
+    constructor takes those keys, with its YAML in their own conf folder
+    (``hydra.searchpath=[file://DIR]``): ``python -m dvlprob estimator=<option>`` runs it.
     """
 
+    #: The estimator's family (the YAML's ``name``): model files, runs and reports are named by it.
     name: str
+    #: What reports call it (default: ``name``), and whether it is a classical baseline, listed
+    #: before the learned models.
+    title: str = ""
+    baseline: bool = False
+    #: Whether training shows progress bars (the app sets it from ``progress``).
+    progress: bool = False
     #: Config fields that change only ``predict``, not the trained state (kept out of model keys).
     prediction_settings: tuple[str, ...] = ()
     #: Part of the model cache key: raised when ``fit`` trains differently for the same config,

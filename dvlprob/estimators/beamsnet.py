@@ -20,12 +20,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from dvlprob.config import BeamsNetConfig
+from dvlprob.config.estimator import BeamsNetConfig, build
+from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, N_BEAMS
 from dvlprob.data.context import Context
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.training import History, fit, split
 
-N_BEAMS, N_OUTPUTS, IMU_AXES = 4, 3, 3
+N_OUTPUTS, IMU_AXES = 3, 3
 
 
 class BeamsNetV2(nn.Module):
@@ -59,14 +60,16 @@ class BeamsNetV1(nn.Module):
 
 
 class BeamsNet(Estimator):
-    name = "beamsnet"
+    name, title = "beamsnet", "BeamsNet"
 
-    def __init__(self, cfg: BeamsNetConfig | None = None, progress: bool = False):
-        self.cfg = cfg or BeamsNetConfig()
-        self.progress = progress
+    def __init__(self, beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, **options: Any):
+        """``options``: the keys of ``BeamsNetConfig`` (conf/estimator/beamsnet.yaml; ``trainer``
+        as a dict or a ``TrainerConfig``), checked. The network learns the beam geometry itself,
+        so ``beam_pitch_deg`` is not used."""
+        self.cfg = build(BeamsNetConfig, options)
+        self.cfg.check()
+        self.name = self.cfg.name
         self.history: History | None = None
-        if self.cfg.version not in ("v1", "v2"):
-            raise ValueError(f"estimator.version must be 'v1' or 'v2', got {self.cfg.version!r}")
 
     def _network(self, history: int, imu_window: int) -> nn.Module:
         net = BeamsNetV2(history) if self.cfg.version == "v2" else BeamsNetV1(imu_window)

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dvlprob.config import DVL_MANUFACTURER_STD, LSCovariance
+from dvlprob.config.estimator import DVL_MANUFACTURER_STD, LSConfig, LSCovariance
 from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, janus_matrix, least_squares, ls_covariance
 from dvlprob.estimators.base import Estimator
 
@@ -18,10 +18,14 @@ class LeastSquares(Estimator):
     ping received (``propagated``: the exact LS error covariance for white beam noise, eq.
     (eqn:99); beam bias is not in it). Pings with fewer than 3 valid beams get NaN velocity."""
 
-    name = "ls"
+    name, title, baseline = "ls", "LS", True
 
-    def __init__(self, beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, r_std: float = DVL_MANUFACTURER_STD,
-                 covariance: LSCovariance = LSCovariance.constant, beam_noise_std: float = DVL_MANUFACTURER_STD):
+    def __init__(self, name: str = "ls", covariance: LSCovariance | str = LSCovariance.constant,
+                 r_std: float = DVL_MANUFACTURER_STD, beam_noise_std: float = DVL_MANUFACTURER_STD,
+                 beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG):
+        """The keys of ``LSConfig`` (conf/estimator/ls.yaml) and the DVL's beam pitch [deg]."""
+        LSConfig(name=name, covariance=covariance, r_std=r_std, beam_noise_std=beam_noise_std).check()
+        self.name = name
         self.T = janus_matrix(beam_pitch_deg)
         self.propagated = LSCovariance(covariance) is LSCovariance.propagated
         self.R = beam_noise_std**2 * np.linalg.inv(self.T.T @ self.T) if self.propagated else r_std**2 * np.eye(3)

@@ -48,7 +48,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from dvlprob.config import MOGPRSensorConfig
+from dvlprob.config.estimator import MOGPRSensorConfig, build
 from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
@@ -58,11 +58,6 @@ from dvlprob.estimators.training import History
 
 log = logging.getLogger(__name__)
 
-#: ``estimator.linear_mean``: eq. (eqn:7)'s scale factor and bias common to the beams, the same with the
-#: DVL's misalignment, or each beam's own.
-LINEAR_MEANS = ("common", "mounting", "per_beam")
-#: ``estimator.noise_model``: one beam noise level, or one that grows with the speed.
-NOISE_MODELS = ("constant", "speed")
 #: Standardisation keys saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained", "kept")
 #: The noise profile (a, c) of ``noise_model=constant``, also that of models saved before profiles.
@@ -74,18 +69,18 @@ class MOGPRSensor(Estimator):
 
     Works on plain arrays: ``MOGPRSensor().fit(beams, v)``; ``beam_pitch_deg`` for another DVL."""
 
-    name = "mogpr_sensor"
+    name, title = "mogpr_sensor", "MOGPRSensor"
     prediction_settings = ("cache_rank", "gn_max_iterations", "gn_tolerance")
     #: 1: pings with all four beams; 2: each beam trains on its own pings; 3: BIC term selection;
     #: 4: term selection for SGPR too
     training_version = 4
 
-    def __init__(self, cfg: MOGPRSensorConfig | None = None, progress: bool = False,
-                 beam_pitch_deg: float | None = None):
-        self.cfg = cfg or MOGPRSensorConfig()
-        if beam_pitch_deg is not None:
-            self.cfg.beam_pitch_deg = beam_pitch_deg
-        self.progress = progress
+    def __init__(self, **options: Any):
+        """``options``: the keys of ``MOGPRSensorConfig`` (conf/estimator/mogpr_sensor.yaml;
+        ``trainer`` as a dict or a ``TrainerConfig``), checked."""
+        self.cfg = build(MOGPRSensorConfig, options)
+        self.cfg.check()
+        self.name = self.cfg.name
         self.T = janus_matrix(self.cfg.beam_pitch_deg)
         self.history: History | None = None
         self.cache: Posterior | None = None
@@ -105,8 +100,6 @@ class MOGPRSensor(Estimator):
         Weights (s, [phi_x, phi_y, phi_z,] b) in each trained beam's standardised units
         (``cache.SharedBasis``; v = x x_std + x_mean, y_i = (r_i - y_mean_i) / y_std_i). None for
         ``per_beam`` (each beam its own A_i, c_i)."""
-        if self.cfg.linear_mean not in LINEAR_MEANS:
-            raise ValueError(f"estimator.linear_mean must be one of {LINEAR_MEANS}, got {self.cfg.linear_mean!r}")
         if self.cfg.linear_mean == "per_beam":
             return None
         T = self.T[self.trained]
@@ -180,8 +173,6 @@ class MOGPRSensor(Estimator):
         (NaN: not received) less mu_r: least squares of |r| on [1, |v|] over the received beams,
         scaled to a mean of 1 of (a + c |v|)^2 over the pings; c >= 0. CONSTANT_PROFILE for
         ``constant``."""
-        if self.cfg.noise_model not in NOISE_MODELS:
-            raise ValueError(f"estimator.noise_model must be one of {NOISE_MODELS}, got {self.cfg.noise_model!r}")
         if self.cfg.noise_model == "constant":
             return np.array(CONSTANT_PROFILE)
         r = np.abs(residual - self.systematic_mean(velocity)[:, self.trained])
@@ -202,9 +193,6 @@ class MOGPRSensor(Estimator):
     def select_terms(self) -> np.ndarray:
         """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL or
         SGPR's collapsed bound, so an SVGP model keeps all), logged."""
-        if self.cfg.term_selection not in gp.TERM_SELECTION:
-            raise ValueError(f"estimator.term_selection must be one of {gp.TERM_SELECTION}, "
-                             f"got {self.cfg.term_selection!r}")
         kept = np.ones(len(self.cfg.kernels), dtype=bool)
         if self.cfg.term_selection == "bic" and self.inference in gp.SELECTABLE:
             kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels), self.inference))

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import block_diag
 
+from dvlprob.config import DVLConfig
 from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
 from dvlprob.nav.states import FilterState
 from dvlprob.rotations import cross, skew
@@ -53,10 +54,10 @@ class DVLMount:
     C_bd: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     @classmethod
-    def from_config(cls, lever_arm_m, mounting_deg) -> "DVLMount":
-        """From ``dvl.lever_arm_m`` and ``dvl.mounting_deg`` (roll, pitch, yaw of the DVL frame in
-        the body frame)."""
-        return cls(np.asarray(lever_arm_m, dtype=float), mounting_dcm(mounting_deg))
+    def from_config(cls, dvl: DVLConfig) -> "DVLMount":
+        """The configured installation: ``dvl.lever_arm_m`` and ``dvl.mounting_deg`` (roll, pitch,
+        yaw of the DVL frame in the body frame)."""
+        return cls(np.asarray(dvl.lever_arm_m, dtype=float), mounting_dcm(dvl.mounting_deg))
 
     def velocity(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
         """Eq. (1): the DVL's velocity in its frame, (3,)."""
@@ -144,9 +145,6 @@ class MotionConstraint:
     def from_statistics(cls, std_mps, time_s, dt: float) -> "MotionConstraint":
         """From the body velocity's std sigma (2,) [m/s] and correlation time tau (2,) [s]
         (``ekf.constraint_std_mps``, ``ekf.constraint_time_s``)."""
-        for key, val in (("ekf.constraint_std_mps", std_mps), ("ekf.constraint_time_s", time_s)):
-            if len(val) != 2 or not all(np.isfinite(v) and v > 0 for v in val):
-                raise ValueError(f"{key} must be two positive numbers (body y, z), got {list(val)}")
         return cls(np.diag(2.0 * np.square(std_mps) * np.asarray(time_s, dtype=float) / dt))
 
     def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
@@ -192,10 +190,11 @@ class Constrained:
         return np.concatenate([m.H(x, w_ib) for m in self.parts])
 
 
-Measurement = VelocityUpdate | BeamUpdate | Constrained
+#: What the filter takes from the DVL at one epoch.
+DVLMeasurement = VelocityUpdate | BeamUpdate | Constrained
 
 
-def constrain(measurements: list[Measurement], constraint: MotionConstraint) -> list[Measurement]:
+def constrain(measurements: list[DVLMeasurement], constraint: MotionConstraint) -> list[DVLMeasurement]:
     """The motion constraint below every DVL model with fewer than 3 usable beams."""
     return [Constrained(m, constraint) if not m.usable() or m.beams < MIN_BEAMS else m for m in measurements]
 

@@ -1,7 +1,7 @@
-"""The filter over one trajectory: from GT at its first covered epoch, through one DVL
-measurement model per ping (with the motion constraint below pings of fewer than 3 beams), and
-the aiding sensors simulated from GT. Shared by the experiment (scored runs) and the
-self-supervised labels (``dvlprob.labels``)."""
+"""The filter over one trajectory, and the smoother when asked: from GT at its first covered
+epoch, through one DVL measurement model per ping (with the motion constraint below pings of
+fewer than 3 beams), and the aiding sensors simulated from GT. Shared by the scored runs
+(``dvlprob.run.scores``) and the self-supervised labels (``dvlprob.labels``)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import numpy as np
 from dvlprob.config import EKFConfig
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.nav import aiding
-from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement
+from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement, Solution
 from dvlprob.nav.ins import NavState, first_epoch
-from dvlprob.nav.measurements import MotionConstraint, constrain
+from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
+from dvlprob.nav.smoother import smooth
 
 
 def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
@@ -31,13 +32,16 @@ def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) 
     return aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), cfg, rng)
 
 
-def forward(traj: Trajectory, measurements: list[Measurement], cfg: EKFConfig,
-            aids: list[list[Measurement]] | None = None) -> EKFResult:
+def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
+             aids: list[list[Measurement]] | None = None) -> tuple[EKFResult, Solution | None]:
     """``INSDVLFilter(cfg).run`` over the trajectory from its GT state at the first epoch the
-    IMU covers, with ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams."""
+    IMU covers, with ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams
+    and each epoch's aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts``
+    (else None)."""
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
     if cfg.motion_constraint:
         constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
                                                       float(np.median(np.diff(traj.dvl.t))))
         measurements = constrain(measurements, constraint)
-    return INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements, aids)
+    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements, aids)
+    return res, smooth(res) if cfg.smoother == "rts" else None

@@ -12,7 +12,7 @@ import logging
 import numpy as np
 import torch
 
-from dvlprob.config import MOGPRConfig
+from dvlprob.config.estimator import MOGPRConfig, build
 from dvlprob.dvl import janus_matrix
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
@@ -20,9 +20,8 @@ from dvlprob.estimators.mogpr.cache import Posterior
 from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
 from dvlprob.estimators.training import History
 
-#: Velocity axes, the outputs.
 log = logging.getLogger(__name__)
-
+#: Velocity axes, the outputs.
 N_OUTPUTS = 3
 #: Standardisation and mean-function arrays saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "mean_A", "mean_c")
@@ -31,13 +30,16 @@ INIT_FOR_MEAN = {"zero": "near_linear", "ls": "residual"}
 
 
 class MOGPR(Estimator):
-    name = "mogpr"
+    name, title = "mogpr", "MOGPR"
     #: Settings that only change ``predict``: not saved with a trained model, not in its cache key.
     prediction_settings = ("covariance", "cache_rank")
 
-    def __init__(self, cfg: MOGPRConfig | None = None, progress: bool = False):
-        self.cfg = cfg or MOGPRConfig()
-        self.progress = progress
+    def __init__(self, **options: Any):
+        """``options``: the keys of ``MOGPRConfig`` (conf/estimator/mogpr.yaml; ``trainer`` as a
+        dict or a ``TrainerConfig``), checked; the defaults are the paper's settings."""
+        self.cfg = build(MOGPRConfig, options)
+        self.cfg.check()
+        self.name = self.cfg.name
         self.history: History | None = None
         self.cache: Posterior | None = None
         self.inference = "exact"  # resolved from cfg.inference by fit
@@ -50,13 +52,10 @@ class MOGPR(Estimator):
             raise ValueError("MOGPR.fit: an input beam or output axis is constant in the training data")
         if self.cfg.mean == "zero":
             self.mean_A, self.mean_c = np.zeros((N_OUTPUTS, beams.shape[1])), np.zeros(N_OUTPUTS)
-        elif self.cfg.mean == "ls":
-            # standardised LS: y_s = (pinv(T) (x_s * x_std + x_mean) - y_mean) / y_std
+        else:  # ls: standardised LS, y_s = (pinv(T) (x_s * x_std + x_mean) - y_mean) / y_std
             Tp = np.linalg.pinv(janus_matrix(self.cfg.beam_pitch_deg))
             self.mean_A = (Tp * self.x_std[None, :]) / self.y_std[:, None]
             self.mean_c = (Tp @ self.x_mean - self.y_mean) / self.y_std
-        else:
-            raise ValueError(f"estimator.mean must be 'zero' or 'ls', got {self.cfg.mean!r}")
 
     def _x(self, beams: np.ndarray) -> np.ndarray:
         return (beams - self.x_mean) / self.x_std
@@ -92,8 +91,6 @@ class MOGPR(Estimator):
         """Mean (M, 3) and diagonal covariance (M, 3, 3) [m/s, (m/s)^2]; NaN beams give NaN."""
         if self.cache is None:
             raise RuntimeError("MOGPR.predict before fit or load")
-        if self.cfg.covariance not in ("latent", "predictive"):
-            raise ValueError(f"estimator.covariance must be 'latent' or 'predictive', got {self.cfg.covariance!r}")
         beams = np.asarray(beams, dtype=float)
         ok = np.isfinite(beams).all(1)
         mean, var = np.full((len(beams), N_OUTPUTS), np.nan), np.full((len(beams), N_OUTPUTS), np.nan)

@@ -48,10 +48,6 @@ EXACT_MAX_N = 5000
 #: n = 50,000, m = 1,024: n m = 5.1e7, benchmarks/mogpr_scale.py), so n m <= 1.5e8 stays under
 #: ~15 GiB of the 24 GiB machine.
 SGPR_MAX_NM = 150_000_000
-INFERENCE = ("auto", "exact", "sparse", "sgpr", "svgp")
-#: ``estimator.term_selection``: keep every kernel term, or drop the terms the data do not support
-#: by the Bayesian information criterion (``select_terms``).
-TERM_SELECTION = ("none", "bic")
 #: L-BFGS iterations of the noise refit after term selection: one or a few noise levels, a
 #: smooth problem (the simulator's converges in 5 loss evaluations; 20 and 100 give the same noise).
 NOISE_REFIT_ITERATIONS = 20
@@ -60,15 +56,11 @@ NOISE_REFIT_ITERATIONS = 20
 def inference_for(cfg: GPConfig, n: int) -> str:
     """The inference a model on n training pings uses: ``exact``, ``sgpr`` or ``svgp``
     (``estimator.inference``: ``auto`` picks by ``EXACT_MAX_N``, ``sparse`` by ``SGPR_MAX_NM``)."""
-    if cfg.inference not in INFERENCE:
-        raise ValueError(f"estimator.inference must be one of {list(INFERENCE)}, got {cfg.inference!r}")
     choice = cfg.inference
     if choice == "auto":
         choice = "exact" if n <= EXACT_MAX_N else "sparse"
     if choice == "sparse":
         choice = "sgpr" if n * min(cfg.inducing, n) <= SGPR_MAX_NM else "svgp"
-    if choice != "exact" and cfg.inducing < 1:
-        raise ValueError(f"estimator.inducing must be >= 1 for sparse inference, got {cfg.inducing}")
     return choice
 
 
@@ -141,10 +133,8 @@ def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: 
     elif cfg.engine == "fast":
         ws = Workspace(model.train_inputs[0].shape[0], DTYPE)
         loss = lambda _: fast_nll(model, list(cfg.kernels), ws)  # noqa: E731
-    elif cfg.engine == "gpytorch":
+    else:  # gpytorch
         loss = lambda _: gpytorch_loss(model)  # noqa: E731
-    else:
-        raise ValueError(f"estimator.engine must be 'fast' or 'gpytorch', got {cfg.engine!r}")
     return fit(model, loss, cfg.trainer, progress=progress, desc=desc)
 
 

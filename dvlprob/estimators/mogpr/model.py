@@ -11,12 +11,12 @@ from __future__ import annotations
 import gpytorch
 import torch
 
-#: Kernels by config name; the paper's equations for the three ARD kernels.
-KERNELS = {
-    "rbf": lambda **kw: gpytorch.kernels.RBFKernel(**kw),
-    "matern32": lambda **kw: gpytorch.kernels.MaternKernel(nu=1.5, **kw),
-    "rq": lambda **kw: gpytorch.kernels.RQKernel(**kw),
-}
+from dvlprob.config.estimator import GP_KERNELS
+
+#: Kernels by config name (``GP_KERNELS``); the paper's equations for the three ARD kernels.
+KERNELS = dict(zip(GP_KERNELS, (lambda **kw: gpytorch.kernels.RBFKernel(**kw),
+                                lambda **kw: gpytorch.kernels.MaternKernel(nu=1.5, **kw),
+                                lambda **kw: gpytorch.kernels.RQKernel(**kw))))
 #: Lower end of a bounded lengthscale (standardised units).
 MIN_LENGTHSCALE = 1e-3
 
@@ -39,9 +39,6 @@ class LinearMean(gpytorch.means.Mean):
 def data_kernel(kernels: list[str], ard: bool, input_dims: int, max_lengthscale: float | None = None) -> gpytorch.kernels.Kernel:
     """Sum of ScaleKernel(k) over the named kernels (a non-empty subset of ``KERNELS``);
     ``max_lengthscale`` bounds every lengthscale (gpytorch Interval constraint)."""
-    unknown = [k for k in kernels if k not in KERNELS]
-    if not kernels or unknown:
-        raise ValueError(f"estimator.kernels must be a non-empty subset of {sorted(KERNELS)}, got {kernels}")
     kw = {"ard_num_dims": input_dims if ard else None}
     if max_lengthscale is not None:
         kw["lengthscale_constraint"] = gpytorch.constraints.Interval(MIN_LENGTHSCALE, max_lengthscale)
@@ -60,11 +57,7 @@ def scale_kernels(kernel: gpytorch.kernels.Kernel) -> list[gpytorch.kernels.Scal
 def likelihood(noise: str, num_tasks: int) -> gpytorch.likelihoods.MultitaskGaussianLikelihood:
     """``shared``: one sigma_n for all outputs (the paper's parameter vector); ``per_task``:
     gpytorch's default, a noise per output plus a global one."""
-    if noise == "shared":
-        return gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks, has_task_noise=False)
-    if noise == "per_task":
-        return gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks)
-    raise ValueError(f"estimator.noise must be 'shared' or 'per_task', got {noise!r}")
+    return gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks, has_task_noise=noise == "per_task")
 
 
 def noise_variances(lik: gpytorch.likelihoods.MultitaskGaussianLikelihood) -> torch.Tensor:

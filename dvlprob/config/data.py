@@ -1,0 +1,152 @@
+"""The ``data`` group: where trajectories come from (A-KIT or the simulator), how they are split,
+the regression target and the self-supervised labels, and its check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import List, Optional
+
+from omegaconf import MISSING
+
+from dvlprob.config.ekf import AIDS, DVL_STATES
+from dvlprob.config.rules import at_least, names, one_of
+
+#: A-KIT split used by the paper: train on trajectories 1-11, test on 12 and 13.
+PAPER_TRAIN = list(range(1, 12))
+PAPER_TEST = [12, 13]
+#: Where the self-supervised labels come from (``data.labels.source``).
+LABEL_SOURCES = ("smoother", "gt")
+#: What the simulator's mission planner can draw between straight legs (``data.sim.manoeuvres``).
+MANOEUVRES = ("turn", "speed", "depth")
+
+
+class VelocityTruth(str, Enum):
+    """Which velocity is the regression target and the reference for velocity RMSE."""
+
+    dvl = "dvl"  # the recorded DVL velocity (the paper's training pairs (beams, v^DVL))
+    gt = "gt"  # GT velocity rotated into the body frame, C_n^b v^n
+    # self-supervised: beams and test reference as ``dvl``; the training labels are the RTS-smoothed
+    # velocity of the self-calibrating filter on each training trajectory (``dvlprob.labels``)
+    smoothed = "smoothed"
+
+
+@dataclass
+class IMUErrorConfig:
+    """Navigation-grade IMU errors of the simulator; 1-sigma values of the navigation-grade class
+    in Groves 2013, Tables 4.1-4.3 (bias 0.01 deg/h and 50 ug; ARW 0.002 deg/sqrt(h); VRW
+    30 ug/sqrt(Hz))."""
+
+    #: Off: an error-free IMU (the truth's specific force and rate).
+    enabled: bool = True
+    #: Constant gyro bias std [deg/h], drawn per axis and trajectory.
+    gyro_bias_dph: float = 0.01
+    #: Gyro angle random walk [deg/sqrt(h)].
+    gyro_arw_dpsh: float = 0.002
+    #: Constant accelerometer bias std [ug], drawn per axis and trajectory.
+    accel_bias_ug: float = 50.0
+    #: Accelerometer velocity random walk [ug/sqrt(Hz)].
+    accel_vrw_ug_rthz: float = 30.0
+    #: Output resolution (A-KIT logs 4 decimals: 1e-4); 0 disables quantisation.
+    quantization: float = 0.0
+
+
+@dataclass
+class SimConfig:
+    """Snapir-like mission simulator (``dvlprob.data.sim``)."""
+
+    #: Missions to simulate (numbered 1..n, each from its own seeded stream).
+    n_trajectories: int = 13
+    #: Length of each mission [s].
+    duration_s: float = 400.0
+    #: IMU sampling rate [Hz].
+    imu_rate_hz: float = 100.0
+    #: GT/DVL samples per trajectory; null: one per second of ``duration_s``, as A-KIT (400 over
+    #: 400 s, dt = 400/399 s), so that long missions (``duration_s``) keep the 1 Hz DVL.
+    gt_samples: Optional[int] = None
+    #: Manoeuvres the mission planner draws between straight legs: ``turn``, ``speed`` (speed
+    #: changes), ``depth`` (depth changes, with pitch). Empty: one straight leg at constant speed
+    #: and depth, where a DVL scale factor is not observable online.
+    manoeuvres: List[str] = field(default_factory=lambda: list(MANOEUVRES))
+    #: Missions flown without manoeuvres whatever ``manoeuvres`` says: one straight leg at
+    #: constant speed and depth, as a survey line (a test mission that does not observe the DVL).
+    straight: List[int] = field(default_factory=list)
+    #: Range of the mission's forward speeds [m/s] (A-KIT: 1-2.5).
+    speed_min: float = 1.0
+    speed_max: float = 2.5
+    #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
+    dvl_noise_std: float = 0.0
+    #: Where the simulated DVL sits (body frame, m) and how it is turned (roll, pitch, yaw of
+    #: its frame, deg); the DVL file then holds ``C_b^d (v^b + w_ib^b x l)`` (the YAML ties
+    #: both to ``dvl.*``).
+    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: Seed of the missions' plans and IMU errors (mission n uses the stream (seed, n)).
+    seed: int = 0
+    imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
+
+
+@dataclass
+class LabelsConfig:
+    """Self-supervised training labels (``data.truth=smoothed``, ``dvlprob.labels``): per training
+    trajectory, the RTS-smoothed velocity of LS with its honest R through the beam update, with
+    DVL error states and the aiding a survey has in post-processing. GT gives only the start and
+    the simulated aids (``ekf.depth_std_m``, ``ekf.fix_std_m``, ``ekf.fix_interval_s``)."""
+
+    #: ``smoother`` (the labels of a deployment) or ``gt`` (GT at the DVL: the labels a perfect
+    #: post-processing would give, the bound of any self-supervised label; a reference, not a
+    #: deployment setting).
+    source: str = "smoother"
+    #: Aids of the post-processing: depth and a USBL-like fix every 10 s at 2 m by default.
+    aiding: List[str] = field(default_factory=lambda: ["depth", "position_fix"])
+    #: DVL error states the labelling filter estimates (``ekf.dvl_states`` names): ``ls_selfcal``'s
+    #: scale factor and beam biases, and the misalignment (an uncalibrated install's first error).
+    dvl_states: List[str] = field(default_factory=lambda: ["scale_factor", "misalignment", "beam_bias"])
+    #: Training trajectories that ``check-data`` flags are left out of the labelled set unless
+    #: listed here (on purpose).
+    include_flagged: List[int] = field(default_factory=list)
+
+
+@dataclass
+class DataConfig:
+    """Where trajectories come from and how they are split (``dvlprob.data``)."""
+
+    #: ``akit`` or ``sim`` (the option's name, for reports).
+    name: str = MISSING
+    #: A-KIT root (upstream layout); for the simulator, the cache folder it writes into.
+    root: str = MISSING
+    #: Trajectory numbers to train on and to test on (the paper: 1-11 and 12, 13).
+    train: List[int] = field(default_factory=lambda: list(PAPER_TRAIN))
+    test: List[int] = field(default_factory=lambda: list(PAPER_TEST))
+    #: The regression target and velocity reference: ``dvl`` (the recorded DVL velocity, the
+    #: paper's), ``gt`` (GT velocity in the body frame) or ``smoothed`` (beams and reference as
+    #: ``dvl``, trained on the smoother's labels, ``labels``: no reference velocity needed).
+    truth: VelocityTruth = VelocityTruth.dvl
+    #: Nominal IMU and DVL rates [Hz], checked on load.
+    imu_rate_hz: float = 100.0
+    dvl_rate_hz: float = 1.0
+    #: When set, missions are simulated into ``root/<config key>`` and read from there.
+    sim: Optional[SimConfig] = None
+    #: The training labels of ``truth: smoothed``.
+    labels: LabelsConfig = field(default_factory=LabelsConfig)
+
+
+def check(data: DataConfig) -> None:
+    """The split, the rates, the labels' options and the simulator's: a ValueError naming the key."""
+    for key in ("train", "test"):
+        if not getattr(data, key):
+            raise ValueError(f"data.{key} is empty: name the trajectories to {key} on, e.g. data.{key}=[1,2]")
+    overlap = set(data.train) & set(data.test)
+    if overlap:
+        raise ValueError(f"data.train and data.test share trajectories {sorted(overlap)}")
+    at_least("data.imu_rate_hz", data.imu_rate_hz, 0.0, strict=True)
+    at_least("data.dvl_rate_hz", data.dvl_rate_hz, 0.0, strict=True)
+    one_of("data.labels.source", data.labels.source, LABEL_SOURCES)
+    names("data.labels.aiding", data.labels.aiding, AIDS)
+    names("data.labels.dvl_states", data.labels.dvl_states, DVL_STATES)
+    if data.sim is not None:
+        names("data.sim.manoeuvres", data.sim.manoeuvres, MANOEUVRES)
+        for key in ("n_trajectories", "duration_s", "imu_rate_hz", "speed_min"):
+            at_least(f"data.sim.{key}", getattr(data.sim, key), 0.0, strict=True)
+        if data.sim.speed_max < data.sim.speed_min:
+            raise ValueError(f"data.sim.speed_max ({data.sim.speed_max}) is below data.sim.speed_min ({data.sim.speed_min})")

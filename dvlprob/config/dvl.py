@@ -1,0 +1,70 @@
+"""The ``dvl`` group: beam geometry, eq. (eqn:7)'s beam error model, the missing beams, the
+installation (lever arm, mounting) and the DVL error scenarios (``dvlprob.dvl``), and its check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, List, Optional
+
+from dvlprob.config.rules import at_least, check_beam_pitch
+from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, N_BEAMS
+
+
+@dataclass
+class DVLConfig:
+    """Beam geometry and the beam error model of eq. (eqn:7) (``dvlprob.dvl``)."""
+
+    #: Angle of each beam from the DVL's vertical axis [deg] (Janus "x" pattern, eq. (eqn:4)).
+    beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG
+    #: Bias added to every beam [m/s].
+    bias: float = 0.011
+    #: Scale factor on every velocity axis [-].
+    scale_factor: float = 0.0
+    #: Beam white-noise std [m/s].
+    noise_std: float = 0.02
+    #: Name of the missing-beam scenario (``conf/dropout``), for reports.
+    scenario: str = "none"
+    #: Missing-beam scenarios, applied to the synthesised beams (NaN), seeded like the noise and
+    #: identical across estimators: each beam of each ping missing independently with this
+    #: probability; 1-based beams missing throughout; ``[start_s, duration_s]`` all-beam outages.
+    missing_beam_prob: float = 0.0
+    dead_beams: List[int] = field(default_factory=list)
+    #: (typed Any: OmegaConf rejects the ints of ``dvl.outages=[[150,30]]`` in a List[List[float]];
+    #: ``drop_beams`` checks each outage)
+    outages: List[Any] = field(default_factory=list)
+    #: DVL position relative to the IMU in the body frame [m] and the DVL frame's roll, pitch,
+    #: yaw in the body frame [deg], used by both EKF updates and by the simulator. Zero until a
+    #: value is shown to improve the filter on the data (``python -m dvlprob calibrate``).
+    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: Name of the DVL error scenario (``conf/dvl_error``), for reports.
+    error: str = "eqn7"
+    #: DVL error scenarios beyond eq. (eqn:7), simulated on the beams and unknown to every
+    #: estimator but the oracle (``dvlprob.dvl.simulate_beams``): the DVL frame's true roll,
+    #: pitch, yaw in the body frame [deg] (null: ``mounting_deg``, a calibrated install); a scale
+    #: error per beam [-] (transducer beam-angle errors); the growth c of the beam noise std
+    #: with the speed, ``noise_std + c |v|`` [m/s per m/s].
+    true_mounting_deg: Optional[List[float]] = None
+    beam_scale: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    noise_speed_coeff: float = 0.0
+
+
+def check(dvl: DVLConfig) -> None:
+    """Vectors of the wrong length, values out of range, beams that do not exist: a ValueError
+    that names the key."""
+    for key, value, size in (("dvl.true_mounting_deg", dvl.true_mounting_deg, 3), ("dvl.beam_scale", dvl.beam_scale, 4),
+                             ("dvl.mounting_deg", dvl.mounting_deg, 3), ("dvl.lever_arm_m", dvl.lever_arm_m, 3)):
+        if value is not None and len(value) != size:
+            raise ValueError(f"{key} must have {size} values, got {list(value)}")
+    check_beam_pitch("dvl.beam_pitch_deg", dvl.beam_pitch_deg)
+    at_least("dvl.noise_std", dvl.noise_std, 0.0)
+    if not all(k > -1 for k in dvl.beam_scale):
+        raise ValueError(f"dvl.beam_scale: each beam's scale error must be > -1, got {list(dvl.beam_scale)}")
+    at_least("dvl.noise_speed_coeff", dvl.noise_speed_coeff, 0.0)
+    if not 0.0 <= dvl.missing_beam_prob <= 1.0:
+        raise ValueError(f"dvl.missing_beam_prob must lie in [0, 1], got {dvl.missing_beam_prob}")
+    if not all(1 <= b <= N_BEAMS for b in dvl.dead_beams) or len(set(dvl.dead_beams)) != len(dvl.dead_beams):
+        raise ValueError(f"dvl.dead_beams must be distinct beam numbers 1-{N_BEAMS}, got {list(dvl.dead_beams)}")
+    for outage in dvl.outages:
+        if len(outage) != 2 or not outage[1] > 0:
+            raise ValueError(f"dvl.outages: each outage is [start_s, duration_s > 0], got {list(outage)}")

@@ -1,0 +1,56 @@
+"""The root config: one section per conf group, the run's seed and switches, and the check that
+calls each group's own (``dvlprob.config.<group>.check``) before any data is loaded."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from dvlprob.config import data, dvl, ekf, error_model, estimator, tracking
+from dvlprob.config.data import DataConfig
+from dvlprob.config.dvl import DVLConfig
+from dvlprob.config.ekf import EKFConfig
+from dvlprob.config.error_model import ErrorModelConfig
+from dvlprob.config.tracking import TrackingConfig
+
+
+@dataclass
+class Config:
+    data: DataConfig = MISSING
+    dvl: DVLConfig = field(default_factory=DVLConfig)
+    #: The estimator's YAML keys (``_target_``, ``name`` and its options), as a dict: a built-in's
+    #: are checked against its schema (``dvlprob.config.estimator``), a user's by its constructor.
+    estimator: Any = MISSING
+    error_model: ErrorModelConfig = field(default_factory=ErrorModelConfig)
+    ekf: EKFConfig = field(default_factory=EKFConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    #: Seed of the beam noise and missing beams (a stream per trajectory) and of training.
+    seed: int = 0
+    #: Trained models are cached here by the config that produced them (null: no cache).
+    cache_dir: Optional[str] = "runs/cache"
+    #: Print progress bars (tqdm); off when the CI environment variable is set.
+    progress: bool = True
+    #: Write the per-run PNGs (EKF errors, R trace) beside their CSVs; off for large sweeps,
+    #: whose report draws its own figures from the CSVs.
+    figures: bool = True
+
+
+def check(cfg: Config) -> None:
+    """Every group's options (a ValueError naming the key), before any data is loaded or model
+    trained."""
+    data.check(cfg.data)
+    dvl.check(cfg.dvl)
+    estimator.check(cfg.estimator)
+    error_model.check(cfg.error_model, list(cfg.data.train))
+    ekf.check(cfg.ekf)
+    tracking.check(cfg.tracking)
+
+
+def load(node: DictConfig) -> Config:
+    """The typed config of a composed one: each group's dataclass, and the estimator's keys as a
+    plain dict (resolved), whatever its schema."""
+    cfg = OmegaConf.to_object(node)
+    cfg.estimator = OmegaConf.to_container(node.estimator, resolve=True)
+    return cfg

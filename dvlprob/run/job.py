@@ -1,0 +1,171 @@
+"""One job, the only orchestrator: data -> beams -> estimator -> EKF -> metrics -> metrics.json
+and MLflow. It takes the config's lock, skips a config that already finished, computes into the
+run folder (trained models and labels from the cache), and records the result."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+
+from dvlprob import labels, tracking
+from dvlprob.beams import synthesize_beams
+from dvlprob.config import Config, VelocityTruth, check
+from dvlprob.data import Trajectory, load_split, resolve_root
+from dvlprob.data.context import Context
+from dvlprob.estimators import Estimator, estimator_class
+from dvlprob.estimators.gauss_markov import GaussMarkovR
+from dvlprob.files import file_lock
+from dvlprob.run import outputs, store
+from dvlprob.run.scores import score_trajectory
+
+log = logging.getLogger(__name__)
+
+#: A training set: per trajectory its beams (M, 4), labels (M, 3) and context.
+Pairs = list[tuple[np.ndarray, np.ndarray, Context]]
+
+
+def build_estimator(cfg: Config) -> Estimator:
+    """The configured ``estimator``, untrained: the class its YAML's ``_target_`` names, built
+    from the YAML's keys and ``beam_pitch_deg`` (Hydra's ``instantiate``), with the
+    ``error_model``'s treatment of its R_k. A constructor that refuses its keys is a ValueError
+    that names the estimator's class."""
+    def build() -> Estimator:
+        try:
+            estimator = instantiate(cfg.estimator, beam_pitch_deg=cfg.dvl.beam_pitch_deg, _convert_="all")
+        except InstantiationException as e:
+            raise ValueError(f"estimator: {e}".replace("\n", " ")) from e
+        estimator.progress = cfg.progress
+        return estimator
+
+    if cfg.error_model.name == "gauss_markov":
+        return GaussMarkovR(build, cfg.error_model.folds, 1.0 / cfg.data.dvl_rate_hz)
+    return build()
+
+
+def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]
+                 ) -> tuple[Pairs, dict[str, Any] | None]:
+    """The synthesised beams of ``train`` with their labels: the target velocity, or with
+    ``data.truth=smoothed`` the smoother's labels (``dvlprob.labels``) on the trajectories that
+    ``check-data`` passes, cached by what makes them. Returns the pairs, and for smoothed labels
+    what they are: ``{rmse, mean, raw_ls, pings, trajectories, left_out}`` (``labels.label_quality``)."""
+    if VelocityTruth(cfg.data.truth) is not VelocityTruth.smoothed:
+        return [synthesize_beams(t, cfg) for t in train], None
+    used, left_out = labels.select(train, cfg)
+    pairs = [synthesize_beams(t, cfg) for t in used]
+    numbers = [t.number for t in used]
+    velocity = store.cached_labels(cfg.cache_dir, store.labels_key(params, root, numbers), numbers,
+                                   lambda: [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)])
+    info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
+            "trajectories": numbers, "left_out": {str(n): f for n, f in left_out.items()}}
+    return [(b, v, c) for (b, _, c), v in zip(pairs, velocity)], info
+
+
+def fit(estimator: Estimator, pairs: Pairs) -> float:
+    """Train ``estimator`` on ``pairs`` less the pings without a label (NaN: the smoother's GT
+    start); the training time [s]."""
+    beams, v = np.concatenate([b for b, _, _ in pairs]), np.concatenate([v for _, v, _ in pairs])
+    context = Context.concat([c for _, _, c in pairs])
+    labelled = np.isfinite(v).all(1)
+    if not labelled.all():
+        beams, v, context = beams[labelled], v[labelled], context[labelled]
+    start = time.perf_counter()
+    estimator.fit(beams, v, context)
+    return time.perf_counter() - start
+
+
+def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs,
+                      estimator: Estimator) -> tuple[Estimator, float]:
+    """``estimator`` (``build_estimator``) trained on ``pairs``, or loaded from the model cache
+    (``store.cached_model``); and its training time (0 when cached)."""
+    return store.cached_model(cfg.cache_dir, store.model_key(params, root, estimator), estimator,
+                              lambda: build_estimator(cfg), lambda e: fit(e, pairs))
+
+
+@contextmanager
+def job_lock(cache_dir: str | None, key: str) -> Iterator[None]:
+    """One job per config at a time across processes and sweeps (an flock in ``cache_dir/locks``):
+    a second sweep's job of the same config waits, then finds it FINISHED. No-op without a cache."""
+    if not cache_dir:
+        yield
+        return
+    with file_lock(Path(cache_dir) / "locks" / f"{key}.lock"):
+        yield
+
+
+def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str | None = None,
+        overrides: str | None = None) -> dict[str, Any] | None:
+    """Run one configuration; ``params`` is the resolved config as a plain dict (for MLflow),
+    ``overrides`` the job's overrides in a sweep (for the run's name).
+
+    Returns None without work when a FINISHED run of the same config is already tracked; a run
+    left RUNNING by a killed job is marked KILLED first (``Tracker.finished``). With tracking on,
+    a config whose run folder is complete from an earlier job (whose tracking failed) is logged
+    from that folder, not computed again. Otherwise the job computes into ``out_dir``, rewriting
+    ``metrics.json`` after every test trajectory so that a failure keeps what was done, and logs
+    the folder. When the store does not answer the folder is still complete, and the job ends
+    with the TrackingUnavailable that names the store.
+    """
+    key = store.result_key(params, estimator_class(cfg.estimator["_target_"]).training_version)
+    tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name}
+    name = outputs.run_name(cfg, overrides)
+    with job_lock(cfg.cache_dir, key):
+        tracker = tracking.Tracker(cfg.tracking)
+        done = tracker.finished(key)
+        if done:
+            log.info("config %s already finished as MLflow run %s: skipped", key, done)
+            return None
+        folder = store.completed_folder(cfg.cache_dir, key) if cfg.tracking.enabled else None
+        if folder is not None:
+            log.info("config %s is complete in %s: logged from there, not computed again", key, folder)
+            with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
+                outputs.log_folder(mlrun, folder)
+            tracker.raise_if_unavailable()
+            return json.loads((folder / "metrics.json").read_text())
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
+            try:
+                metrics = compute(cfg, out_dir, params, name)
+            finally:
+                outputs.log_folder(mlrun, out_dir)  # what was done, also when the job fails
+        store.record_completed(cfg.cache_dir, key, out_dir)
+    tracker.raise_if_unavailable()
+    return metrics
+
+
+def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str) -> dict[str, Any]:
+    """The job's work, into ``out_dir``: train (or load) the estimator, then per test
+    trajectory its scores (``scores.score_trajectory``) and files, as metrics.json (``complete``
+    once every trajectory is in), CSVs, PNGs, the model and the resolved config."""
+    check(cfg)  # before any data is loaded or model trained
+    estimator = build_estimator(cfg)  # the estimator's own checks, too
+    root = resolve_root(cfg.data)
+    log.info("data from %s", root)
+    train, test = load_split(cfg.data, root, progress=cfg.progress)
+    (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
+    pairs, label_info = training_set(cfg, params, root, train)
+    estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator)
+    metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
+                               "model": estimator.describe(), "trajectories": {}}
+    if label_info is not None:
+        metrics["labels"] = label_info
+    if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
+        gm = estimator.model
+        metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))
+                                   for k in ("phi", "tau", "sigma", "inflation")}
+    estimator.save(out_dir / "model.pt")
+    for traj in test:
+        scored = score_trajectory(traj, estimator, cfg)
+        outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
+        metrics["trajectories"][str(traj.number)] = scored.result
+        outputs.write_metrics(out_dir, metrics)
+    metrics["complete"] = True
+    outputs.write_metrics(out_dir, metrics)
+    return metrics

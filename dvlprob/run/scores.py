@@ -1,0 +1,200 @@
+"""One test trajectory's result: the estimator per ping, through the EKF (and the smoother), and
+the yardsticks beside it: the calibrated-LS oracle and the perfect-aiding floor."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dvlprob.beams import synthesize_beams
+from dvlprob.calibrate import recorded_dvl_error
+from dvlprob.checks import check_trajectory
+from dvlprob.config import Config, VelocityTruth
+from dvlprob.data.context import Context
+from dvlprob.data.trajectory import Trajectory
+from dvlprob.dvl import error_scenario, janus_matrix
+from dvlprob.estimators import Estimator
+from dvlprob.estimators.oracle import CalibratedLS
+from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed, dead_reckoning_error_final,
+                             horizontal_error_final, horizontal_error_rmse, navigation_rmse, nees, velocity_error_stats,
+                             velocity_rmse)
+from dvlprob.nav.ekf import EKFResult, Measurement, Solution
+from dvlprob.nav.ins import dead_reckon
+from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
+from dvlprob.nav.mission import gt_epochs, navigate, simulate_aiding
+from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
+from dvlprob.streams import AIDING, stream
+
+log = logging.getLogger(__name__)
+#: R std of perfect aiding [m/s]: the EKF fed the target velocity itself (issue 8; the
+#: perfect-aiding column of A-KIT's PROVENANCE.md uses the same value).
+FLOOR_R_STD = 0.01
+#: The scores of a navigation solution that a smoothed one and the floor keep, and those the
+#: oracle's filter keeps.
+SOLUTION_SCORES = ("ekf_rmse", "position_rmse_m", "position_error_final_m")
+ORACLE_SCORES = (*SOLUTION_SCORES, "nis_mean", "smoothed")
+
+
+@dataclass
+class Scored:
+    """One test trajectory scored: its ``result`` (metrics.json's entry), the estimator's
+    covariance per ping ``cov`` (M, 3, 3) (the R trace), and its filter's and smoother's solutions
+    (None where not run)."""
+
+    result: dict[str, Any]
+    cov: np.ndarray
+    filtered: EKFResult | None = None
+    smoothed: Solution | None = None
+
+
+def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config) -> Scored:
+    """The trajectory's beams through the trained ``estimator``: the per-ping scores against the
+    target velocity, the data checks' flag count, the EKF (and smoother, ``ekf.smoother``) with
+    the configured update and aiding against GT, its DVL states, pure INS, then the oracle and
+    the floor on the same beams and aiding."""
+    beams, v, context = synthesize_beams(traj, cfg)
+    v_hat, cov = estimator.predict(beams, context)
+    result = score_velocity(traj, v_hat, cov, v)
+    flags = check_trajectory(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]
+    if flags:
+        log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", traj.number, "; ".join(flags))
+    result["data_check_flags"] = len(flags)
+    aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
+    scored = Scored(result, cov)
+    if cfg.ekf.enabled:
+        scored.filtered, scored.smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg),
+                                                    cfg.ekf, aids)
+        result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=ins_rmse(traj))
+        if cfg.ekf.dvl_states:
+            result["dvl_calibration"] = dvl_calibration(scored.filtered, traj, cfg)
+    result.update(references(traj, beams, context, v, cfg, aids))
+    return scored
+
+
+def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, v_hat: np.ndarray, cov: np.ndarray,
+                     cfg: Config) -> list[DVLMeasurement]:
+    """The EKF's measurement per ping for ``ekf.update``: the estimator's velocity and covariance
+    (``velocity``), or its corrected beams and their variances (``beams``; an estimator without
+    ``predict_beams`` is used through the velocity update, with a warning)."""
+    mount = DVLMount.from_config(cfg.dvl)
+    if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
+        corrected, variance = estimator.predict_beams(beams, context)
+        T = janus_matrix(cfg.dvl.beam_pitch_deg) if estimator.beam_matrix is None else estimator.beam_matrix
+        return beam_updates(corrected, variance, T, mount)
+    if cfg.ekf.update == "beams":
+        log.warning("ekf.update=beams: %s has no beam-level output; it is used through the velocity update",
+                    estimator.name)
+    return velocity_updates(v_hat, cov, mount, beams)
+
+
+def score_velocity(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, v: np.ndarray) -> dict[str, Any]:
+    """Per-ping scores of an estimate (M, 3) with covariance (M, 3, 3) against the target v (M, 3):
+    RMSE, 2-sigma coverage (also per third of the speed range), what a filter keeps of the error
+    (mean, low-frequency RMSE, lag-1 autocorrelation) and the final error of DVL-only dead
+    reckoning with the GT attitude."""
+    gt_epochs(traj, traj.dvl.t)  # DVL pings are GT epochs, as dead reckoning assumes
+    return {"velocity_rmse": velocity_rmse(v_hat, v), "coverage_2sigma": coverage_2sigma(v_hat, v, cov),
+            "coverage_2sigma_by_speed": coverage_by_speed(v_hat, v, cov),
+            "velocity_error": velocity_error_stats(v_hat, v, traj.dvl.t),
+            "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt)}
+
+
+def navigation_scores(traj: Trajectory, sol: Solution) -> dict[str, Any]:
+    """A navigation solution against GT at its epochs: the RMSE of velocity and attitude, the
+    horizontal position RMSE over the run and the final error (a single noisy sample)."""
+    gt, idx = traj.gt, gt_epochs(traj, sol.t)
+    pos = sol.pos
+    position, percent = horizontal_error_final(pos[:, 0], pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx])
+    return {"ekf_rmse": navigation_rmse(sol.v_ned, sol.euler, gt.v_ned[idx], gt.euler[idx]),
+            "position_rmse_m": horizontal_error_rmse(pos[:, 0], pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx]),
+            "position_error_final_m": position, "position_error_final_percent": percent}
+
+
+def filter_scores(traj: Trajectory, res: EKFResult, smoothed: Solution | None = None) -> dict[str, Any]:
+    """A forward run against GT: RMSEs, position RMSE and final error, NEES, the mean NIS of the
+    DVL updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent
+    filter), what happened to each measurement, and the scores of its ``smoothed`` solution when
+    given (``smoothed``: ekf_rmse, position_rmse_m, position_error_final_m)."""
+    gt, idx = traj.gt, gt_epochs(traj, res.t)
+    err = np.concatenate([res.v_ned - gt.v_ned[idx],
+                          attitude_error(res.C, euler_to_dcm(gt.euler[idx]))], axis=1)
+    V, PSI = res.layout["v"], res.layout["psi"]
+    used = np.isin(res.status, ("updated", "partial"))
+    scores = {
+        **navigation_scores(traj, res),
+        "nees_velocity": float(nees(err[:, :3], res.P[:, V, V]).mean()),
+        "nees_attitude": float(nees(err[:, 3:], res.P[:, PSI, PSI]).mean()),
+        "nis_mean": float(3.0 * res.nis[used].sum() / res.dof[used].sum()) if used.any() else float("nan"),
+        "ekf_measurements": res.counts,
+    }
+    if smoothed is not None:
+        scores["smoothed"] = {k: v for k, v in navigation_scores(traj, smoothed).items() if k in SOLUTION_SCORES}
+    return scores
+
+
+def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, dict[str, Any]]:
+    """The DVL states' final estimates and std beside the truth of the run's beams: eq. (eqn:7)'s
+    configured error and, when the beams come from the recorded DVL velocity (``data.truth`` dvl or smoothed),
+    that velocity's own error against GT (``calibrate.recorded_dvl_error``), both parts recorded.
+    Beams of eq. (eqn:7) from v_dvl = (1 + s_r)(I - [phi_r x]) u read (1 + s)(I - [phi x]) u + b with
+    s = (1 + s_c)(1 + s_r) - 1, phi = phi_c + phi_r (phi_c: the true mounting of ``dvl.true_mounting_deg``
+    against the configured one, to first order), b = b_c. Vectors are keyed by axis or beam number.
+    The truth is that of the raw beams: an estimator that corrects them leaves its own residual."""
+    L, P, final = res.layout, res.P[-1], res.dvl[-1]
+    recorded = {}
+    if VelocityTruth(cfg.data.truth) is not VelocityTruth.gt:
+        mount = DVLMount.from_config(cfg.dvl)
+        recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(cfg.ekf.dvl_states))
+    s_c, b_c = cfg.dvl.scale_factor, np.broadcast_to(np.asarray(cfg.dvl.bias, dtype=float), (4,))
+    phi_c = log_so3(error_scenario(cfg.dvl)["C_rel"].T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
+    # the estimate (position in the (8,) DVL vector), the configured and recorded truth, a unit, keys
+    parts = {"scale_factor": (slice(0, 1), np.array([s_c]), recorded.get("scale_factor", np.zeros(1)), 1.0, ["value"]),
+             "misalignment": (slice(1, 4), phi_c, recorded.get("misalignment", np.zeros(3)), np.rad2deg(1.0),
+                              ["roll", "pitch", "yaw"]),
+             "beam_bias": (slice(4, 8), b_c, np.zeros(4), 1.0, ["1", "2", "3", "4"])}
+    out = {}
+    for name, (pos, configured, rec, unit, keys) in parts.items():
+        if name not in L:
+            continue
+        truth = {"scale_factor": (1 + s_c) * (1 + rec) - 1, "misalignment": configured + rec,
+                 "beam_bias": configured}[name]
+        values = {"value": final[pos] * unit, "std": np.sqrt(np.diag(P)[L[name]]) * unit, "truth": truth * unit,
+                  "truth_configured": configured * unit, "truth_recorded_dvl": rec * unit}
+        label = "misalignment_deg" if name == "misalignment" else name
+        out[label] = {k: float(v[0]) if len(keys) == 1 else dict(zip(keys, map(float, v))) for k, v in values.items()}
+    return out
+
+
+def ins_rmse(traj: Trajectory) -> dict[str, float]:
+    """Pure INS dead reckoning from the same GT start, scored like the EKF: the ceiling."""
+    ins_idx, ins = dead_reckon(traj.imu, traj.gt)
+    return navigation_rmse(np.array([s.v for s in ins]), dcm_to_euler(np.array([s.C for s in ins])),
+                           traj.gt.v_ned[ins_idx], traj.gt.euler[ins_idx])
+
+
+def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndarray, cfg: Config,
+               aids: list[list[Measurement]] | None = None) -> dict[str, Any]:
+    """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (true beam
+    error model removed, honest R) per ping and through the EKF with the run's update type and
+    aiding, and the perfect-aiding ``floor`` (the EKF fed the target velocity with R =
+    FLOOR_R_STD^2 I, the same aiding). Both know the DVL's errors, so their filter estimates no
+    DVL state."""
+    oracle_model = CalibratedLS(cfg.dvl)
+    oracle_v, oracle_cov = oracle_model.predict(beams)
+    oracle = score_velocity(traj, oracle_v, oracle_cov, v)
+    floor: dict[str, Any] = {}
+    if cfg.ekf.enabled:
+        ekf = dataclasses.replace(cfg.ekf, dvl_states=[])
+        res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), ekf,
+                                 aids)
+        nav = filter_scores(traj, res, smoothed)
+        oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
+        floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
+        res, smoothed = navigate(traj, velocity_updates(v, floor_R, DVLMount.from_config(cfg.dvl)), ekf, aids)
+        nav = filter_scores(traj, res, smoothed)
+        floor = {k: nav[k] for k in SOLUTION_SCORES}
+    return {"oracle": oracle, "floor": floor}
