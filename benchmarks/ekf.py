@@ -28,7 +28,6 @@ from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
-from dvlprob.nav.mission import gt_epochs
 from dvlprob.nav import aiding
 from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.ins import NavState, first_epoch
@@ -65,7 +64,7 @@ def main() -> None:
     beam_meas = beam_updates(beams, np.full(beams.shape, 0.02**2), janus_matrix(), mount)
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
     full = dataclasses.replace(EKFConfig(), dvl_states=list(DVL_STATES), aiding=list(AIDS), update="beams")
-    aids = aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), full, np.random.default_rng(0))
+    aids = aiding.simulate(traj.gt_at_pings, full, np.random.default_rng(0))
     ekf12, ekf23 = INSDVLFilter(EKFConfig()), INSDVLFilter(full)
     cases = {
         "12 states, velocity update": lambda: ekf12.run(traj.imu, start, traj.dvl.t, velocity_updates(v, R, mount, beams)),

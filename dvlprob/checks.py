@@ -6,9 +6,12 @@ trust: the recorded DVL against GT at the DVL, pure INS against GT, the IMU's ra
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from dvlprob.calibrate import calibrate, gt_at_dvl
+from dvlprob.calibrate import calibrate
+from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.metrics import attitude_error
 from dvlprob.nav.ins import dead_reckon
@@ -24,11 +27,15 @@ MAX_RATE_RMS_DPS = 0.2  # deg/s, IMU gyro vs GT rate per interval, worst axis (P
 
 
 def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
-    """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw and after the
-    lever arm; the worst attitude error of pure INS from the GT start; the RMS of the IMU gyro
-    (mean over each GT interval) against the GT-derived body rate; and the failed checks."""
-    raw = traj.dvl.v - traj.gt.v_body
-    after = traj.dvl.v - gt_at_dvl(traj, lever_arm, np.eye(3))
+    """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw (GT at the
+    stamps), with the lever arm, and with the lever arm at the DVL's measurement times (its clock
+    offset, ``DVLData.time_offset``); the worst attitude error of pure INS from the GT start; the
+    RMS of the IMU gyro (mean over each GT interval) against the GT-derived body rate; and the
+    failed checks (the DVL's on the last of its residuals)."""
+    stamped = dataclasses.replace(traj, dvl=dataclasses.replace(traj.dvl, time_offset=0.0))
+    raw = traj.dvl.v - traj.gt.at(traj.dvl.t).v_body
+    lever = traj.dvl.v - stamped.gt_at_dvl(lever_arm, np.eye(3))
+    after = traj.dvl.v - traj.gt_at_dvl(lever_arm, np.eye(3))
     idx, ins = dead_reckon(traj.imu, traj.gt)
     drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
     edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
@@ -36,11 +43,12 @@ def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, objec
     C = euler_to_dcm(traj.gt.euler)
     gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
     rate_rms = np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))
-    result = {"dvl_gt_rms_raw": np.sqrt(np.mean(raw**2, 0)), "dvl_gt_rms_lever_arm": np.sqrt(np.mean(after**2, 0)),
+    result = {"time_offset_s": float(traj.dvl.time_offset), "dvl_gt_rms_raw": np.sqrt(np.mean(raw**2, 0)),
+              "dvl_gt_rms_lever_arm": np.sqrt(np.mean(lever**2, 0)), "dvl_gt_rms_after": np.sqrt(np.mean(after**2, 0)),
               "ins_attitude_drift_deg": drift, "imu_rate_rms_dps": rate_rms}
     flags = []
-    if result["dvl_gt_rms_lever_arm"].max() > MAX_DVL_GT_RMS:
-        flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_lever_arm'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
+    if result["dvl_gt_rms_after"].max() > MAX_DVL_GT_RMS:
+        flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_after'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
     if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:
         flags.append(f"pure-INS attitude drift {drift.max():.2f} deg > {MAX_INS_ATTITUDE_DRIFT_DEG}")
     if rate_rms.max() > MAX_RATE_RMS_DPS:
@@ -49,19 +57,34 @@ def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, objec
     return result
 
 
-def check_lever_arm(lever_arm, train: list[Trajectory]) -> np.ndarray:
-    """The lever arm the data checks use: ``dvl.lever_arm_m`` when set, else the one calibrated
-    on the training trajectories (eq. (1)), so that a DVL mounted off the IMU is not flagged for
-    the rotation its lever arm adds in turns. ``(3,)`` [m]."""
-    lever = np.asarray(lever_arm, dtype=float)
-    return lever if lever.any() else calibrate(train).lever_arm
+def check_lever_arm(cfg: Config, train: list[Trajectory]) -> np.ndarray:
+    """The lever arm the data checks use: ``dvl.lever_arm_m`` when it is set or GT's point is
+    calibrated (``data.installation``, so that GT is at the IMU's point and the DVL at its lever
+    arm from there), else the one calibrated on the training trajectories (eq. (1)), so that a DVL
+    mounted off GT's point is not flagged for the rotation its lever arm adds in turns. ``(3,)``
+    [m]."""
+    lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
+    if lever.any() or cfg.data.installation == "calibrated":
+        return lever
+    return calibrate(train, time_offsets=cfg.data.dvl_time_offsets != "none").lever_arm
 
 
 def check_table(results: dict[int, dict[str, object]]) -> str:
-    rows = [f"{'traj':>5} {'dvl-gt raw x/y/z [m/s]':>24} {'after lever arm':>22} {'INS drift r/p/y [deg]':>22} "
-            f"{'IMU-GT rate [deg/s]':>20}  flags"]
+    """``check_trajectory`` results as a table, a row per trajectory."""
+    rows = [f"{'traj':>5} {'d [s]':>6} {'dvl-gt raw x/y/z [m/s]':>22} {'lever arm':>20} {'lever arm, at t+d':>20} "
+            f"{'INS drift r/p/y [deg]':>22} {'IMU-GT rate [deg/s]':>20}  flags"]
     for n, r in results.items():
-        cells = [" ".join(f"{x:.3f}" for x in r[k]) for k in ("dvl_gt_rms_raw", "dvl_gt_rms_lever_arm",
+        cells = [" ".join(f"{x:.3f}" for x in r[k]) for k in ("dvl_gt_rms_raw", "dvl_gt_rms_lever_arm", "dvl_gt_rms_after",
                                                                  "ins_attitude_drift_deg", "imu_rate_rms_dps")]
-        rows.append(f"{n:>5} {cells[0]:>24} {cells[1]:>22} {cells[2]:>22} {cells[3]:>20}  {'; '.join(r['flags']) or 'ok'}")
+        rows.append(f"{n:>5} {r['time_offset_s']:6.3f} {cells[0]:>22} {cells[1]:>20} {cells[2]:>20} {cells[3]:>22} "
+                    f"{cells[4]:>20}  {'; '.join(r['flags']) or 'ok'}")
     return "\n".join(rows)
+
+
+def check_json(results: dict[int, dict[str, object]], lever_arm: np.ndarray) -> dict[str, object]:
+    """``check_trajectory`` results as JSON: ``{"lever_arm_m": [..], "trajectories": {traj:
+    {time_offset_s, dvl_gt_rms_raw, dvl_gt_rms_lever_arm, dvl_gt_rms_after, ins_attitude_drift_deg,
+    imu_rate_rms_dps, flags}}}`` (vectors as x, y, z lists)."""
+    return {"lever_arm_m": [float(x) for x in lever_arm],
+            "trajectories": {str(n): {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+                             for n, r in results.items()}}

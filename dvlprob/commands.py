@@ -1,18 +1,61 @@
 """The app's commands besides a job, each taking Hydra overrides of the same config tree:
 
-    dvlprob calibrate [overrides]    the DVL installation from the training trajectories with GT
-    dvlprob check-data [overrides]   the consistency checks of every train and test trajectory
-    dvlprob labels [overrides]       the self-supervised labels' quality before training on them
+    dvlprob calibrate [overrides] [--json FILE]    the DVL installation and clock offsets from the
+                                                   training trajectories with GT
+    dvlprob check-data [overrides] [--json FILE] [--warn-only]
+                                                   the consistency checks of every train and test
+                                                   trajectory; exit 4 when one is flagged
+    dvlprob labels [overrides] [--json FILE]       the self-supervised labels' quality before
+                                                   training on them
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
 
-from dvlprob import calibrate, checks, config
+import numpy as np
+
+from dvlprob import calibrate, checks, config, installation
 from dvlprob.config import Config
 from dvlprob.config.store import composed
 from dvlprob.data import load_trajectory, resolve_root
+
+
+#: Exit status of ``check-data`` when it flags a trajectory (bad input is 2, a tracking store down 3).
+EXIT_FLAGGED = 4
+
+
+def options(args: list[str], flags: tuple[str, ...] = (), values: tuple[str, ...] = ("--json",)
+            ) -> tuple[list[str], dict[str, Any]]:
+    """The Hydra overrides of a command's arguments, and its own options: ``flags`` (True when
+    given) and ``values`` (the argument after them)."""
+    overrides, found, rest = [], {f: False for f in flags} | {v: None for v in values}, list(args)
+    while rest:
+        arg = rest.pop(0)
+        if arg in flags:
+            found[arg] = True
+        elif arg in values:
+            if not rest:
+                raise ValueError(f"{arg} needs a value")
+            found[arg] = rest.pop(0)
+        else:
+            overrides.append(arg)
+    return overrides, found
+
+
+def write_json(path: str | None, tree: dict[str, Any]) -> None:
+    """A command's results as JSON in ``path`` (when given)."""
+    if path:
+        Path(path).write_text(json.dumps(tree, indent=2))
+
+
+def load(cfg: Config, numbers: list[int]) -> list:
+    """The trajectories ``numbers`` of the config's data root."""
+    root = resolve_root(cfg.data)
+    return [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in numbers]
 
 
 def compose_config(overrides: list[str]) -> Config:
@@ -22,52 +65,80 @@ def compose_config(overrides: list[str]) -> Config:
     return cfg
 
 
-def calibrate_command(overrides: list[str]) -> int:
-    """``dvlprob calibrate [overrides]``: lever arm, mounting and scale factor of the DVL from
-    the training trajectories (``data.train``) with GT, with standard errors, and the
-    statistics of the EKF's motion constraint."""
+def calibrate_command(args: list[str]) -> int:
+    """``dvlprob calibrate [overrides] [--json FILE]``: scale factor, mounting, lever arm and each
+    trajectory's DVL clock offset from the training trajectories (``data.train``) with GT, with
+    standard errors (clock offsets unless ``data.dvl_time_offsets=none``), the epochs rejected as
+    outliers, and the statistics of the EKF's motion constraint."""
+    overrides, opts = options(args)
     cfg = compose_config(overrides)
-    root = resolve_root(cfg.data)
-    trajs = [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in cfg.data.train]
-    print(f"DVL installation from trajectories {list(cfg.data.train)} of {root} (eq. (1) of dvlprob.calibrate):")
-    print(calibrate.calibrate(trajs).table())
+    trajs = load(cfg, list(cfg.data.train))
+    cal = calibrate.calibrate(trajs, time_offsets=cfg.data.dvl_time_offsets != "none")
     std, tau = calibrate.motion_statistics(trajs)
+    print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
+          f"(eq. (1) of dvlprob.calibrate):")
+    print(cal.table())
     print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
           f"ekf.constraint_time_s=[{tau[0]:.1f},{tau[1]:.1f}]")
+    write_json(opts["--json"], {**cal.as_json(), "trajectories": list(cfg.data.train),
+                                "motion_constraint": {"constraint_std_mps": std.tolist(), "constraint_time_s": tau.tolist()}})
     return 0
 
 
-def check_data_command(overrides: list[str]) -> int:
-    """``dvlprob check-data [overrides]``: the consistency checks of every train and test
-    trajectory; the lever arm is ``dvl.lever_arm_m`` when set, else calibrated on the training ones."""
+def check_data_command(args: list[str]) -> int:
+    """``dvlprob check-data [overrides] [--json FILE] [--warn-only]``: the consistency checks of
+    every train and test trajectory, with the DVL at its measurement times (the clock offsets of
+    ``data.dvl_time_offsets``) and the lever arm of ``data.installation`` (a zero configured one
+    is calibrated on the training trajectories, so that a DVL mounted off the IMU is not flagged
+    for the rotation its lever arm adds in turns). Exit ``EXIT_FLAGGED`` when a trajectory is
+    flagged, unless ``--warn-only``."""
+    overrides, opts = options(args, flags=("--warn-only",))
     cfg = compose_config(overrides)
-    root = resolve_root(cfg.data)
-    trajs = {n: load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz)
-             for n in list(cfg.data.train) + list(cfg.data.test)}
-    lever = checks.check_lever_arm(cfg.dvl.lever_arm_m, [trajs[n] for n in cfg.data.train])
-    print(f"lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}")
-    print(checks.check_table({n: checks.check_trajectory(t, lever) for n, t in trajs.items()}))
+    train = load(cfg, list(cfg.data.train))
+    test = load(cfg, [n for n in cfg.data.test if n not in cfg.data.train])
+    mount = installation.fit(cfg, train, test)
+    trajs = {t.number: t for t in mount.prepared(train + test)}
+    lever = checks.check_lever_arm(cfg, [trajs[n] for n in cfg.data.train])
+    results = {n: checks.check_trajectory(t, lever) for n, t in trajs.items()}
+    print(f"DVL lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}; GT's point from the IMU [m]: "
+          f"{' '.join(f'{x:.3f}' for x in mount.gt_lever_arm)} ({mount.source}); DVL clock offsets: "
+          f"{cfg.data.dvl_time_offsets}")
+    print(checks.check_table(results))
+    write_json(opts["--json"], checks.check_json(results, np.asarray(lever)))
+    flagged = sorted(n for n, r in results.items() if r["flags"])
+    if flagged and not opts["--warn-only"]:
+        print(f"error: check-data flags trajectories {flagged} (--warn-only to exit 0)", file=sys.stderr)
+        return EXIT_FLAGGED
     return 0
 
 
-def labels_command(overrides: list[str]) -> int:
-    """``dvlprob labels [overrides]``: the self-supervised labels of ``data.truth=smoothed`` on the
-    training trajectories (``data.labels``), and their error against GT beside raw LS's, per
-    trajectory and pooled: what the labels are worth before a model is trained on them."""
+def labels_command(args: list[str]) -> int:
+    """``dvlprob labels [overrides] [--json FILE]``: the self-supervised labels of
+    ``data.truth=smoothed`` on the training trajectories (``data.labels``; with the run's DVL
+    installation and clock offsets), and their error against GT at the DVL beside raw LS's, per
+    trajectory and pooled: what the labels are worth before a model is trained on them. The JSON:
+    ``{"trajectories": {traj: {rmse, mean, raw_ls, pings}}, "all": {...}, "left_out": {...}}``."""
+    overrides, opts = options(args)
     from dvlprob import labels
     from dvlprob.beams import synthesize_beams
 
     cfg = compose_config(overrides)
     root = resolve_root(cfg.data)
-    train = [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in cfg.data.train]
+    train = load(cfg, list(cfg.data.train))
+    mount = installation.fit(cfg, train, [])
+    train = mount.prepared(train)
     used, left_out = labels.select(train, cfg)
     beams = [synthesize_beams(t, cfg)[0] for t in used]
     velocity = [labels.label_velocity(t, b, cfg) for t, b in zip(used, beams)]
     print(f"labels ({cfg.data.labels.source}) of trajectories {[t.number for t in used]} of {root}: "
           f"aiding {list(cfg.data.labels.aiding)}, "
           f"DVL states {list(cfg.data.labels.dvl_states)}; left out {sorted(left_out)}")
-    print(labels.quality_table({t.number: labels.label_quality([t], [v], [b], cfg) for t, v, b in zip(used, velocity, beams)}
-                               | {"all": labels.label_quality(used, velocity, beams, cfg)}))
+    per = {t.number: labels.label_quality([t], [v], [b], cfg) for t, v, b in zip(used, velocity, beams)}
+    pooled = labels.label_quality(used, velocity, beams, cfg)
+    print(labels.quality_table(per | {"all": pooled}))
+    write_json(opts["--json"], {"trajectories": {str(n): q for n, q in per.items()}, "all": pooled,
+                                "left_out": {str(n): f for n, f in left_out.items()},
+                                "dvl_time_offset": {str(n): o.as_json() for n, o in mount.offsets.items()}})
     return 0
 
 

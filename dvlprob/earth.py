@@ -73,3 +73,11 @@ def ned_displacement(lat0: float, lon0: float, h0: float, lat, lon, h) -> np.nda
         [(np.asarray(lat) - lat0) * (RN + h0), (np.asarray(lon) - lon0) * (RE + h0) * np.cos(lat0), -(np.asarray(h) - h0)],
         -1,
     )
+
+
+def geodetic_offset(pos: np.ndarray, d_ned: np.ndarray) -> np.ndarray:
+    """(lat, lon, h) change of a NED displacement d_ned (..., 3) [m] at pos (lat, lon, h) (..., 3)
+    (Groves 2013, eq. 2.119: dlat = dN / (R_N + h), dlon = dE / ((R_E + h) cos lat), dh = -dD)."""
+    RN, RE = radii(pos[..., 0])
+    return np.stack([d_ned[..., 0] / (RN + pos[..., 2]), d_ned[..., 1] / ((RE + pos[..., 2]) * np.cos(pos[..., 0])),
+                     -d_ned[..., 2]], -1)

@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from dvlprob.calibrate import gt_at_dvl
 from dvlprob.checks import check_lever_arm, check_trajectory
 from dvlprob.config import Config, LSCovariance
 from dvlprob.data.trajectory import Trajectory
@@ -33,7 +32,7 @@ from dvlprob.dvl import janus_matrix, least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.nav.measurements import DVLMount, beam_updates
-from dvlprob.nav.mission import gt_epochs, navigate, simulate_aiding
+from dvlprob.nav.mission import navigate, simulate_aiding
 from dvlprob.streams import LABEL_AIDING, stream
 
 log = logging.getLogger(__name__)
@@ -43,7 +42,7 @@ def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict
     """The training trajectories that get labels, and those left out with the ``check-data``
     flags that left them out (the checks' lever arm as ``check-data``'s, ``calibrate.check_lever_arm``;
     a flagged trajectory listed in ``data.labels.include_flagged`` is kept, and logged as such). Raises when none is left, naming the key."""
-    lever_arm = check_lever_arm(cfg.dvl.lever_arm_m, train)
+    lever_arm = check_lever_arm(cfg, train)
     used, left_out = [], {}
     for traj in train:
         flags = check_trajectory(traj, lever_arm)["flags"]
@@ -72,10 +71,10 @@ def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarr
 
 
 def gt_labels(traj: Trajectory, cfg: Config) -> np.ndarray:
-    """GT's velocity at the DVL in its configured frame at the DVL pings (``calibrate.gt_at_dvl``),
-    ``(M, 3)`` [m/s]."""
+    """GT's velocity at the DVL in its configured frame when each ping measures
+    (``Trajectory.gt_at_dvl``), ``(M, 3)`` [m/s]."""
     mount = DVLMount.from_config(cfg.dvl)
-    return gt_at_dvl(traj, mount.lever_arm, mount.C_bd)[gt_epochs(traj, traj.dvl.t)]
+    return traj.gt_at_dvl(mount.lever_arm, mount.C_bd)
 
 
 def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: Estimator | None = None
@@ -96,7 +95,7 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)
-    label[np.searchsorted(traj.dvl.t, sm.t)] = velocity_at_dvl(v_body, traj.imu.gyro[imu] - sm.b_g, mount.lever_arm,
+    label[np.searchsorted(traj.dvl.epochs, sm.t)] = velocity_at_dvl(v_body, traj.imu.gyro[imu] - sm.b_g, mount.lever_arm,
                                                                mount.C_bd)
     return label
 

@@ -24,7 +24,7 @@ def test_calibrate_recovers_lever_arm_mounting_and_scale():
     assert (np.abs(cal.theta[:4]) < 3 * cal.se[:4] + 1e-3).all()  # no scale factor, no mounting rotation
     assert cal.rms_after[1] < 0.5 * cal.rms_before[1]  # the lateral velocity is what the lever arm explains
     turned = turning_missions([1, 2], mounting_deg=[0.0, 0.0, 1.0])
-    np.testing.assert_allclose(calibrate.calibrate(turned).theta[3], 1.0, atol=0.1)  # mounting yaw [deg]
+    np.testing.assert_allclose(np.rad2deg(calibrate.calibrate(turned).misalignment[2]), 1.0, atol=0.1)  # mounting yaw
 
 
 def test_correlation_time_of_a_gauss_markov_process():
@@ -57,20 +57,25 @@ def test_check_data_flags_a_corrupted_trajectory(tmp_path):
     for traj in (clean, bad):
         write_trajectory(tmp_path, traj)
     proc = run_app("check-data", "data=akit", f"data.root={tmp_path}", "data.train=[1]", "data.test=[2]",
-                   f"dvl.lever_arm_m=[{','.join(map(str, LEVER))}]")
+                   f"dvl.lever_arm_m=[{','.join(map(str, LEVER))}]", "data.installation=configured", "--warn-only")
     assert proc.returncode == 0, proc.stderr
     rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
     assert rows["1"].rstrip().endswith("ok")
     assert "IMU-GT rate RMS" in rows["2"] and "pure-INS attitude drift" in rows["2"]
+    flagged = run_app("check-data", "data=akit", f"data.root={tmp_path}", "data.train=[1]", "data.test=[2]",
+                      f"dvl.lever_arm_m=[{','.join(map(str, LEVER))}]", "data.installation=configured")
+    assert flagged.returncode == 4 and "flags trajectories [2]" in flagged.stderr  # not a silent pass
     missing = run_app("check-data", "data=akit", f"data.root={tmp_path}", "data.train=[1]", "data.test=[3]")
     assert missing.returncode == 2 and "Trajectory3" in missing.stderr
 
 
 def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_root):
+    """The DVL 1.9 m behind GT's point once its clock is fitted with it (1.5 m without: the two are
+    confounded in steady turns, PROVENANCE.md); the test trajectories pass the checks."""
     proc = run_app("calibrate", "data=akit", f"data.root={akit_root}")
     assert proc.returncode == 0, proc.stderr
     lever_x = float(next(line.split()[1] for line in proc.stdout.splitlines() if line.strip().startswith("lever_x_m")))
-    assert -1.9 < lever_x < -1.2  # PROVENANCE.md: about 1.5 m behind the IMU
+    assert -2.0 < lever_x < -1.8
     # the motion constraint's defaults are what calibrate prints for the Snapir
     assert "ekf.constraint_std_mps=[0.234,0.051] ekf.constraint_time_s=[28.6,3.8]" in proc.stdout
     proc = run_app("check-data", "data=akit", f"data.root={akit_root}", "data.train=[4]", "data.test=[12,13]",

@@ -17,7 +17,7 @@ from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.aiding import DepthMeasurement, PositionFix
 from dvlprob.nav.measurements import (BeamUpdate, DVLMount, MotionConstraint, VelocityUpdate, beam_updates,
                                      velocity_updates)
-from dvlprob.nav.states import DVLCalibration, FilterState, StateLayout
+from dvlprob.nav.states import DVLCalibration, FilterState, IMUSample, StateLayout
 from dvlprob.nav.ins import NavState, mechanize
 from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
 
@@ -83,14 +83,15 @@ def with_error(x: FilterState, dx: np.ndarray) -> FilterState:
 
 @pytest.mark.parametrize("lever_arm,mounting_deg", [([0, 0, 0], [0, 0, 0]), ([-1.5, 0.2, -0.3], [0.5, -1.0, 45.0])])
 def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
-    """H of every measurement model against central differences of its h over all 23 error
-    states, at a DVL calibration away from zero: the velocity and the beams (eq. (2) of
-    dvlprob.nav.measurements), the motion constraint, depth and a position fix."""
+    """H of every measurement model against central differences of its h over all 24 error
+    states, at a DVL calibration away from zero (a clock offset of 0.3 s among it): the velocity
+    and the beams (eq. (2) of dvlprob.nav.measurements), the motion constraint, depth and a
+    position fix."""
     C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
-    w = np.array([0.01, -0.02, 0.05])  # true body rate
+    w, f = np.array([0.01, -0.02, 0.05]), np.array([0.3, -0.2, -9.7])  # true body rate and specific force
     layout = StateLayout.from_config(FULL)
     x = FilterState(NavState(0.0, np.array([0.57, 0.61, -20.0]), v, C), layout, np.zeros(6),
-                    DVLCalibration(0.01, np.deg2rad([0.3, -0.2, 1.0]), np.array([0.01, -0.01, 0.005, 0.0])))
+                    DVLCalibration(0.01, np.deg2rad([0.3, -0.2, 1.0]), np.array([0.01, -0.01, 0.005, 0.0]), 0.3))
     mount = DVLMount.from_config(DVLConfig(lever_arm_m=lever_arm, mounting_deg=mounting_deg))
     T = janus_matrix()
     models = {"velocity": VelocityUpdate(np.zeros(3), np.eye(3), mount),
@@ -98,20 +99,20 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
               "constraint": MotionConstraint.from_statistics([0.2, 0.05], [30.0, 4.0], 1.0),
               "depth": DepthMeasurement(np.array([20.0]), np.eye(1)),
               "position_fix": PositionFix(0.57, 0.61, np.eye(2))}
-    b_g = layout["b_g"]
+    b_a, b_g = layout["b_a"], layout["b_g"]
     for name, m in models.items():
-        def z_hat(dx):  # w_hat = w~ - b_hat = w - db_g
-            return m.h(with_error(x, dx), w - dx[b_g])
+        def z_hat(dx):  # w_hat = w~ - b_hat = w - db_g, likewise f
+            return m.h(with_error(x, dx), IMUSample(w - dx[b_g], f - dx[b_a]))
 
         step = np.full(layout.n, 1e-7)
         step[layout["p"]] = 1e-3  # metres: 1e-7 m of latitude is below float64's resolution of it
         J = np.column_stack([(z_hat(e) - z_hat(-e)) / (2 * h) for e, h in zip(np.diag(step), step)])
-        np.testing.assert_allclose(m.H(x, w), J, atol=2e-6, err_msg=name)
+        np.testing.assert_allclose(m.H(x, IMUSample(w, f)), J, atol=2e-6, err_msg=name)
     if not any(lever_arm):  # at the IMU, unrotated, no calibration: the body velocity C^T v
         plain = FilterState(NavState(0.0, np.zeros(3), v, C), layout)
-        np.testing.assert_allclose(mount.velocity(plain, w), C.T @ v)
+        np.testing.assert_allclose(mount.velocity(plain, IMUSample(w, f)), C.T @ v)
         constraint = models["constraint"]
-        np.testing.assert_allclose(constraint.h(plain, w), (C.T @ v)[1:])  # the body velocity's y and z
+        np.testing.assert_allclose(constraint.h(plain, IMUSample(w, f)), (C.T @ v)[1:])  # the body velocity's y and z
         np.testing.assert_allclose(np.diag(constraint.R), [2 * 0.2**2 * 30.0, 2 * 0.05**2 * 4.0])
 
 

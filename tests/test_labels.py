@@ -177,10 +177,10 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     from dvlprob.run import job, store
 
     keys, models = [], []
-    for overrides in (["data=sim"], ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor",
-                                     "dvl.scale_factor=0.01"],  # the root as given, whatever DVLPROB_DATA is
-                      ["data=akit", "data.root=../shared/data/A-KIT", "estimator=mogpr_sensor_smoothed"],
-                      ["data=akit", "data.root=../shared/data/A-KIT", "estimator=beamsnet", "+dropout=p25"]):
+    one_clock = ["data=akit", "data.root=../shared/data/A-KIT",  # the root as given, whatever DVLPROB_DATA is
+                 "data.dvl_time_offsets=none", "data.installation=configured"]  # GT and the DVL as before issue 24
+    for overrides in (["data=sim"], [*one_clock, "estimator=mogpr_sensor", "dvl.scale_factor=0.01"],
+                      [*one_clock, "estimator=mogpr_sensor_smoothed"], [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
         node = composed(overrides)
         params = OmegaConf.to_container(node, resolve=True)
         keys.append(store.result_key(params, 1))

@@ -106,6 +106,17 @@ BAD_OPTIONS = [
     ("ekf=default", "ekf.aiding=[gps]", "ekf.aiding"),
     ("ekf=default", "ekf.smoother=ukf", "ekf.smoother"),
     ("ekf=default", "ekf.gate_probability=1.5", "ekf.gate_probability"),
+    ("ekf=default", "ekf.dvl_states=[beam_bias]", "ekf.dvl_states: beam_bias needs ekf.update=beams"),
+    ("ekf=default", "ekf.p0_scale_factor=-0.01", "ekf.p0_scale_factor must be >= 0"),
+    ("dvl=janus", "dvl.beam_scale=[0.01,0.01]", "dvl.beam_scale must have 4 values"),
+    ("dvl=janus", "dvl.beam_scale=[-1,0,0,0]", "dvl.beam_scale: each beam's scale error must be > -1"),
+    ("dvl=janus", "dvl.true_mounting_deg=[0,1]", "dvl.true_mounting_deg must have 3 values"),
+    ("dvl=janus", "dvl.noise_speed_coeff=-0.01", "dvl.noise_speed_coeff must be >= 0"),
+    ("dvl=janus", "dvl.true_time_offset_s=0.7", "dvl.true_time_offset_s"),
+    ("data=sim", "data.labels.aiding=[gps]", "data.labels.aiding: unknown 'gps'"),
+    ("data=sim", "data.labels.dvl_states=[heading]", "data.labels.dvl_states: unknown 'heading'"),
+    ("data=sim", "data.dvl_time_offsets=radio", "data.dvl_time_offsets"),
+    ("data=sim", "data.installation=guessed", "data.installation"),
     ("dvl=janus", "dvl.beam_pitch_deg=95", "dvl.beam_pitch_deg"),
     ("dvl=janus", "dvl.noise_std=-1", "dvl.noise_std"),
     ("dvl=janus", "dvl.missing_beam_prob=1.5", "dvl.missing_beam_prob"),
@@ -123,7 +134,8 @@ BAD_OPTIONS = [
 @pytest.mark.parametrize("group,override,key", BAD_OPTIONS, ids=[o for _, o, _ in BAD_OPTIONS])
 def test_each_bad_option_exits_2_naming_its_key_before_any_data_is_read(tmp_path, group, override, key):
     root = tmp_path / "sim"
-    proc = run_app("data=sim", f"data.root={root}", "data.train=[1,2]", "error_model.folds=2", group, override,
+    data = "data=akit" if "true_time_offset" in override else "data=sim"  # a simulator setting on recorded data
+    proc = run_app(data, f"data.root={root}", "data.train=[1,2]", "error_model.folds=2", group, override,
                    "tracking=off", f"hydra.run.dir={tmp_path}/run", f"cache_dir={tmp_path}/cache")
     assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
     assert key in proc.stderr, proc.stderr

@@ -4,6 +4,13 @@ root: ${oc.env:DVLPROB_DATA,../shared/data/A-KIT}
 train: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
 test: [12, 13]
 truth: dvl
+# The DVL runs on a clock of its own (PROVENANCE.md, "The DVL's clock"): each trajectory's offset,
+# 0.5-1.5 s, fitted against GT with the installation (dvlprob calibrate) before anything else, as
+# the IMU files' clock was fixed (imu_fix.csv). none: one clock (the paper's setup); imu: no GT.
+dvl_time_offsets: gt
+# The DVL sits 1.9 m behind the IMU: its lever arm from the same calibration (docs/data.md says
+# why not its mounting). configured: dvl.lever_arm_m as given.
+installation: calibrated
 imu_rate_hz: 100.0
 dvl_rate_hz: 1.0
 labels:             # the training labels of truth=smoothed (self-supervised; dvlprob.labels)

@@ -5,6 +5,8 @@ root: runs/sim
 train: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
 test: [12, 13]
 truth: dvl
+dvl_time_offsets: none   # none | gt | imu: each trajectory's DVL clock offset (dvlprob.installation)
+installation: configured # configured (dvl.lever_arm_m) | calibrated (dvlprob calibrate on data.train)
 imu_rate_hz: 100.0
 dvl_rate_hz: 1.0
 sim:
@@ -17,6 +19,7 @@ sim:
   speed_min: 1.0
   speed_max: 2.5
   dvl_noise_std: 0.0
+  dvl_time_offset_s: ${dvl.true_time_offset_s}   # the simulated DVL's clock offset
   lever_arm_m: ${dvl.lever_arm_m}
   mounting_deg: ${dvl.mounting_deg}
   seed: 0

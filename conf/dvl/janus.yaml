@@ -7,9 +7,11 @@ scenario: none      # missing-beam scenario name (conf/dropout sets it with the 
 missing_beam_prob: 0.0
 dead_beams: []      # 1-based beam numbers missing for the whole run, e.g. [1, 2]
 outages: []         # [[start_s, duration_s], ...] with all beams missing
+time_offset_s: 0.0              # added to each trajectory's DVL clock offset (data.dvl_time_offsets) [s]
 lever_arm_m: [0.0, 0.0, 0.0]    # DVL position from the IMU, body frame [m]
 mounting_deg: [0.0, 0.0, 0.0]   # DVL frame roll, pitch, yaw in the body frame [deg]
 error: eqn7         # DVL error scenario name (conf/dvl_error sets it with the keys below)
 true_mounting_deg: null        # the DVL frame's true roll, pitch, yaw [deg]; null: mounting_deg
+true_time_offset_s: 0.0        # the simulated DVL's clock offset [s] (data=sim)
 beam_scale: [0.0, 0.0, 0.0, 0.0]   # scale error per beam [-]
 noise_speed_coeff: 0.0         # beam noise std = noise_std + c |v|

@@ -3,5 +3,6 @@
 # install (the true mounting is the configured one), equal beams, constant beam noise.
 error: eqn7
 true_mounting_deg: null
+true_time_offset_s: 0.0
 beam_scale: [0.0, 0.0, 0.0, 0.0]
 noise_speed_coeff: 0.0

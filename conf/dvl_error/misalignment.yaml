@@ -4,5 +4,6 @@
 # Kinsey & Whitcomb 2007, IEEE JOE 32(2)); at 2 m/s a 0.035 m/s cross-track velocity error.
 error: misalignment
 true_mounting_deg: [0.0, 0.0, 1.0]
+true_time_offset_s: 0.0
 beam_scale: [0.0, 0.0, 0.0, 0.0]
 noise_speed_coeff: 0.0

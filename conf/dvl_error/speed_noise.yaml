@@ -5,5 +5,6 @@
 # variance should give a better R than a constant one.
 error: speed_noise
 true_mounting_deg: null
+true_time_offset_s: 0.0
 beam_scale: [0.0, 0.0, 0.0, 0.0]
 noise_speed_coeff: 0.01

@@ -19,6 +19,10 @@ PAPER_TEST = [12, 13]
 LABEL_SOURCES = ("smoother", "gt")
 #: What the simulator's mission planner can draw between straight legs (``data.sim.manoeuvres``).
 MANOEUVRES = ("turn", "speed", "depth")
+#: Where each trajectory's DVL clock offset comes from (``data.dvl_time_offsets``) and the DVL's
+#: lever arm (``data.installation``; ``dvlprob.installation``).
+TIME_OFFSET_SOURCES = ("none", "gt", "imu")
+INSTALLATIONS = ("configured", "calibrated")
 
 
 class VelocityTruth(str, Enum):
@@ -76,6 +80,9 @@ class SimConfig:
     speed_max: float = 2.5
     #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
     dvl_noise_std: float = 0.0
+    #: The simulated DVL's clock offset [s]: its sample stamped t is the velocity at t + d (the YAML
+    #: ties it to ``dvl.true_time_offset_s``).
+    dvl_time_offset_s: float = 0.0
     #: Where the simulated DVL sits (body frame, m) and how it is turned (roll, pitch, yaw of
     #: its frame, deg); the DVL file then holds ``C_b^d (v^b + w_ib^b x l)`` (the YAML ties
     #: both to ``dvl.*``).
@@ -122,6 +129,20 @@ class DataConfig:
     #: paper's), ``gt`` (GT velocity in the body frame) or ``smoothed`` (beams and reference as
     #: ``dvl``, trained on the smoother's labels, ``labels``: no reference velocity needed).
     truth: VelocityTruth = VelocityTruth.dvl
+    #: GT's reference point relative to the IMU, body frame [m]: GT is moved to the IMU's point
+    #: before anything uses it (a reference INS reports its own point, not the IMU's).
+    gt_lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: ``configured`` (``gt_lever_arm_m`` as given) or ``calibrated``: GT's point from ``dvlprob
+    #: calibrate`` on the training trajectories (eq. (1) sees the DVL against GT, ``dvl.lever_arm_m``
+    #: minus GT's point; fitted jointly with the clock offsets unless ``dvl_time_offsets=none``;
+    #: ``dvlprob.installation``).
+    installation: str = "configured"
+    #: Each trajectory's DVL clock offset d (its sample stamped t measures at t + d; ``dvlprob.installation``):
+    #: ``none`` (d = 0, one clock), ``gt`` (fitted against GT jointly with the installation,
+    #: ``dvlprob calibrate``: a data-preparation step like the IMU files' clock fix) or ``imu`` (from
+    #: the DVL and the IMU alone, no GT: the filter's clock-offset state, iterated). ``dvl.time_offset_s``
+    #: is added to each.
+    dvl_time_offsets: str = "none"
     #: Nominal IMU and DVL rates [Hz], checked on load.
     imu_rate_hz: float = 100.0
     dvl_rate_hz: float = 1.0
@@ -141,6 +162,10 @@ def check(data: DataConfig) -> None:
         raise ValueError(f"data.train and data.test share trajectories {sorted(overlap)}")
     at_least("data.imu_rate_hz", data.imu_rate_hz, 0.0, strict=True)
     at_least("data.dvl_rate_hz", data.dvl_rate_hz, 0.0, strict=True)
+    one_of("data.dvl_time_offsets", data.dvl_time_offsets, TIME_OFFSET_SOURCES)
+    one_of("data.installation", data.installation, INSTALLATIONS)
+    if len(data.gt_lever_arm_m) != 3:
+        raise ValueError(f"data.gt_lever_arm_m must have 3 values, got {list(data.gt_lever_arm_m)}")
     one_of("data.labels.source", data.labels.source, LABEL_SOURCES)
     names("data.labels.aiding", data.labels.aiding, AIDS)
     names("data.labels.dvl_states", data.labels.dvl_states, DVL_STATES)

@@ -32,6 +32,9 @@ class DVLConfig:
     #: (typed Any: OmegaConf rejects the ints of ``dvl.outages=[[150,30]]`` in a List[List[float]];
     #: ``drop_beams`` checks each outage)
     outages: List[Any] = field(default_factory=list)
+    #: A clock offset [s] added to every trajectory's (``data.dvl_time_offsets``): a vehicle's
+    #: installation value, as a DVL's latency is in its manual.
+    time_offset_s: float = 0.0
     #: DVL position relative to the IMU in the body frame [m] and the DVL frame's roll, pitch,
     #: yaw in the body frame [deg], used by both EKF updates and by the simulator. Zero until a
     #: value is shown to improve the filter on the data (``python -m dvlprob calibrate``).
@@ -45,6 +48,9 @@ class DVLConfig:
     #: error per beam [-] (transducer beam-angle errors); the growth c of the beam noise std
     #: with the speed, ``noise_std + c |v|`` [m/s per m/s].
     true_mounting_deg: Optional[List[float]] = None
+    #: The simulated DVL's true clock offset [s] (``data=sim``: its sample stamped t is the velocity
+    #: at t + d; the oracle and the floor are told it).
+    true_time_offset_s: float = 0.0
     beam_scale: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     noise_speed_coeff: float = 0.0
 

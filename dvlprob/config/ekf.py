@@ -11,12 +11,12 @@ from dvlprob.config.rules import at_least, names, one_of
 #: The EKF's measurement updates, its optional DVL error states and aiding sensors, and its
 #: smoothers (``ekf.update``, ``ekf.dvl_states``, ``ekf.aiding``, ``ekf.smoother``).
 EKF_UPDATES = ("velocity", "beams")
-DVL_STATES = ("scale_factor", "misalignment", "beam_bias")
+DVL_STATES = ("scale_factor", "misalignment", "beam_bias", "time_offset")
 AIDS = ("depth", "position_fix")
 SMOOTHERS = ("none", "rts")
 #: The EKF's keys that are a std, a density or an interval: >= 0.
 NON_NEGATIVE = ("p0_scale_factor", "scale_factor_rw_rts", "p0_misalignment_deg", "misalignment_rw_deg_rts",
-                "p0_beam_bias_mps", "beam_bias_rw_mps_rts", "depth_std_m", "fix_std_m", "fix_interval_s",
+                "p0_beam_bias_mps", "beam_bias_rw_mps_rts", "p0_time_offset_s", "time_offset_rw_s_rts", "depth_std_m", "fix_std_m", "fix_interval_s",
                 "p0_position_m", "p0_velocity", "p0_accel_bias_ug", "p0_gyro_bias_dph", "accel_vrw_ug_rthz",
                 "gyro_arw_dpsh", "accel_bias_rw_ug_rts", "gyro_bias_rw_dph_rts")
 
@@ -66,7 +66,8 @@ class EKFConfig:
     #: DVL error states estimated online, closed loop, with both updates (``dvlprob.nav.states``):
     #: ``scale_factor`` (eq. (eqn:7)'s common s: a beam reads (1 + s) times the beam of the true
     #: velocity), ``misalignment`` (three small angles of the DVL frame against ``dvl.mounting_deg``),
-    #: ``beam_bias`` (one per beam; needs ``ekf.update=beams``). Empty: the 12-state filter.
+    #: ``beam_bias`` (one per beam; needs ``ekf.update=beams``), ``time_offset`` (the DVL's clock
+    #: offset left after the epochs' own; H from the INS's body acceleration). Empty: the 12-state filter.
     dvl_states: List[str] = field(default_factory=list)
     #: Scale factor: P0 std 1% (the calibration experiment's largest s; a 15 m/s sound-speed error
     #: at 1500 m/s on a piston-transducer DVL) and random walk 3.3e-5 /sqrt(s) (sound speed moves
@@ -82,6 +83,11 @@ class EKFConfig:
     #: random walk 1e-5 m/s/sqrt(s) (a drift of 1e-3 m/s over 3 h) [m/s, m/s/sqrt(s)].
     p0_beam_bias_mps: float = 0.02
     beam_bias_rw_mps_rts: float = 1e-5
+    #: DVL clock offset left after the epochs' own (``data.dvl_time_offsets``): P0 std 1 s (A-KIT's
+    #: offsets lie in 0.5-1.5 s, PROVENANCE.md) and no random walk (a crystal clock drifts ~1e-5:
+    #: 4 ms over a 400 s trajectory) [s, s/sqrt(s)].
+    p0_time_offset_s: float = 1.0
+    time_offset_rw_s_rts: float = 0.0
     #: Aiding sensors simulated from GT on their own seeded stream, the same for every estimator:
     #: ``depth`` (a pressure sensor at every DVL epoch) and ``position_fix`` (a USBL or surface
     #: GNSS fix of the horizontal position every ``fix_interval_s``). Either adds the three

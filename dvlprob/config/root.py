@@ -46,6 +46,9 @@ def check(cfg: Config) -> None:
     error_model.check(cfg.error_model, list(cfg.data.train))
     ekf.check(cfg.ekf)
     tracking.check(cfg.tracking)
+    if cfg.dvl.true_time_offset_s and cfg.data.sim is None:
+        raise ValueError("dvl.true_time_offset_s simulates a DVL clock offset: a simulator setting (data=sim); "
+                         "a recorded DVL has its own (data.dvl_time_offsets)")
 
 
 def load(node: DictConfig) -> Config:

@@ -52,8 +52,10 @@ LEG_S = (8.0, 30.0)
 #: How often the planner draws each manoeuvre (relative weights, in ``MANOEUVRES`` order:
 #: turn, speed, depth).
 MANOEUVRE_WEIGHTS = dict(zip(MANOEUVRES, (0.5, 0.25, 0.25)))
-#: Hex digits of a simulated mission set's folder name (``config_key``).
+#: Hex digits of a simulated mission set's folder name (``config_key``), and the keys left out of
+#: it at the value that reproduces the missions simulated before them.
 SIM_KEY_LENGTH = 10
+NEUTRAL = {"straight": [], "dvl_time_offset_s": 0.0}
 
 
 @dataclass
@@ -208,7 +210,8 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
     exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
     euler = exact["euler"].copy()
     euler[:, 2] = wrap_angle(euler[:, 2])
-    v_dvl = velocity_at_dvl(exact["v_body"], exact["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
+    measured = navigation_truth(mission, t_gt + cfg.dvl_time_offset_s) if cfg.dvl_time_offset_s else exact
+    v_dvl = velocity_at_dvl(measured["v_body"], measured["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
     v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((samples, 3))
     return Trajectory(
         number=number,
@@ -222,7 +225,7 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
 def config_key(cfg: SimConfig) -> str:
     """Short hash of the simulator config: the cache folder name of its missions (``straight``
     only when set, so that the missions simulated before it keep their folder)."""
-    return digest({k: v for k, v in asdict(cfg).items() if not (k == "straight" and not v)}, SIM_KEY_LENGTH)
+    return digest({k: v for k, v in asdict(cfg).items() if not (k in NEUTRAL and v == NEUTRAL[k])}, SIM_KEY_LENGTH)
 
 
 def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:

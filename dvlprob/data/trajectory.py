@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
 import numpy as np
 
 from dvlprob.config import VelocityTruth
-from dvlprob.rotations import euler_to_dcm
+from dvlprob.dvl import velocity_at_dvl
+from dvlprob.earth import geodetic_offset
+from dvlprob.rotations import cross, dcm_to_euler, euler_to_dcm, log_so3, rotvec_to_dcm
 
 
 @dataclass(frozen=True)
@@ -20,7 +24,7 @@ class IMUData:
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """Reference navigation solution at the DVL epochs. Shapes (M,), (M, 3)."""
+    """Reference navigation solution at its epochs (those of the DVL file). Shapes (M,), (M, 3)."""
 
     t: np.ndarray
     lat: np.ndarray
@@ -34,13 +38,74 @@ class GroundTruth:
         """GT velocity in the body frame, ``C_n^b v^n``, (M, 3)."""
         return np.einsum("mji,mj->mi", euler_to_dcm(self.euler), self.v_ned)
 
+    def body_rate(self) -> np.ndarray:
+        """Body rate w_nb^b at the epochs (M, 3) [rad/s] from consecutive attitudes: central
+        differences ``log(C_{k-1}^T C_{k+1}) / (t_{k+1} - t_{k-1})``, one-sided at the ends."""
+        C = euler_to_dcm(self.euler)
+        lo = np.concatenate([[0], np.arange(len(C) - 2), [len(C) - 2]])
+        hi = np.concatenate([[1], np.arange(2, len(C)), [len(C) - 1]])
+        return log_so3(np.swapaxes(C[lo], -1, -2) @ C[hi]) / (self.t[hi] - self.t[lo])[:, None]
+
+    def at_point(self, r: np.ndarray) -> "GroundTruth":
+        """GT of the point r (3,) [m, body frame] from GT's own reference point: position
+        ``p + C_b^n r``, velocity ``v^n + C_b^n (w x r)`` (w the body rate, ``body_rate``), the same
+        attitude. GT and the IMU refer to different points of a vehicle; every comparison needs
+        one point (``data.gt_lever_arm_m``)."""
+        r = np.asarray(r, dtype=float)
+        if not r.any():
+            return self
+        C = euler_to_dcm(self.euler)
+        pos = np.column_stack([self.lat, self.lon, self.alt])
+        pos = pos + geodetic_offset(pos, C @ r)
+        v = self.v_ned + np.einsum("eij,ej->ei", C, cross(self.body_rate(), r))
+        return GroundTruth(t=self.t, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2], v_ned=v, euler=self.euler)
+
+    def covers(self, t: np.ndarray) -> np.ndarray:
+        """Which times t (E,) lie within the epochs' span, where ``at`` interpolates."""
+        return (t >= self.t[0]) & (t <= self.t[-1])
+
+    def at(self, t: np.ndarray) -> "GroundTruth":
+        """GT at times t (E,) inside its span (``covers``): position and NED velocity linear in
+        time, the attitude along the rotation between the two epochs around each t; at an epoch,
+        its own values (bit for bit). ``(E,) -> GroundTruth`` of E epochs."""
+        t = np.asarray(t, dtype=float)
+        if not self.covers(t).all():
+            raise ValueError(f"GT spans {self.t[0]:.3f}-{self.t[-1]:.3f} s; asked for {t.min():.3f}-{t.max():.3f} s")
+        node = np.minimum(np.searchsorted(self.t, t), len(self.t) - 1)  # the first epoch at or after t
+        on = self.t[node] == t
+        k = np.clip(node - 1, 0, len(self.t) - 2)  # off an epoch, t lies in (t_k, t_k+1)
+        w = (t - self.t[k]) / (self.t[k + 1] - self.t[k])
+
+        def lerp(x: np.ndarray) -> np.ndarray:
+            ww, at_node = (w, on) if x.ndim == 1 else (w[:, None], on[:, None])
+            return np.where(at_node, x[node], x[k] + (x[k + 1] - x[k]) * ww)
+
+        C = euler_to_dcm(self.euler)
+        turned = C[k] @ rotvec_to_dcm(w[:, None] * log_so3(np.swapaxes(C[k], -1, -2) @ C[k + 1]))
+        euler = np.where(on[:, None], self.euler[node], dcm_to_euler(turned))
+        return GroundTruth(t=t, lat=lerp(self.lat), lon=lerp(self.lon), alt=lerp(self.alt), v_ned=lerp(self.v_ned),
+                           euler=euler)
+
+    def body_rate_at(self, t: np.ndarray) -> np.ndarray:
+        """``body_rate`` at times t (E,) inside the span, linear between epochs. ``(E, 3)``."""
+        rate = self.body_rate()
+        return np.stack([np.interp(t, self.t, rate[:, i]) for i in range(3)], -1)
+
 
 @dataclass(frozen=True)
 class DVLData:
-    """Recorded DVL velocity in the body (DVL) frame. Shapes (M,), (M, 3)."""
+    """Recorded DVL velocity in the body (DVL) frame at its stamps t; the sample stamped t
+    measures the velocity at ``t + time_offset`` (the DVL's own clock against GT and the IMU:
+    ``data.dvl_time_offsets``, ``dvl.time_offset_s``). Shapes (M,), (M, 3)."""
 
     t: np.ndarray
     v: np.ndarray
+    time_offset: float = 0.0
+
+    @property
+    def epochs(self) -> np.ndarray:
+        """When each sample measures: ``t + time_offset`` (M,) [s], the filter's update times."""
+        return self.t + self.time_offset if self.time_offset else self.t
 
 
 @dataclass(frozen=True)
@@ -50,8 +115,34 @@ class Trajectory:
     gt: GroundTruth
     dvl: DVLData
 
+    @property
+    def gt_at_pings(self) -> GroundTruth:
+        """GT when each DVL sample measures (``dvl.epochs``), ``(M,)`` epochs."""
+        return self.gt.at(self.dvl.epochs)
+
     def velocity(self, truth: VelocityTruth) -> np.ndarray:
         """The velocity the beams are made from and the reference of per-ping scores
-        (``data.truth``): GT in the body frame for ``gt``, else the recorded DVL velocity (``dvl``;
-        ``smoothed``, which replaces it only as the training label). (M, 3) [m/s]."""
-        return self.gt.v_body if VelocityTruth(truth) is VelocityTruth.gt else self.dvl.v
+        (``data.truth``): GT in the body frame for ``gt`` (when each sample measures), else the
+        recorded DVL velocity (``dvl``; ``smoothed``, which replaces it only as the training
+        label). (M, 3) [m/s]."""
+        return self.gt_at_pings.v_body if VelocityTruth(truth) is VelocityTruth.gt else self.dvl.v
+
+    def gt_at_dvl(self, lever_arm, C_bd: np.ndarray) -> np.ndarray:
+        """What a perfect DVL at ``lever_arm`` turned by ``C_bd`` would read at each sample:
+        ``C_b^d (v^b + w x l)`` of GT when the sample measures (``dvlprob.dvl.velocity_at_dvl``),
+        ``(M, 3)`` [m/s]."""
+        epochs = self.dvl.epochs
+        return velocity_at_dvl(self.gt.at(epochs).v_body, self.gt.body_rate_at(epochs), lever_arm, C_bd)
+
+    def with_gt_at_imu(self, gt_lever_arm) -> "Trajectory":
+        """The trajectory with GT moved from its reference point, ``gt_lever_arm`` (3,) [m] from the
+        IMU in the body frame, to the IMU's (``GroundTruth.at_point``)."""
+        return dataclasses.replace(self, gt=self.gt.at_point(-np.asarray(gt_lever_arm, dtype=float)))
+
+    def with_dvl_time_offset(self, offset: float) -> "Trajectory":
+        """The trajectory with the DVL measuring at stamp + ``offset`` [s], less the samples whose
+        time falls outside GT's span (where nothing pairs with them)."""
+        t = self.dvl.t + offset
+        keep = self.gt.covers(t)
+        dvl = DVLData(self.dvl.t[keep], self.dvl.v[keep], float(offset))
+        return dataclasses.replace(self, dvl=dvl)

@@ -21,8 +21,8 @@ import numpy as np
 
 from dvlprob.config import EKFConfig
 from dvlprob.data.trajectory import GroundTruth
-from dvlprob.earth import ned_displacement
-from dvlprob.nav.states import FilterState, geodetic_offset
+from dvlprob.earth import geodetic_offset, ned_displacement
+from dvlprob.nav.states import FilterState, IMUSample
 
 
 @dataclass
@@ -37,10 +37,10 @@ class DepthMeasurement:
     def usable(self) -> bool:
         return bool(np.isfinite(self.z).all())
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         return np.array([-x.nav.pos[2]])
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         return x.layout.matrix(1, {"p": np.array([[0.0, 0.0, 1.0]])})
 
 
@@ -61,30 +61,31 @@ class PositionFix:
     def usable(self) -> bool:
         return bool(np.isfinite([self.lat, self.lon]).all())
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         pos = x.nav.pos
         return ned_displacement(self.lat, self.lon, pos[2], pos[0], pos[1], pos[2])[:2]
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         return x.layout.matrix(2, {"p": np.eye(3)[:2]})
 
 
-def simulate(gt: GroundTruth, epochs: np.ndarray, cfg: EKFConfig, rng: np.random.Generator) -> list[list]:
-    """The aiding of ``cfg.aiding`` at the GT epochs ``epochs`` (E,): a depth at each, a position
-    fix at the first epoch of each ``fix_interval_s`` from the first epoch, both GT plus white
-    noise (``depth_std_m``, ``fix_std_m`` per axis). One list of measurements per epoch."""
-    t = gt.t[epochs]
-    depth_noise = cfg.depth_std_m * rng.standard_normal(len(epochs))
-    fix_noise = cfg.fix_std_m * rng.standard_normal((len(epochs), 2))
+def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[list]:
+    """The aiding of ``cfg.aiding`` at the epochs of ``gt`` (GT at the filter's epochs, E): a
+    depth at each, a position fix at the first epoch of each ``fix_interval_s`` from the first
+    epoch, both GT plus white noise (``depth_std_m``, ``fix_std_m`` per axis). One list of
+    measurements per epoch."""
+    t = gt.t
+    depth_noise = cfg.depth_std_m * rng.standard_normal(len(t))
+    fix_noise = cfg.fix_std_m * rng.standard_normal((len(t), 2))
     slot = np.floor((t - t[0]) / cfg.fix_interval_s) if "position_fix" in cfg.aiding else np.zeros(len(t))
     new_slot = np.r_[True, np.diff(slot) > 0]
     out: list[list] = []
-    for j, i in enumerate(epochs):
+    for j in range(len(t)):
         aids: list = []
         if "depth" in cfg.aiding:
-            aids.append(DepthMeasurement(np.array([-gt.alt[i] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]])))
+            aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]])))
         if "position_fix" in cfg.aiding and new_slot[j]:
-            pos = np.array([gt.lat[i], gt.lon[i], gt.alt[i]])
+            pos = np.array([gt.lat[j], gt.lon[j], gt.alt[j]])
             lat, lon, _ = pos + geodetic_offset(pos, np.r_[fix_noise[j], 0.0])
             aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2)))
         out.append(aids)

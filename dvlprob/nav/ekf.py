@@ -46,7 +46,7 @@ from dvlprob.config import EKFConfig
 from dvlprob.data.akit import GAP_FACTOR
 from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, step_grid
-from dvlprob.nav.states import FilterState, StateLayout
+from dvlprob.nav.states import FilterState, IMUSample, StateLayout
 from dvlprob.rotations import dcm_to_euler, skew
 
 #: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
@@ -59,8 +59,9 @@ SYMMETRY_TOLERANCE = 1e-9
 
 class Measurement(Protocol):
     """A measurement model (``dvlprob.nav.measurements``, ``dvlprob.nav.aiding``): z, R, the
-    prediction h and its Jacobian H with respect to the error state of ``x.layout``, the beams
-    it carries (0 for an aiding sensor) and whether it holds anything usable."""
+    prediction h and its Jacobian H with respect to the error state of ``x.layout`` (given the
+    corrected IMU at the epoch), the beams it carries (0 for an aiding sensor) and whether it
+    holds anything usable."""
 
     z: np.ndarray
     R: np.ndarray
@@ -68,9 +69,9 @@ class Measurement(Protocol):
 
     def usable(self) -> bool: ...
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray: ...
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray: ...
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray: ...
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray: ...
 
 
 def system_matrix(layout: StateLayout, C: np.ndarray, f_n: np.ndarray, w_in: np.ndarray, w_cor: np.ndarray
@@ -127,7 +128,7 @@ def joseph_update(P: np.ndarray, H: np.ndarray, R: np.ndarray, dz: np.ndarray) -
 class Solution:
     """A navigation solution at the measurement epochs: t (E,), pos (E, 3), v_ned (E, 3), euler
     (E, 3) [rad] and C (E, 3, 3), b_a (E, 3), b_g (E, 3), the DVL calibration estimates ``dvl``
-    (E, 8) = [s, phi (3) [rad], beta (4) [m/s]] (zero where not estimated) and P (E, n, n): the
+    (E, 9) = [s, phi (3) [rad], beta (4) [m/s], tau [s]] (zero where not estimated) and P (E, n, n): the
     filter's (``EKFResult``) or the smoother's (``dvlprob.nav.smoother``)."""
 
     t: np.ndarray
@@ -202,10 +203,10 @@ class INSDVLFilter:
             Phi_window = Phi_k @ Phi_window
         return P, Phi_window
 
-    def update(self, x: FilterState, P: np.ndarray, m: Measurement, w_ib: np.ndarray
+    def update(self, x: FilterState, P: np.ndarray, m: Measurement, imu: IMUSample
                ) -> tuple[np.ndarray, str, float, np.ndarray | None]:
-        """Eqs. (gain), (postriori) in Joseph form, (dz) for the measurement model m at the IMU's
-        corrected rate w_ib (3,), and the closed-loop feedback into ``x``. Returns the new P, the
+        """Eqs. (gain), (postriori) in Joseph form, (dz) for the measurement model m given the
+        corrected IMU at the epoch, and the closed-loop feedback into ``x``. Returns the new P, the
         status, the normalised innovation squared (NaN when no innovation was formed) and the
         correction dx fed back (None when there was none)."""
         if not m.usable():
@@ -213,8 +214,8 @@ class INSDVLFilter:
         R = m.R
         if not valid_covariance(R):
             return P, "bad_R", np.nan, None
-        H = m.H(x, w_ib)
-        dz = m.h(x, w_ib) - m.z
+        H = m.H(x, imu)
+        dz = m.h(x, imu) - m.z
         nis = float(dz @ np.linalg.solve(H @ P @ H.T + R, dz))
         if self.gate is not None and nis > self.gate[len(dz)]:
             return P, "gated", nis, None
@@ -244,11 +245,11 @@ class INSDVLFilter:
             w = mechanize(x.nav, grid.t[s], imu.acc[idx] - b[:3], imu.gyro[idx] - b[3:])
             P, Phi = self.propagate(P, *self.discretize(x.nav, w))
             x.nav, P_prior = w.state(), P
-            m, w_ib = measurements[j], imu.gyro[idx[-1]]
-            P, status, nis, dx = self.update(x, P, m, w_ib - x.imu_bias[3:])
+            m, last = measurements[j], idx[-1]
+            P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], imu.acc[last]))
             dx_total = np.zeros(L.n) if dx is None else dx
             for aid in aiding[j]:
-                P, _, _, dx = self.update(x, P, aid, w_ib - x.imu_bias[3:])
+                P, _, _, dx = self.update(x, P, aid, x.corrected(imu.gyro[last], imu.acc[last]))
                 if dx is not None:
                     dx_total = dx_total + dx
                     aids[aid.name] = aids.get(aid.name, 0) + 1

@@ -4,17 +4,27 @@ EKF takes ``Hx`` and ``HJacobian``.
 
 The DVL sits at lever arm l from the IMU (body frame) and its frame is turned from the body
 frame by the configured mounting rotation C_b^d, less a small misalignment phi that the filter
-may estimate; it measures the velocity of its own point in its frame, with a scale factor s:
+may estimate; it measures the velocity of its own point in its frame, with a scale factor s,
+tau later than the epoch of the update (the DVL's clock offset left after the epochs' own,
+``DVLData.epochs``):
 
-    v_d = (1 + s) (I - [phi x]) u,     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)           (1)
+    v_d = (1 + s) (I - [phi x]) (u + u' tau),     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)  (1)
 
-(w_ib^b is the IMU's corrected rate; its earth-rate part is 7e-5 rad/s, 1e-4 m/s at 1.5 m).
-s and phi are zero unless ``ekf.dvl_states`` estimates them. With the error conventions of
+with u' = C_b^d (f_ib^b + C_hat^T g^n - w_ib^b x v^b) the DVL frame's rate of change of the body
+velocity (Coriolis, 1e-4 of it, and the lever arm's angular acceleration left out). w_ib^b and
+f_ib^b are the IMU's corrected rate and specific force at the epoch (``IMUSample``; the earth-rate
+part of w is 7e-5 rad/s, 1e-4 m/s at 1.5 m). s, phi and tau are zero unless ``ekf.dvl_states``
+estimates them. With the error conventions of
 ``dvlprob.nav.ekf`` (dx = estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and
 -db_g x l = l x db_g), and M = (1 + s) (I - [phi x]) C_b^d, to first order
 
     v_d_hat - v_d = M C_hat^T dv + M C_hat^T [v_hat x] psi + M [l x] db_g
-                    + (I - [phi x]) u ds + (1 + s) [u x] dphi                           (2)
+                    + (I - [phi x]) u ds + (1 + s) [u x] dphi + (1 + s) (I - [phi x]) u' dtau  (2)
+                    + (1 + s) (I - [phi x]) tau (du'/d dx) dx
+
+with, from u' (the same conventions), du'/d dv = -C_b^d [w x] C_hat^T, du'/d psi =
+C_b^d (C_hat^T [g^n x] - [w x] C_hat^T [v_hat^n x]), du'/d db_a = -C_b^d and du'/d db_g =
+-C_b^d [v^b x] (``acceleration_jacobian``).
 
 - ``VelocityUpdate``: z = v_d (3), the estimator's velocity (loosely coupled), H = eq. (2);
 - ``BeamUpdate``: z_i = b_i^T v_d + beta_i for each received beam i (eq. (eqn:6) with eq.
@@ -40,9 +50,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import block_diag
 
+from dvlprob import earth
 from dvlprob.config import DVLConfig
 from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
-from dvlprob.nav.states import FilterState
+from dvlprob.nav.states import FilterState, IMUSample
 from dvlprob.rotations import cross, skew
 
 
@@ -59,20 +70,44 @@ class DVLMount:
         yaw of the DVL frame in the body frame)."""
         return cls(np.asarray(dvl.lever_arm_m, dtype=float), mounting_dcm(dvl.mounting_deg))
 
-    def velocity(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def acceleration(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        """u' of eq. (1): the DVL frame's rate of change of the body velocity, (3,) [m/s^2]."""
+        nav = x.nav
+        g_b = nav.C.T @ earth.gravity_ned(nav.pos[0], nav.pos[2])
+        return self.C_bd @ (imu.f + g_b - cross(imu.w, nav.C.T @ nav.v))
+
+    def acceleration_jacobian(self, x: FilterState, imu: IMUSample) -> dict[str, np.ndarray]:
+        """du'/d dx by block, each (3, 3): the part of eq. (2) that the nominal tau multiplies."""
+        nav = x.nav
+        g_n = earth.gravity_ned(nav.pos[0], nav.pos[2])
+        C_T = nav.C.T
+        return {"v": -self.C_bd @ skew(imu.w) @ C_T,
+                "psi": self.C_bd @ (C_T @ skew(g_n) - skew(imu.w) @ C_T @ skew(nav.v)),
+                "b_a": -self.C_bd, "b_g": -self.C_bd @ skew(C_T @ nav.v)}
+
+    def velocity(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         """Eq. (1): the DVL's velocity in its frame, (3,)."""
-        u = velocity_at_dvl(x.nav.C.T @ x.nav.v, w_ib, self.lever_arm, self.C_bd)
+        u = velocity_at_dvl(x.nav.C.T @ x.nav.v, imu.w, self.lever_arm, self.C_bd)
+        if x.dvl.time_offset:
+            u = u + self.acceleration(x, imu) * x.dvl.time_offset
         return (1.0 + x.dvl.scale) * (u - cross(x.dvl.misalignment, u))
 
-    def jacobian(self, x: FilterState, w_ib: np.ndarray) -> dict[str, np.ndarray]:
+    def jacobian(self, x: FilterState, imu: IMUSample) -> dict[str, np.ndarray]:
         """Eq. (2) by block: d v_d / d dx, each (3, block size)."""
         nav, cal = x.nav, x.dvl
         turned = np.eye(3) - skew(cal.misalignment)
         M = (1.0 + cal.scale) * (turned @ self.C_bd)
-        u = velocity_at_dvl(nav.C.T @ nav.v, w_ib, self.lever_arm, self.C_bd)
+        u = velocity_at_dvl(nav.C.T @ nav.v, imu.w, self.lever_arm, self.C_bd)
         H_v = M @ nav.C.T
-        return {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm),
-                "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(u)}
+        blocks = {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm)}
+        if "time_offset" in x.layout:
+            a = self.acceleration(x, imu)
+            blocks["time_offset"] = (1.0 + cal.scale) * (turned @ a)[:, None]
+            if cal.time_offset:
+                for name, J in self.acceleration_jacobian(x, imu).items():
+                    blocks[name] = blocks.get(name, 0.0) + (1.0 + cal.scale) * cal.time_offset * (turned @ J)
+            u = u + a * cal.time_offset
+        return {**blocks, "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(u)}
 
 
 @dataclass
@@ -87,11 +122,11 @@ class VelocityUpdate:
     def usable(self) -> bool:
         return bool(np.isfinite(self.z).all())
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        return self.mount.velocity(x, w_ib)
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        return self.mount.velocity(x, imu)
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        return x.layout.matrix(3, self.mount.jacobian(x, w_ib))
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        return x.layout.matrix(3, self.mount.jacobian(x, imu))
 
 
 @dataclass
@@ -122,11 +157,11 @@ class BeamUpdate:
     def usable(self) -> bool:
         return self.beams > 0
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        return self.rows @ self.mount.velocity(x, w_ib) + x.dvl.beam_bias[self.index]
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        return self.rows @ self.mount.velocity(x, imu) + x.dvl.beam_bias[self.index]
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        parts = {k: self.rows @ J for k, J in self.mount.jacobian(x, w_ib).items()}
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        parts = {k: self.rows @ J for k, J in self.mount.jacobian(x, imu).items()}
         parts["beam_bias"] = np.eye(4)[self.index]
         return x.layout.matrix(self.beams, parts)
 
@@ -147,10 +182,10 @@ class MotionConstraint:
         (``ekf.constraint_std_mps``, ``ekf.constraint_time_s``)."""
         return cls(np.diag(2.0 * np.square(std_mps) * np.asarray(time_s, dtype=float) / dt))
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         return (x.nav.C.T @ x.nav.v)[self.AXES]
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         """Eq. (2) at the IMU with no mounting, scale or misalignment: [C^T, C^T [v x]] rows y, z."""
         C_T = x.nav.C.T[self.AXES]
         return x.layout.matrix(2, {"v": C_T, "psi": C_T @ skew(x.nav.v)})
@@ -183,11 +218,11 @@ class Constrained:
     def usable(self) -> bool:
         return True
 
-    def h(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        return np.concatenate([m.h(x, w_ib) for m in self.parts])
+    def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        return np.concatenate([m.h(x, imu) for m in self.parts])
 
-    def H(self, x: FilterState, w_ib: np.ndarray) -> np.ndarray:
-        return np.concatenate([m.H(x, w_ib) for m in self.parts])
+    def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
+        return np.concatenate([m.H(x, imu) for m in self.parts])
 
 
 #: What the filter takes from the DVL at one epoch.

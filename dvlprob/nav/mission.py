@@ -16,20 +16,12 @@ from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.smoother import smooth
 
 
-def gt_epochs(traj: Trajectory, t: np.ndarray) -> np.ndarray:
-    """Indices of the GT epochs at times t (the loader guarantees GT and DVL share epochs)."""
-    idx = np.searchsorted(traj.gt.t, t)
-    if not np.allclose(traj.gt.t[idx], t):
-        raise ValueError(f"trajectory {traj.number}: EKF epochs are not GT epochs")
-    return idx
-
-
 def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) -> list[list[Measurement]] | None:
-    """The aiding of ``cfg.aiding`` at the trajectory's DVL epochs, from GT with the noise of
-    ``rng`` (``aiding.simulate``); None without aiding."""
+    """The aiding of ``cfg.aiding`` at the trajectory's DVL epochs (when its samples measure),
+    from GT with the noise of ``rng`` (``aiding.simulate``); None without aiding."""
     if not cfg.aiding:
         return None
-    return aiding.simulate(traj.gt, gt_epochs(traj, traj.dvl.t), cfg, rng)
+    return aiding.simulate(traj.gt_at_pings, cfg, rng)
 
 
 def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
@@ -43,5 +35,5 @@ def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfi
         constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
                                                       float(np.median(np.diff(traj.dvl.t))))
         measurements = constrain(measurements, constraint)
-    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.t, measurements, aids)
+    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids)
     return res, smooth(res) if cfg.smoother == "rts" else None

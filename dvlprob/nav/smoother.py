@@ -53,7 +53,7 @@ def smooth(res: EKFResult) -> Solution:
     for k in range(len(res.t)):
         x = FilterState(NavState(float(res.t[k]), res.pos[k].copy(), res.v_ned[k].copy(), res.C[k].copy()), res.layout,
                         np.concatenate([res.b_a[k], res.b_g[k]]),
-                        DVLCalibration(float(res.dvl[k, 0]), res.dvl[k, 1:4].copy(), res.dvl[k, 4:].copy()))
+                        DVLCalibration.from_vector(res.dvl[k]))
         x.correct(dxs[k])
         states.append(x)
     v = np.array([x.nav.v for x in states])

@@ -11,8 +11,10 @@ and the configuration adds, in this order (``ekf.aiding``, ``ekf.dvl_states``):
     ds   (1)   DVL scale factor error (eq. (eqn:7)'s s)
     dphi (3)   DVL frame misalignment error [rad]: C_b^d = (I - [phi x]) C_b^d(configured)
     dbeta (4)  beam bias error [m/s]
+    dtau (1)   DVL clock offset error [s]: the DVL sample stamped t measures at t + d, and the
+               filter updates at t + d0 (``DVLData.epochs``); tau = d - d0 is what is left
 
-(23 states with all of them). Every error is estimate minus truth (``dvlprob.nav.ekf``). Each
+(24 states with all of them). Every error is estimate minus truth (``dvlprob.nav.ekf``). Each
 block's process noise is white with a diagonal spectral density: the IMU's velocity and angle
 random walks for dv and psi, the bias random walks for the biases and the DVL states, none for
 dp (its error is the integral of dv).
@@ -27,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dvlprob import earth
 from dvlprob.config import EKFConfig
+from dvlprob.earth import geodetic_offset
 from dvlprob.nav.ins import NavState
 from dvlprob.rotations import rotvec_to_dcm
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
@@ -36,12 +38,13 @@ from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 #: The paper's 12 error states (eq. (eqn:dx)).
 CORE = ("v", "psi", "b_a", "b_g")
 #: Sizes of the optional blocks (the DVL states by their ``ekf.dvl_states`` names).
-SIZES = {"p": 3, "scale_factor": 1, "misalignment": 3, "beam_bias": 4}
+SIZES = {"p": 3, "scale_factor": 1, "misalignment": 3, "beam_bias": 4, "time_offset": 1}
 #: Element labels of each block, for the output columns.
 LABELS = {"v": ("v_north", "v_east", "v_down"), "psi": ("roll", "pitch", "yaw"),
           "b_a": ("b_a_x", "b_a_y", "b_a_z"), "b_g": ("b_g_x", "b_g_y", "b_g_z"),
           "p": ("p_north", "p_east", "p_down"), "scale_factor": ("scale_factor",),
-          "misalignment": ("mis_roll", "mis_pitch", "mis_yaw"), "beam_bias": tuple(f"beam_bias_{i}" for i in range(1, 5))}
+          "misalignment": ("mis_roll", "mis_pitch", "mis_yaw"), "beam_bias": tuple(f"beam_bias_{i}" for i in range(1, 5)),
+          "time_offset": ("time_offset",)}
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,8 @@ class StateLayout:
             blocks.append(block("p", cfg.p0_position_m, 0.0))
         dvl = {"scale_factor": (cfg.p0_scale_factor, cfg.scale_factor_rw_rts),
                "misalignment": (np.deg2rad(cfg.p0_misalignment_deg), np.deg2rad(cfg.misalignment_rw_deg_rts)),
-               "beam_bias": (cfg.p0_beam_bias_mps, cfg.beam_bias_rw_mps_rts)}
+               "beam_bias": (cfg.p0_beam_bias_mps, cfg.beam_bias_rw_mps_rts),
+               "time_offset": (cfg.p0_time_offset_s, cfg.time_offset_rw_s_rts)}
         blocks += [block(name, *dvl[name]) for name in SIZES if name in cfg.dvl_states]
         return cls(tuple(blocks))
 
@@ -132,15 +136,37 @@ class StateLayout:
 @dataclass
 class DVLCalibration:
     """Nominal values of the DVL error states (zero when not estimated): scale factor s, the DVL
-    frame's misalignment phi (3,) [rad] and the beam biases (4,) [m/s]."""
+    frame's misalignment phi (3,) [rad], the beam biases (4,) [m/s] and the clock offset tau [s]
+    left after the epochs' own."""
 
     scale: float = 0.0
     misalignment: np.ndarray = field(default_factory=lambda: np.zeros(3))
     beam_bias: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    time_offset: float = 0.0
 
     def vector(self) -> np.ndarray:
-        """``[s, phi (3), beta (4)]``, (8,)."""
-        return np.concatenate([[self.scale], self.misalignment, self.beam_bias])
+        """``[s, phi (3), beta (4), tau]``, (9,)."""
+        return np.concatenate([[self.scale], self.misalignment, self.beam_bias, [self.time_offset]])
+
+    @classmethod
+    def from_vector(cls, x: np.ndarray) -> "DVLCalibration":
+        """The inverse of ``vector``."""
+        return cls(float(x[0]), x[1:4].copy(), x[4:8].copy(), float(x[8]))
+
+
+#: Where each DVL state sits in ``DVLCalibration.vector``.
+DVL_VECTOR = {"scale_factor": slice(0, 1), "misalignment": slice(1, 4), "beam_bias": slice(4, 8),
+              "time_offset": slice(8, 9)}
+
+
+@dataclass(frozen=True)
+class IMUSample:
+    """The corrected IMU at an epoch: body rate w_ib^b (3,) [rad/s] and specific force f_ib^b
+    (3,) [m/s^2], less the filter's bias estimates; what the measurement models need besides
+    the state."""
+
+    w: np.ndarray
+    f: np.ndarray
 
 
 @dataclass
@@ -152,6 +178,10 @@ class FilterState:
     layout: StateLayout
     imu_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
     dvl: DVLCalibration = field(default_factory=DVLCalibration)
+
+    def corrected(self, gyro: np.ndarray, acc: np.ndarray) -> IMUSample:
+        """An IMU sample (3,), (3,) less the bias estimates."""
+        return IMUSample(gyro - self.imu_bias[3:], acc - self.imu_bias[:3])
 
     def correct(self, dx: np.ndarray) -> None:
         """Feed an error estimate dx (n,) back (estimate minus truth, so it is subtracted):
@@ -169,10 +199,5 @@ class FilterState:
             self.dvl.misalignment = self.dvl.misalignment - dx[L["misalignment"]]
         if "beam_bias" in L:
             self.dvl.beam_bias = self.dvl.beam_bias - dx[L["beam_bias"]]
-
-
-def geodetic_offset(pos: np.ndarray, d_ned: np.ndarray) -> np.ndarray:
-    """(lat, lon, h) change of a NED displacement d_ned (3,) [m] at pos (lat, lon, h) (Groves
-    2013, eq. 2.119: dlat = dN / (R_N + h), dlon = dE / ((R_E + h) cos lat), dh = -dD)."""
-    RN, RE = earth.radii(pos[0])
-    return np.array([d_ned[0] / (RN + pos[2]), d_ned[1] / ((RE + pos[2]) * np.cos(pos[0])), -d_ned[2]])
+        if "time_offset" in L:
+            self.dvl.time_offset -= float(dx[L["time_offset"]][0])

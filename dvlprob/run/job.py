@@ -15,7 +15,7 @@ import numpy as np
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 
-from dvlprob import labels, tracking
+from dvlprob import installation, labels, tracking
 from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, VelocityTruth, check
 from dvlprob.data import Trajectory, load_split, resolve_root
@@ -149,11 +149,16 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
     train, test = load_split(cfg.data, root, progress=cfg.progress)
+    mount = installation.fit(cfg, train, test)
+    train, test = mount.prepared(train), mount.prepared(test)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
     pairs, label_info = training_set(cfg, params, root, train)
     estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator)
     metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
-                               "model": estimator.describe(), "trajectories": {}}
+                               "model": estimator.describe(),
+                               "installation": mount.as_json(),
+                               "dvl_time_offset": {str(n): o.as_json() for n, o in mount.offsets.items()},
+                               "trajectories": {}}
     if label_info is not None:
         metrics["labels"] = label_info
     if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did

@@ -16,8 +16,7 @@ from dvlprob.data.trajectory import Trajectory
 from dvlprob.files import atomic_write
 from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav.ekf import EKFResult, Solution
-from dvlprob.nav.mission import gt_epochs
-from dvlprob.nav.states import LABELS, StateLayout
+from dvlprob.nav.states import DVL_VECTOR, LABELS, StateLayout
 from dvlprob.rotations import wrap_angle
 from dvlprob.run.scores import Scored
 
@@ -51,15 +50,15 @@ def ekf_frame(sol: Solution, traj: Trajectory, layout: StateLayout) -> pd.DataFr
     """A navigation solution's time series (the filter's, or the smoother's): NED velocity, Euler
     angles [deg], position, bias estimates, the DVL states the layout has (misalignment in deg),
     P diagonal (as std), errors against GT, and for the filter the measurement status per epoch."""
-    idx = gt_epochs(traj, sol.t)
+    gt = traj.gt.at(sol.t)
     sd = np.sqrt(np.diagonal(sol.P, axis1=1, axis2=2))
     euler_deg = np.rad2deg(sol.euler)
     cols = {"t": sol.t, "lat": sol.pos[:, 0], "lon": sol.pos[:, 1], "alt": sol.pos[:, 2],
-            "gt_lat": traj.gt.lat[idx], "gt_lon": traj.gt.lon[idx]}
+            "gt_lat": gt.lat, "gt_lon": gt.lon}
     V, PSI = layout["v"].start, layout["psi"].start
     for i, key in enumerate(NAV_KEYS):
         value = sol.v_ned[:, i] if i < 3 else euler_deg[:, i - 3]
-        ref = traj.gt.v_ned[idx, i] if i < 3 else np.rad2deg(traj.gt.euler[idx, i - 3])
+        ref = gt.v_ned[:, i] if i < 3 else np.rad2deg(gt.euler[:, i - 3])
         cols[key] = value
         cols[key.replace("_deg", "_err_deg") if i >= 3 else f"{key}_err"] = (
             value - ref if i < 3 else np.rad2deg(wrap_angle(np.deg2rad(value - ref))))
@@ -70,12 +69,12 @@ def ekf_frame(sol: Solution, traj: Trajectory, layout: StateLayout) -> pd.DataFr
     if "p" in layout:
         for i, label in enumerate(LABELS["p"]):
             cols[f"P_{label}_m"] = sd[:, layout["p"].start + i]
-    dvl_columns = {"scale_factor": (slice(0, 1), 1.0, ""), "misalignment": (slice(1, 4), np.rad2deg(1.0), "_deg"),
-                   "beam_bias": (slice(4, 8), 1.0, "")}
-    for name, (part, unit, suffix) in dvl_columns.items():
+    dvl_units = {"scale_factor": (1.0, ""), "misalignment": (np.rad2deg(1.0), "_deg"), "beam_bias": (1.0, ""),
+                 "time_offset": (1.0, "_s")}
+    for name, (unit, suffix) in dvl_units.items():
         if name in layout:
             for i, label in enumerate(LABELS[name]):
-                cols[f"{label}{suffix}"] = sol.dvl[:, part][:, i] * unit
+                cols[f"{label}{suffix}"] = sol.dvl[:, DVL_VECTOR[name]][:, i] * unit
                 cols[f"P_{label}{suffix}"] = sd[:, layout[name].start + i] * unit
     if isinstance(sol, EKFResult):
         cols["status"], cols["beams"] = sol.status, sol.beams

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dvlprob import installation
 from dvlprob.beams import synthesize_beams
 from dvlprob.calibrate import recorded_dvl_error
 from dvlprob.checks import check_trajectory
@@ -25,7 +26,8 @@ from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed,
 from dvlprob.nav.ekf import EKFResult, Measurement, Solution
 from dvlprob.nav.ins import dead_reckon
 from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
-from dvlprob.nav.mission import gt_epochs, navigate, simulate_aiding
+from dvlprob.nav.mission import navigate, simulate_aiding
+from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
 from dvlprob.streams import AIDING, stream
 
@@ -71,7 +73,12 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
         result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=ins_rmse(traj))
         if cfg.ekf.dvl_states:
             result["dvl_calibration"] = dvl_calibration(scored.filtered, traj, cfg)
-    result.update(references(traj, beams, context, v, cfg, aids))
+    told = installation.true_offset(traj, cfg)  # the oracle and the floor know the DVL's clock
+    if told is not traj:
+        same = np.isin(traj.dvl.t, told.dvl.t)
+        beams, v, context = beams[same], v[same], context[same]
+        aids = simulate_aiding(told, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
+    result.update(references(told, beams, context, v, cfg, aids))
     return scored
 
 
@@ -96,21 +103,20 @@ def score_velocity(traj: Trajectory, v_hat: np.ndarray, cov: np.ndarray, v: np.n
     RMSE, 2-sigma coverage (also per third of the speed range), what a filter keeps of the error
     (mean, low-frequency RMSE, lag-1 autocorrelation) and the final error of DVL-only dead
     reckoning with the GT attitude."""
-    gt_epochs(traj, traj.dvl.t)  # DVL pings are GT epochs, as dead reckoning assumes
     return {"velocity_rmse": velocity_rmse(v_hat, v), "coverage_2sigma": coverage_2sigma(v_hat, v, cov),
             "coverage_2sigma_by_speed": coverage_by_speed(v_hat, v, cov),
             "velocity_error": velocity_error_stats(v_hat, v, traj.dvl.t),
-            "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt)}
+            "dr_position_error_final_m": dead_reckoning_error_final(v_hat, traj.gt_at_pings)}
 
 
 def navigation_scores(traj: Trajectory, sol: Solution) -> dict[str, Any]:
-    """A navigation solution against GT at its epochs: the RMSE of velocity and attitude, the
-    horizontal position RMSE over the run and the final error (a single noisy sample)."""
-    gt, idx = traj.gt, gt_epochs(traj, sol.t)
-    pos = sol.pos
-    position, percent = horizontal_error_final(pos[:, 0], pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx])
-    return {"ekf_rmse": navigation_rmse(sol.v_ned, sol.euler, gt.v_ned[idx], gt.euler[idx]),
-            "position_rmse_m": horizontal_error_rmse(pos[:, 0], pos[:, 1], gt.lat[idx], gt.lon[idx], gt.alt[idx]),
+    """A navigation solution against GT at its epochs (interpolated between GT's own): the RMSE of
+    velocity and attitude, the horizontal position RMSE over the run and the final error (a
+    single noisy sample)."""
+    gt, pos = traj.gt.at(sol.t), sol.pos
+    position, percent = horizontal_error_final(pos[:, 0], pos[:, 1], gt.lat, gt.lon, gt.alt)
+    return {"ekf_rmse": navigation_rmse(sol.v_ned, sol.euler, gt.v_ned, gt.euler),
+            "position_rmse_m": horizontal_error_rmse(pos[:, 0], pos[:, 1], gt.lat, gt.lon, gt.alt),
             "position_error_final_m": position, "position_error_final_percent": percent}
 
 
@@ -119,9 +125,8 @@ def filter_scores(traj: Trajectory, res: EKFResult, smoothed: Solution | None = 
     DVL updates scaled to 3 degrees of freedom (``3 sum NIS / sum dof``: 3 for a consistent
     filter), what happened to each measurement, and the scores of its ``smoothed`` solution when
     given (``smoothed``: ekf_rmse, position_rmse_m, position_error_final_m)."""
-    gt, idx = traj.gt, gt_epochs(traj, res.t)
-    err = np.concatenate([res.v_ned - gt.v_ned[idx],
-                          attitude_error(res.C, euler_to_dcm(gt.euler[idx]))], axis=1)
+    gt = traj.gt.at(res.t)
+    err = np.concatenate([res.v_ned - gt.v_ned, attitude_error(res.C, euler_to_dcm(gt.euler))], axis=1)
     V, PSI = res.layout["v"], res.layout["psi"]
     used = np.isin(res.status, ("updated", "partial"))
     scores = {
@@ -143,7 +148,9 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
     Beams of eq. (eqn:7) from v_dvl = (1 + s_r)(I - [phi_r x]) u read (1 + s)(I - [phi x]) u + b with
     s = (1 + s_c)(1 + s_r) - 1, phi = phi_c + phi_r (phi_c: the true mounting of ``dvl.true_mounting_deg``
     against the configured one, to first order), b = b_c. Vectors are keyed by axis or beam number.
-    The truth is that of the raw beams: an estimator that corrects them leaves its own residual."""
+    The truth is that of the raw beams: an estimator that corrects them leaves its own residual.
+    ``time_offset``: the DVL clock offset in all [s], the epochs' own plus the state's, with the
+    simulated DVL's true one as the truth where there is one (``dvl.true_time_offset_s``)."""
     L, P, final = res.layout, res.P[-1], res.dvl[-1]
     recorded = {}
     if VelocityTruth(cfg.data.truth) is not VelocityTruth.gt:
@@ -151,7 +158,7 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
         recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(cfg.ekf.dvl_states))
     s_c, b_c = cfg.dvl.scale_factor, np.broadcast_to(np.asarray(cfg.dvl.bias, dtype=float), (4,))
     phi_c = log_so3(error_scenario(cfg.dvl)["C_rel"].T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
-    # the estimate (position in the (8,) DVL vector), the configured and recorded truth, a unit, keys
+    # the estimate (position in the DVL vector), the configured and recorded truth, a unit, keys
     parts = {"scale_factor": (slice(0, 1), np.array([s_c]), recorded.get("scale_factor", np.zeros(1)), 1.0, ["value"]),
              "misalignment": (slice(1, 4), phi_c, recorded.get("misalignment", np.zeros(3)), np.rad2deg(1.0),
                               ["roll", "pitch", "yaw"]),
@@ -166,6 +173,11 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
                   "truth_configured": configured * unit, "truth_recorded_dvl": rec * unit}
         label = "misalignment_deg" if name == "misalignment" else name
         out[label] = {k: float(v[0]) if len(keys) == 1 else dict(zip(keys, map(float, v))) for k, v in values.items()}
+    if "time_offset" in L:
+        tau = L["time_offset"]
+        out["time_offset"] = {"value": traj.dvl.time_offset + float(final[DVL_VECTOR["time_offset"]][0]),
+                              "std": float(np.sqrt(P[tau, tau][0, 0])), "epochs": traj.dvl.time_offset,
+                              **({"truth": cfg.dvl.true_time_offset_s} if cfg.data.sim is not None else {})}
     return out
 
 

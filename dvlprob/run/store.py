@@ -28,10 +28,15 @@ log = logging.getLogger(__name__)
 NOT_IN_KEY = ("tracking", "progress", "cache_dir", "figures")
 #: Config keys added after results and models were cached, at the value that reproduces what was
 #: computed before them (issue 19: the DVL error scenarios, the simulator's straight missions, the
-#: sensor's noise model): left out of every key at that value, so that earlier runs and models keep
-#: their keys.
+#: sensor's noise model; issue 24: the DVL's clock): left out of every key at that value, so that
+#: earlier runs and models keep their keys.
 NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl", "beam_scale"): [0.0] * 4,
-           ("dvl", "noise_speed_coeff"): 0.0, ("data", "sim", "straight"): [], ("estimator", "noise_model"): "constant"}
+           ("dvl", "noise_speed_coeff"): 0.0, ("data", "sim", "straight"): [], ("estimator", "noise_model"): "constant",
+           # issue 24: the DVL's clock
+           ("data", "dvl_time_offsets"): "none", ("data", "installation"): "configured",
+           ("data", "gt_lever_arm_m"): [0.0, 0.0, 0.0], ("dvl", "time_offset_s"): 0.0, ("dvl", "true_time_offset_s"): 0.0,
+           ("data", "sim", "dvl_time_offset_s"): 0.0, ("ekf", "p0_time_offset_s"): 1.0,
+           ("ekf", "time_offset_rw_s_rts"): 0.0}
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).

@@ -1,0 +1,208 @@
+"""The installation a run uses, found before anything pairs a DVL sample or an IMU sample with
+GT: where GT's reference point is (``data.installation``), and each trajectory's DVL clock
+offset d against GT and the IMU (the DVL sample stamped t measures the velocity at t + d,
+``DVLData.time_offset``; ``data.dvl_time_offsets``).
+
+Three points of the vehicle matter: the IMU's (the INS's), the DVL's (``dvl.lever_arm_m`` from
+the IMU, used by the filter) and GT's reference point (``data.gt_lever_arm_m`` from the IMU). GT is
+moved to the IMU's point before use (``Trajectory.with_gt_at_imu``), so that the filter starts at
+and is scored against the point it navigates. Eq. (1) of ``dvlprob.calibrate`` sees the DVL
+against GT, so it finds the DVL's point from GT's, ``dvl.lever_arm_m - data.gt_lever_arm_m``;
+``calibrated`` sets GT's point from it and the configured DVL lever arm. On A-KIT it is 1.9 m:
+the filter's NIS on the turning trajectories is 1.2-1.9 with the DVL at the IMU and 70-96 with
+the 1.9 m as the DVL's lever arm, so the DVL sits at the IMU's point (the rebuilt IMU files'
+point) and GT's reference point 1.9 m ahead (``docs/data.md``).
+
+The clock offsets:
+
+- ``none``: one clock, d = 0 (the paper's setup);
+- ``gt``: eq. (1) fitted on the training trajectories for the installation (scale factor,
+  mounting, lever arm) and every training trajectory's d, then each other trajectory's d under
+  that installation; a data-preparation step, as the IMU files' clock fix was (A-KIT's
+  PROVENANCE.md);
+- ``imu``: from the recorded DVL and the IMU alone (GT gives only the start), offline: the DVL
+  velocity differenced over two intervals against the IMU's body acceleration integrated over
+  the same window at t + d,
+
+      v_d(t_k+1) - v_d(t_k-1) = int_{t_k-1 + d}^{t_k+1 + d} (f + C^T g - w x v^b) dt + (w(t_k+1 + d) - w(t_k-1 + d)) x l   (2)
+
+  with roll, pitch and v^b from the RTS-smoothed INS/DVL filter aided by the recorded DVL (no
+  clock offset, no GT), d by a grid and Brent's method over the windows where every sample is
+  finite (no robust rejection: the informative windows, turn entries and speed changes, are the
+  tail of the residuals; a DVL sample beyond ``dvl.max_speed_mps`` is missing); a constant
+  velocity error (lever arm, misalignment, scale at constant speed) drops out of the
+  difference, so d is told by the changes of the motion (speed changes, turn entries). The
+  filter's own clock-offset state (``ekf.dvl_states: time_offset``, H from the INS's body
+  acceleration) refines it online: a linearised offset state alone is fragile far from its
+  truth (Kelly et al. 2021: align offline first, refine online). Where the motion does not
+  observe d (a straight leg at constant speed) its std says so, and there d hardly matters.
+
+``dvl.time_offset_s`` is added to each (a vehicle's installation value). The mounting stays
+``dvl.mounting_deg``: the recorded DVL's misalignment is its own error, which estimators are judged
+on removing (``docs/data.md``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from dvlprob import earth
+from dvlprob.ar1 import identify
+from dvlprob.calibrate import OFFSET_STEP_S, Calibration, calibrate, minimise_offset, offsets_given
+from dvlprob.config import Config
+from dvlprob.data.trajectory import GroundTruth, Trajectory
+from dvlprob.dvl import janus_matrix, ls_covariance
+from dvlprob.nav.measurements import DVLMount, velocity_updates
+from dvlprob.nav.mission import navigate
+from dvlprob.rotations import cross, euler_to_dcm
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TimeOffset:
+    """A trajectory's DVL clock offset [s], its standard error and where it comes from."""
+
+    value: float
+    std: float
+    source: str
+
+    def as_json(self) -> dict[str, float | str]:
+        return {"value": self.value, "std": self.std, "source": self.source}
+
+
+@dataclass(frozen=True)
+class Installation:
+    """What a run uses of the installation: GT's reference point from the IMU (3,) [m] and where
+    it comes from, and each trajectory's DVL clock offset."""
+
+    gt_lever_arm: np.ndarray
+    source: str
+    offsets: dict[int, TimeOffset]
+
+    def as_json(self) -> dict[str, object]:
+        return {"gt_lever_arm_m": [float(x) for x in self.gt_lever_arm], "source": self.source}
+
+    def prepared(self, trajectories: list[Trajectory]) -> list[Trajectory]:
+        """The trajectories as every part of the run uses them: GT at the IMU's point and the DVL
+        at stamp + its offset (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
+        out = []
+        for t in trajectories:
+            t = t.with_gt_at_imu(self.gt_lever_arm)
+            d = self.offsets[t.number].value
+            out.append(t.with_dvl_time_offset(d) if d else t)
+        return out
+
+
+def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Installation:
+    """GT's reference point by ``data.installation`` and each trajectory's offset by
+    ``data.dvl_time_offsets`` (module docstring), plus ``dvl.time_offset_s``; ``train`` are the
+    trajectories a calibration against GT is fitted on. One calibration serves both."""
+    mode, constant = cfg.data.dvl_time_offsets, float(cfg.dvl.time_offset_s)
+    everyone = train + [t for t in others if t.number not in {u.number for u in train}]
+    calibrated = cfg.data.installation == "calibrated"
+    # the lever arm and the offsets are confounded in steady turns (v omega d = omega l_x): one is
+    # fitted with the other, unless the run has one clock
+    cal: Calibration | None = calibrate(train, time_offsets=mode != "none") if calibrated or mode == "gt" else None
+    dvl_lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
+    gt_lever = dvl_lever - cal.lever_arm if calibrated else np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
+    source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
+              else "data.gt_lever_arm_m")
+    if mode == "gt":
+        found = offsets_given(cal, everyone)
+    elif mode == "imu":
+        found = {t.number: imu_time_offset(t.with_gt_at_imu(gt_lever), cfg) for t in everyone}
+    else:
+        found = {t.number: (0.0, 0.0) for t in everyone}
+    origin = mode + (f" + dvl.time_offset_s={constant:g}" if constant else "")
+    offsets = {n: TimeOffset(d + constant, sd, origin) for n, (d, sd) in found.items()}
+    if calibrated:
+        log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
+    if mode != "none":
+        log.info("DVL clock offsets (%s) [s]: %s", origin, ", ".join(f"{n}: {o.value:.3f} +- {o.std:.3f}"
+                                                                   for n, o in offsets.items()))
+    return Installation(gt_lever, source, offsets)
+
+
+def true_offset(traj: Trajectory, cfg: Config) -> Trajectory:
+    """The trajectory as the oracle and the floor see it: with the simulated DVL's true clock
+    offset (``dvl.true_time_offset_s``) when the simulator has one, else as the run sees it."""
+    return traj.with_dvl_time_offset(cfg.dvl.true_time_offset_s) if cfg.dvl.true_time_offset_s else traj
+
+
+def imu_time_offset(traj: Trajectory, cfg: Config) -> tuple[float, float]:
+    """``imu``: d [s] and its standard error by eq. (2) (module docstring), the installation's
+    lever arm and mounting in ``cfg.dvl``."""
+    mount = DVLMount.from_config(cfg.dvl)
+    R = ls_covariance(np.ones((len(traj.dvl.v), 4)), janus_matrix(cfg.dvl.beam_pitch_deg), cfg.dvl.noise_std)
+    _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount),
+                      dataclasses.replace(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"))
+    solution = GroundTruth(t=nav.t, lat=nav.pos[:, 0], lon=nav.pos[:, 1], alt=nav.pos[:, 2], v_ned=nav.v_ned,
+                           euler=nav.euler)
+    fit = AccelerationFit(traj, solution, nav.b_a[-1], nav.b_g[-1], mount)
+    d = fit.offset()
+    return d, fit.std(d)
+
+
+class AccelerationFit:
+    """Eq. (2) of the module docstring for one trajectory: the DVL's velocity differences (K, 3)
+    over two intervals against the integral of the IMU's body acceleration over the window at
+    t + d, with roll, pitch and v^b from a navigation ``solution`` (the DVL-aided INS) and the
+    IMU less its bias estimates ``b_a``, ``b_g``."""
+
+    def __init__(self, traj: Trajectory, solution: GroundTruth, b_a: np.ndarray, b_g: np.ndarray, mount: DVLMount):
+        inside = (traj.imu.t > solution.t[0]) & (traj.imu.t < solution.t[-1])
+        self.t_imu = traj.imu.t[inside]
+        nav = solution.at(self.t_imu)
+        C = euler_to_dcm(nav.euler)
+        g_b = np.einsum("eji,ej->ei", C, earth.gravity_ned(nav.lat, nav.alt))
+        self.gyro = traj.imu.gyro[inside] - b_g
+        a = traj.imu.acc[inside] - b_a + g_b - cross(self.gyro, nav.v_body)
+        dt = np.diff(traj.imu.t)[np.flatnonzero(inside) - 1]  # sample k is the mean over (t_k-1, t_k]
+        self.t_sum = np.concatenate([[self.t_imu[0] - dt[0]], self.t_imu])
+        self.a_sum = np.concatenate([np.zeros((1, 3)), np.cumsum(a * dt[:, None], 0)])
+        self.dv = (traj.dvl.v[2:] - traj.dvl.v[:-2]) @ mount.C_bd  # in the body frame
+        self.t1, self.t2, self.lever_arm = traj.dvl.t[:-2], traj.dvl.t[2:], mount.lever_arm
+
+    def residual(self, d: float) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. (2)'s residual (K', 3) over the windows the IMU covers at offset d, and which (K,)."""
+        ok = (self.t1 + d > self.t_sum[0]) & (self.t2 + d < self.t_sum[-1])
+
+        def at(series: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+            return np.stack([np.interp(x, t, series[:, i]) for i in range(3)], -1)
+
+        lo, hi = self.t1[ok] + d, self.t2[ok] + d
+        integral = at(self.a_sum, self.t_sum, hi) - at(self.a_sum, self.t_sum, lo)
+        lever = cross(at(self.gyro, self.t_imu, hi) - at(self.gyro, self.t_imu, lo), self.lever_arm)
+        r = self.dv[ok] - integral - lever
+        finite = np.isfinite(r).all(1)
+        ok[np.flatnonzero(ok)[~finite]] = False
+        return r[finite], ok
+
+    def offset(self) -> float:
+        """The d minimising the mean squared residual: a grid over ``OFFSET_RANGE_S``, then
+        Brent's method."""
+        def cost(d: float) -> float:
+            r, _ = self.residual(d)
+            return float(np.mean(r**2)) if len(r) else np.inf
+
+        return minimise_offset(cost)
+
+    def std(self, d: float) -> float:
+        """d's standard error from the Gauss-Newton normal equation, the derivative of the
+        residual in d by central differences, with the residuals' AR(1) effective-sample factor
+        (``dvlprob.ar1``; they are correlated in time, and overlapping windows share samples)."""
+        r, ok = self.residual(d)
+        plus, ok_p = self.residual(d + OFFSET_STEP_S)
+        minus, ok_m = self.residual(d - OFFSET_STEP_S)
+        common = ok & ok_p & ok_m
+        pick = lambda x, mask: x[common[mask]]  # noqa: E731
+        J = (pick(plus, ok_p) - pick(minus, ok_m)) / (2 * OFFSET_STEP_S)
+        res = pick(r, ok)
+        sigma2 = float(np.sum(res**2) / (res.size - 1))
+        inflation = float(np.mean(identify([res], float(np.median(np.diff(self.t1)))).inflation))
+        return float(np.sqrt(sigma2 * inflation / np.sum(J**2)))
