@@ -58,8 +58,9 @@ def job(cfg: DictConfig) -> None:
                               parent.read_text() if parent is not None and parent.is_file() else None,
                               sweep_label(hc) if multirun else None)
     except Exception as e:
-        if multirun:
+        if multirun:  # the sweep goes on, and ends naming it (sweep.SweepCallback)
             log.exception("job %s failed: %s", hc.job.num, e)
+            sweep.record_failure(Path(hc.sweep.dir), hc.job.num, sweep_label(hc) or "", e)
             return
         if isinstance(e, tracking.TrackingUnavailable):
             log.error("%s; the run folder %s is complete, and a rerun with the store back logs it", e, out_dir)
@@ -69,7 +70,8 @@ def job(cfg: DictConfig) -> None:
             sys.exit(EXIT_BAD_INPUT)
         raise
     if metrics is None:
-        print("already finished (MLflow), skipped")
+        print("already finished (MLflow), skipped" + (f"; metrics: {out_dir / 'metrics.json'}"
+                                                      if (out_dir / "metrics.json").is_file() else ""))
         return
     print(outputs.rmse_table(metrics))
     print(f"metrics: {out_dir / 'metrics.json'}")

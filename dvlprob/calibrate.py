@@ -68,9 +68,9 @@ OFFSET_STEP_S = 0.01
 
 def design(traj: Trajectory, offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (1) for one trajectory with its DVL at stamp + ``offset``: A (K, 3, 7), y (K, 3) over the
-    K samples whose time GT covers, and the indices of those samples (K,)."""
+    K samples whose time GT covers (and that are not missing), and the indices of those samples (K,)."""
     t = traj.dvl.t + offset
-    idx = np.flatnonzero(traj.gt.covers(t))
+    idx = np.flatnonzero(traj.gt.covers(t) & np.isfinite(traj.dvl.v).all(1))
     v_b, w = traj.gt.at(t[idx]).v_body, traj.gt.body_rate_at(t[idx])
     return np.concatenate([v_b[:, :, None], skew(v_b), skew(w)], axis=2), traj.dvl.v[idx] - v_b, idx
 
@@ -251,7 +251,8 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
         rows.append(J.reshape(-1, n_par))
         residuals.append(r.reshape(-1))
         by_traj[t.number] = np.sqrt(np.mean(r**2, 0))
-        before.append(t.dvl.v[t.gt.covers(t.dvl.t)] - t.gt.at(t.dvl.t[t.gt.covers(t.dvl.t)]).v_body)
+        stamped = t.gt.covers(t.dvl.t) & np.isfinite(t.dvl.v).all(1)
+        before.append(t.dvl.v[stamped] - t.gt.at(t.dvl.t[stamped]).v_body)
     J, r = np.concatenate(rows), np.concatenate(residuals)
     dt = float(np.median(np.concatenate([np.diff(t.dvl.t) for t in trajectories])))
     inflation = float(np.mean(identify([x.reshape(-1, 3) for x in residuals], dt).inflation))
@@ -312,8 +313,9 @@ def recorded_dvl_error(traj: Trajectory, lever_arm: np.ndarray, C_bd: np.ndarray
     fitted = [k for k in columns if k in states]
     if not fitted:
         return {}
-    A = np.concatenate([columns[k] for k in fitted], axis=2).reshape(3 * len(u), -1)
-    theta, *_ = np.linalg.lstsq(A, (traj.dvl.v - u).reshape(-1), rcond=None)
+    ok = np.isfinite(traj.dvl.v).all(1)
+    A = np.concatenate([columns[k][ok] for k in fitted], axis=2).reshape(3 * int(ok.sum()), -1)
+    theta, *_ = np.linalg.lstsq(A, (traj.dvl.v - u)[ok].reshape(-1), rcond=None)
     sizes = np.cumsum([0] + [columns[k].shape[2] for k in fitted])
     return {k: theta[a:b] for k, a, b in zip(fitted, sizes, sizes[1:])}
 

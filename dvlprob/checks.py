@@ -31,7 +31,8 @@ def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, objec
     stamps), with the lever arm, and with the lever arm at the DVL's measurement times (its clock
     offset, ``DVLData.time_offset``); the worst attitude error of pure INS from the GT start; the
     RMS of the IMU gyro (mean over each GT interval) against the GT-derived body rate; and the
-    failed checks (the DVL's on the last of its residuals)."""
+    failed checks (the DVL's on the last of its residuals; missing DVL samples left out, and
+    counted)."""
     stamped = dataclasses.replace(traj, dvl=dataclasses.replace(traj.dvl, time_offset=0.0))
     raw = traj.dvl.v - traj.gt.at(traj.dvl.t).v_body
     lever = traj.dvl.v - stamped.gt_at_dvl(lever_arm, np.eye(3))
@@ -43,10 +44,14 @@ def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, objec
     C = euler_to_dcm(traj.gt.euler)
     gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
     rate_rms = np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))
-    result = {"time_offset_s": float(traj.dvl.time_offset), "dvl_gt_rms_raw": np.sqrt(np.mean(raw**2, 0)),
-              "dvl_gt_rms_lever_arm": np.sqrt(np.mean(lever**2, 0)), "dvl_gt_rms_after": np.sqrt(np.mean(after**2, 0)),
+    result = {"time_offset_s": float(traj.dvl.time_offset), "dvl_gt_rms_raw": np.sqrt(np.nanmean(raw**2, 0)),
+              "dvl_gt_rms_lever_arm": np.sqrt(np.nanmean(lever**2, 0)), "dvl_gt_rms_after": np.sqrt(np.nanmean(after**2, 0)),
+              "invalid_dvl_samples": len(traj.invalid_dvl),
               "ins_attitude_drift_deg": drift, "imu_rate_rms_dps": rate_rms}
     flags = []
+    if traj.invalid_dvl:
+        flags.append(f"{len(traj.invalid_dvl)} impossible DVL sample(s), missing pings (at {traj.invalid_dvl[0]:.1f} s"
+                     f"{', ...' if len(traj.invalid_dvl) > 1 else ''})")
     if result["dvl_gt_rms_after"].max() > MAX_DVL_GT_RMS:
         flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_after'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
     if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:

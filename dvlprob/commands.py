@@ -21,7 +21,7 @@ import numpy as np
 from dvlprob import calibrate, checks, config, installation
 from dvlprob.config import Config
 from dvlprob.config.store import composed
-from dvlprob.data import load_trajectory, resolve_root
+from dvlprob.data import load_trajectory, resolve_root, trajectory_spans
 
 
 #: Exit status of ``check-data`` when it flags a trajectory (bad input is 2, a tracking store down 3).
@@ -53,9 +53,11 @@ def write_json(path: str | None, tree: dict[str, Any]) -> None:
 
 
 def load(cfg: Config, numbers: list[int]) -> list:
-    """The trajectories ``numbers`` of the config's data root."""
+    """The trajectories ``numbers`` of the config's data root (each there, or a DataError naming
+    the key that asks for it)."""
+    trajectory_spans(cfg.data)
     root = resolve_root(cfg.data)
-    return [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz) for n in numbers]
+    return [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz, cfg.dvl.max_speed_mps) for n in numbers]
 
 
 def compose_config(overrides: list[str]) -> Config:

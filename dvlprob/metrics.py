@@ -14,11 +14,17 @@ AXES = ("x", "y", "z")
 NAV_KEYS = ("v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg")
 
 
+def scored(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """The pings (N,) a per-ping score counts: a finite estimate and a finite reference (a DVL
+    sample the loader found impossible has none)."""
+    return np.isfinite(estimate).all(axis=1) & np.isfinite(reference).all(axis=1)
+
+
 def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, float]:
     """Per-axis RMSE and the RMSE of the error norm, ``sqrt(mean ||v_hat - v||^2)`` [m/s],
-    over pings with a finite estimate (all NaN when there is none, e.g. two beams throughout).
-    ``(N, 3), (N, 3) -> {"x", "y", "z", "norm"}``."""
-    ok = np.isfinite(estimate).all(axis=1)
+    over pings with a finite estimate and reference (all NaN when there is none, e.g. two beams
+    throughout). ``(N, 3), (N, 3) -> {"x", "y", "z", "norm"}``."""
+    ok = scored(estimate, reference)
     if not ok.any():
         return {a: float("nan") for a in (*AXES, "norm")}
     err = estimate[ok] - reference[ok]
@@ -30,7 +36,7 @@ def velocity_rmse(estimate: np.ndarray, reference: np.ndarray) -> dict[str, floa
 def coverage_2sigma(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarray) -> dict[str, float]:
     """Per axis, the fraction of pings whose error lies within 2 sigma of the estimator's own
     covariance (a calibrated Gaussian gives 0.954). ``(N, 3), (N, 3), (N, 3, 3)``."""
-    ok = np.isfinite(estimate).all(axis=1)
+    ok = scored(estimate, reference)
     if not ok.any():
         return {a: float("nan") for a in AXES}
     err = np.abs(estimate[ok] - reference[ok])
@@ -47,7 +53,7 @@ def coverage_by_speed(estimate: np.ndarray, reference: np.ndarray, cov: np.ndarr
     [min |v|, max |v|], split in equal widths: where the noise grows with the speed, a constant R
     over-covers the slow third and under-covers the fast one. ``(N, 3), (N, 3), (N, 3, 3)``."""
     speed = np.linalg.norm(reference, axis=1)
-    edges = np.linspace(speed.min(), speed.max(), len(SPEED_THIRDS) + 1)
+    edges = np.linspace(np.nanmin(speed), np.nanmax(speed), len(SPEED_THIRDS) + 1)
     third = np.clip(np.searchsorted(edges, speed, side="right") - 1, 0, len(SPEED_THIRDS) - 1)
     return {name: coverage_2sigma(estimate[third == k], reference[third == k], cov[third == k])
             for k, name in enumerate(SPEED_THIRDS)}

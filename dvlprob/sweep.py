@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -27,6 +28,24 @@ log = logging.getLogger(__name__)
 #: sweeper params), for the jobs' run names.
 PARENT_RUN_FILE = "mlflow_parent_run_id"
 SWEEP_KEYS_FILE = "sweep_keys.json"
+#: A failed job's record in the sweep folder (``failed/<job number>.json``), and the parent run's
+#: tag that lists them (MLflow keeps tag values up to 5000 characters).
+FAILED_FOLDER, FAILED_TAG, MAX_TAG_LENGTH = "failed", "dvlprob.failed_jobs", 5000
+
+
+def record_failure(sweep_dir: Path, job: int, label: str, error: Exception) -> None:
+    """A failed job's number, label (its values of the sweep's keys) and error, for the sweep's
+    end (``SweepCallback.on_multirun_end``); the job may run in another process."""
+    folder = sweep_dir / FAILED_FOLDER
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{job}.json").write_text(json.dumps({"job": job, "label": label, "error": f"{type(error).__name__}: {error}"}))
+
+
+def failures(sweep_dir: Path) -> list[dict[str, Any]]:
+    """The failed jobs of a sweep, by job number."""
+    folder = sweep_dir / FAILED_FOLDER
+    found = [json.loads(p.read_text()) for p in folder.glob("*.json")] if folder.is_dir() else []
+    return sorted(found, key=lambda f: f["job"])
 
 
 def reap_stale_sweeps(c: MlflowClient, cfg: TrackingConfig, experiment: str, sweep_dir: str) -> None:
@@ -66,10 +85,11 @@ class SweepCallback(Callback):
     that cannot be opened stops the sweep (SystemExit, which Hydra does not turn into a warning)."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        shutil.rmtree(sweep_dir / FAILED_FOLDER, ignore_errors=True)  # an earlier sweep of this folder's
         cfg = TrackingConfig(**OmegaConf.to_container(config.tracking, resolve=True))
         if not cfg.enabled:
             return
-        sweep_dir = Path(config.hydra.sweep.dir)
         sweep_dir.mkdir(parents=True, exist_ok=True)
         try:
             c = client(cfg.uri)
@@ -84,10 +104,21 @@ class SweepCallback(Callback):
         (sweep_dir / SWEEP_KEYS_FILE).write_text(json.dumps(sweep_keys(config)))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        path = Path(config.hydra.sweep.dir) / PARENT_RUN_FILE
+        """Close the parent run: FINISHED, or FAILED with the failed jobs in ``FAILED_TAG``; a
+        sweep with a failed job ends with an error that names each (exit status 1), so that
+        ``make reproduce`` and a cluster's job script see it."""
+        sweep_dir = Path(config.hydra.sweep.dir)
+        failed = failures(sweep_dir)
+        names = "; ".join(f"job {f['job']} ({f['label'] or 'no overrides'}): {f['error']}" for f in failed)
+        path = sweep_dir / PARENT_RUN_FILE
         if path.is_file():
             uri = config.tracking.uri
             try:
-                retrying(uri, client(uri).set_terminated, path.read_text(), RunStatus.to_string(RunStatus.FINISHED))
+                c, run_id = client(uri), path.read_text()
+                if failed:
+                    retrying(uri, c.set_tag, run_id, FAILED_TAG, names[:MAX_TAG_LENGTH])
+                retrying(uri, c.set_terminated, run_id, RunStatus.to_string(RunStatus.FAILED if failed else RunStatus.FINISHED))
             except Exception as e:
                 raise SystemExit(f"tracking: the sweep cannot close its parent run in the MLflow store {uri}: {e}") from e
+        if failed:
+            raise SystemExit(f"sweep {sweep_dir}: {len(failed)} job(s) failed: {names}")

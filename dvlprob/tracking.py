@@ -50,6 +50,8 @@ T = TypeVar("T")
 #: MLflow's limit on a parameter value's length (characters).
 MAX_PARAM_LENGTH = 6000
 CONFIG_KEY_TAG = "dvlprob.config_key"
+#: The content of the data files a run was made from (``dvlprob.run.store.data_key``).
+DATA_KEY_TAG = "dvlprob.data_key"
 HEARTBEAT_TAG, HOST_TAG, PID_TAG = "dvlprob.heartbeat", "dvlprob.host", "dvlprob.pid"
 SWEEP_DIR_TAG = "dvlprob.sweep_dir"
 #: MLflow 3's experiment-kind tag: the UI then opens the experiment on its runs, as a model
@@ -306,14 +308,16 @@ class Tracker:
                 killed.append(run.info.run_id)
         return killed
 
-    def finished(self, key: str) -> str | None:
-        """The id of a FINISHED run with this config key (after reaping stale ones), if any; None
-        also when the store does not answer (the job then computes, and fails at the end)."""
+    def finished(self, key: str, data: str) -> str | None:
+        """The id of a FINISHED run with this config key made from the same data (its
+        ``DATA_KEY_TAG``; a run made before the tag, or from data since changed, is not it), after
+        reaping stale ones, if any; None also when the store does not answer (the job then
+        computes, and fails at the end)."""
         if not self.available():
             return None
         try:
             self.reap_stale(key)
-            found = self.runs(key, "FINISHED")
+            found = [r for r in self.runs(key, "FINISHED") if r.data.tags.get(DATA_KEY_TAG) == data]
         except TrackingUnavailable as e:
             self.error = e
             return None

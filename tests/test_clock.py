@@ -67,10 +67,11 @@ def test_the_offset_from_the_imu_alone(offset_missions):
 
 
 def test_none_is_the_single_clock_of_before(tmp_path, akit_root):
-    """``data.dvl_time_offsets=none`` with GT at its own point is the pipeline of before the DVL's
-    clock, to the last digit (literals from the commit before issue 24, LS on A-KIT)."""
+    """``data.dvl_time_offsets=none`` with GT at its own point (and no innovation gate) is the
+    pipeline of before the DVL's clock, to the last digit (literals from the commit before issue
+    24, LS on A-KIT)."""
     proc = run_app("data=akit", f"data.root={akit_root}", "data.train=[1]", "data.dvl_time_offsets=none",
-                   "data.installation=configured", "tracking=off", "figures=false", f"hydra.run.dir={tmp_path}/run",
+                   "data.installation=configured", "ekf.gate_probability=null", "tracking=off", "figures=false", f"hydra.run.dir={tmp_path}/run",
                    f"cache_dir={tmp_path}/cache")
     assert proc.returncode == 0, proc.stderr
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())

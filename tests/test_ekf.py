@@ -172,10 +172,9 @@ def test_innovation_gate_rejects_an_outlier():
     traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60))
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))
     v[30] += [3.0, 0.0, 0.0]
-    gated = EKFConfig(**{**MATCHED.__dict__, "gate_probability": 0.9999})
-    _, m = filter_run(traj, v, R, gated)
+    _, m = filter_run(traj, v, R, MATCHED)  # the default gate
     assert m["ekf_measurements"]["gated"] == 1
-    _, m_off = filter_run(traj, v, R, MATCHED)
+    _, m_off = filter_run(traj, v, R, dataclasses.replace(MATCHED, gate_probability=None))
     assert m_off["ekf_measurements"]["gated"] == 0 and m_off["ekf_rmse"]["v_north"] > m["ekf_rmse"]["v_north"]
 
 

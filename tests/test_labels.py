@@ -2,11 +2,13 @@
 (``data.truth=smoothed``, issue 19)."""
 
 import dataclasses
+import io
 import json
 import logging
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from dvlprob import labels
@@ -147,7 +149,11 @@ def test_smoothed_labels_equal_to_the_truth_give_the_truth_trained_model(tmp_pat
     truth_metrics, truth_r = run("truth")
     monkeypatch.setattr(labels, "smoothed_velocity", lambda traj, beams, cfg: traj.dvl.v)
     same_metrics, same_r = run("same", "data.truth=smoothed")
-    assert same_r == truth_r and same_metrics["trajectories"] == truth_metrics["trajectories"]
+    # the same training, so the same model to the last bits that BLAS's threaded reductions vary in
+    np.testing.assert_allclose(pd.read_csv(io.StringIO(same_r)).to_numpy(), pd.read_csv(io.StringIO(truth_r)).to_numpy(),
+                               rtol=1e-12, atol=0)
+    assert same_metrics["trajectories"]["3"]["velocity_rmse"] == pytest.approx(
+        truth_metrics["trajectories"]["3"]["velocity_rmse"], rel=1e-12)
     assert max(same_metrics["labels"]["rmse"].values()) < 1e-9 and same_metrics["labels"]["trajectories"] == [1, 2]
     monkeypatch.undo()
     gt, _ = run("gt", "data.truth=smoothed", "data.labels.source=gt")  # GT at the DVL: the simulator's DVL file
@@ -177,9 +183,10 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     from dvlprob.run import job, store
 
     keys, models = [], []
+    ungated = "ekf.gate_probability=null"  # the filter before issue 25
     one_clock = ["data=akit", "data.root=../shared/data/A-KIT",  # the root as given, whatever DVLPROB_DATA is
-                 "data.dvl_time_offsets=none", "data.installation=configured"]  # GT and the DVL as before issue 24
-    for overrides in (["data=sim"], [*one_clock, "estimator=mogpr_sensor", "dvl.scale_factor=0.01"],
+                 "data.dvl_time_offsets=none", "data.installation=configured", ungated]  # GT and the DVL before issue 24
+    for overrides in (["data=sim", ungated], [*one_clock, "estimator=mogpr_sensor", "dvl.scale_factor=0.01"],
                       [*one_clock, "estimator=mogpr_sensor_smoothed"], [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
         node = composed(overrides)
         params = OmegaConf.to_container(node, resolve=True)

@@ -72,8 +72,11 @@ def test_a_users_estimator_runs_end_to_end_from_its_own_package_and_conf(tmp_pat
     assert proc.returncode == 0, proc.stdout + proc.stderr
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["estimator"] == "toy" and metrics["complete"]
-    root = next(sim_root.glob("sim-*"))
-    v = load_trajectory(root, 3).dvl.v
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.data import resolve_root
+
+    v = load_trajectory(resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data), 3).dvl.v
     rmse = metrics["trajectories"]["3"]["velocity_rmse"]
     np.testing.assert_allclose([rmse[a] for a in "xyz"], 0.02 * np.sqrt(np.mean(v**2, 0)), rtol=1e-9)
     assert "ekf_rmse" in metrics["trajectories"]["3"] and (tmp_path / "cache").glob("toy-*.pt")

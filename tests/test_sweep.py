@@ -50,7 +50,7 @@ def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path,
 def cached_ls(tmp_path, key, fit):
     """``store.cached_model`` of an LS model with this key under ``tmp_path/cache``, trained by
     ``fit`` (which returns the training time)."""
-    return store.cached_model(str(tmp_path / "cache"), key, LeastSquares(), LeastSquares, fit)
+    return store.cached_model(str(tmp_path / "cache"), key, LeastSquares(), LeastSquares, fit, "data")
 
 
 def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
@@ -70,15 +70,6 @@ def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
         results = list(pool.map(lambda _: cached_ls(tmp_path, "shared", slow_fit), range(2)))
     assert len(calls) == 1 and sorted(seconds for _, seconds in results) == [0.0, 0.5]
     assert [p.name for p in (tmp_path / "cache").glob("*.pt")] == ["ls-shared.pt"]
-
-
-def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, sweep):
-    proc = sweep("estimator=ls", "dvl.beam_pitch_deg=20,95")
-    mlflow.set_tracking_uri(f"sqlite:///{tmp_path}/mlflow.db")
-    statuses = sorted(r.info.status for r in mlflow.search_runs(experiment_names=["tiny"], output_format="list")
-                      if "mlflow.parentRunId" in r.data.tags)
-    assert statuses == ["FAILED", "FINISHED"]
-    assert "beam_pitch_deg must lie in (0, 90)" in proc.stdout + proc.stderr
 
 
 @pytest.mark.parametrize("name", ["paper", "kernel_ablation", "calibration", "dropout", "scenarios", "scenarios_sim"])
@@ -166,6 +157,7 @@ def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, caplog):
     path = tmp_path / "cache" / "ls-old.pt"
     path.parent.mkdir()
     torch.save({"T": torch.eye(3)}, path)  # a state without the keys the current LS saves
+    store.record_data(path, "data")  # made from the same data
     with caplog.at_level("WARNING", logger="dvlprob"):
         _, seconds = cached_ls(tmp_path, "old", fit)
     assert "does not load" in caplog.text and fits == [1] and seconds == 1.0

@@ -174,7 +174,7 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path):
 
     def cached():
         return store.cached_model(str(tmp_path / "cache"), "k", LeastSquares(), LeastSquares,
-                                  lambda est: fits.append(1) or 1.0)
+                                  lambda est: fits.append(1) or 1.0, "data")
 
     pid = os.fork()
     if pid == 0:  # the writer

@@ -7,6 +7,7 @@ scenario: none      # missing-beam scenario name (conf/dropout sets it with the 
 missing_beam_prob: 0.0
 dead_beams: []      # 1-based beam numbers missing for the whole run, e.g. [1, 2]
 outages: []         # [[start_s, duration_s], ...] with all beams missing
+max_speed_mps: 10.0             # a faster DVL sample is a missing ping (the Workhorse's range, RDI's bad marker)
 time_offset_s: 0.0              # added to each trajectory's DVL clock offset (data.dvl_time_offsets) [s]
 lever_arm_m: [0.0, 0.0, 0.0]    # DVL position from the IMU, body frame [m]
 mounting_deg: [0.0, 0.0, 0.0]   # DVL frame roll, pitch, yaw in the body frame [deg]

@@ -9,6 +9,11 @@ defaults:
   - override /data: akit
   - override /hydra/launcher: joblib
 
+data:
+  # the paper's own setup: one clock for the DVL, GT and the IMU, and GT at its own point (as in
+  # the paper, unlike data=akit's default, docs/data.md); the report says so
+  dvl_time_offsets: none
+  installation: configured
 dvl:
   noise_std: 0.02
   scale_factor: 0.0

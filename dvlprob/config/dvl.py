@@ -32,6 +32,10 @@ class DVLConfig:
     #: (typed Any: OmegaConf rejects the ints of ``dvl.outages=[[150,30]]`` in a List[List[float]];
     #: ``drop_beams`` checks each outage)
     outages: List[Any] = field(default_factory=list)
+    #: A DVL sample faster than this [m/s] is a missing ping: the Workhorse Navigator's velocity
+    #: range is +-10 m/s (Teledyne RDI data sheet), and its bad-velocity marker, -32.768 m/s, lies
+    #: beyond it.
+    max_speed_mps: float = 10.0
     #: A clock offset [s] added to every trajectory's (``data.dvl_time_offsets``): a vehicle's
     #: installation value, as a DVL's latency is in its manual.
     time_offset_s: float = 0.0
@@ -63,14 +67,32 @@ def check(dvl: DVLConfig) -> None:
         if value is not None and len(value) != size:
             raise ValueError(f"{key} must have {size} values, got {list(value)}")
     check_beam_pitch("dvl.beam_pitch_deg", dvl.beam_pitch_deg)
+    at_least("dvl.max_speed_mps", dvl.max_speed_mps, 0.0, strict=True)
     at_least("dvl.noise_std", dvl.noise_std, 0.0)
     if not all(k > -1 for k in dvl.beam_scale):
         raise ValueError(f"dvl.beam_scale: each beam's scale error must be > -1, got {list(dvl.beam_scale)}")
     at_least("dvl.noise_speed_coeff", dvl.noise_speed_coeff, 0.0)
-    if not 0.0 <= dvl.missing_beam_prob <= 1.0:
-        raise ValueError(f"dvl.missing_beam_prob must lie in [0, 1], got {dvl.missing_beam_prob}")
+    if not 0.0 <= dvl.missing_beam_prob < 1.0:
+        raise ValueError(f"dvl.missing_beam_prob must lie in [0, 1) (at 1 no beam is ever received), "
+                         f"got {dvl.missing_beam_prob}")
     if not all(1 <= b <= N_BEAMS for b in dvl.dead_beams) or len(set(dvl.dead_beams)) != len(dvl.dead_beams):
         raise ValueError(f"dvl.dead_beams must be distinct beam numbers 1-{N_BEAMS}, got {list(dvl.dead_beams)}")
+    if len(dvl.dead_beams) == N_BEAMS:
+        raise ValueError(f"dvl.dead_beams={list(dvl.dead_beams)}: every beam dead, no ping holds a beam")
     for outage in dvl.outages:
         if len(outage) != 2 or not outage[1] > 0:
             raise ValueError(f"dvl.outages: each outage is [start_s, duration_s > 0], got {list(outage)}")
+
+
+def check_outages(outages: list, spans: dict[int, tuple[float, float]]) -> None:
+    """Each ``dvl.outages`` window ``[start_s, duration_s]`` (from a trajectory's start) against the
+    trajectories' DVL spans ``{n: (t0, t1)}`` [s]: a window that misses a trajectory is a
+    ValueError (a silent no-op otherwise), as is one that covers all of it."""
+    for start, duration in outages:
+        for n, (t0, t1) in spans.items():
+            length = t1 - t0
+            if start >= length or start + duration <= 0:
+                raise ValueError(f"dvl.outages: [{start:g}, {duration:g}] lies outside trajectory {n} (0-{length:.0f} s)")
+            if start <= 0 and start + duration >= length:
+                raise ValueError(f"dvl.outages: [{start:g}, {duration:g}] covers all of trajectory {n} (0-{length:.0f} s): "
+                                 "no ping would hold a beam")

@@ -49,8 +49,12 @@ class EKFConfig:
     #: window: on A-KIT 12 and 13 every EKF RMSE equals the 0.1 s one's to 4 digits (final
     #: position to 1 mm), measured, for 20% less filter time.
     covariance_interval_s: float = 1.0
-    #: Chi-square innovation gate probability, e.g. 0.999; null disables it.
-    gate_probability: Optional[float] = None
+    #: Chi-square innovation gate: a measurement whose normalised innovation squared exceeds the
+    #: chi-square quantile of this probability (for its degrees of freedom) is rejected. 1 - 1e-6
+    #: (30.7 for a velocity's 3): a consistent filter loses a good measurement once in 2,500
+    #: trajectories of 400 epochs, and A-KIT's clean test trajectories none (0.9999 gates one epoch
+    #: of 13, moving its v_N by 3%); a 1 m/s spike on the DVL is ~600. null disables it.
+    gate_probability: Optional[float] = 0.999999
     #: ``velocity`` (loosely coupled: the estimator's velocity) or ``beams`` (tightly coupled: one
     #: scalar update per received beam, for estimators with ``predict_beams``).
     update: str = "velocity"

@@ -3,16 +3,18 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from tqdm import tqdm
 
 from dvlprob.config import DataConfig
-from dvlprob.data.akit import DataError, load_trajectory
+from dvlprob.data.akit import DVL_COLUMNS, DataError, load_trajectory, trajectory_files
 from dvlprob.data.sim import simulate_missions
 from dvlprob.data.trajectory import Trajectory
 
-__all__ = ["DataError", "Trajectory", "load_split", "load_trajectory", "resolve_root"]
+__all__ = ["DataError", "Trajectory", "load_split", "load_trajectory", "resolve_root", "trajectory_spans"]
+log = logging.getLogger(__name__)
 
 
 def resolve_root(cfg: DataConfig) -> Path:
@@ -26,9 +28,40 @@ def resolve_root(cfg: DataConfig) -> Path:
     return root
 
 
-def load_split(cfg: DataConfig, root: Path, progress: bool = False) -> tuple[list[Trajectory], list[Trajectory]]:
-    """Load ``data.train`` and ``data.test`` trajectories from ``root``."""
+def load_split(cfg: DataConfig, root: Path, max_speed_mps: float | None = None, progress: bool = False
+               ) -> tuple[list[Trajectory], list[Trajectory]]:
+    """Load ``data.train`` and ``data.test`` trajectories from ``root``, each DVL sample faster than
+    ``max_speed_mps`` a missing ping (logged with its stamp)."""
     numbers = list(cfg.train) + list(cfg.test)
-    loaded = {n: load_trajectory(root, n, cfg.imu_rate_hz, cfg.dvl_rate_hz)
+    loaded = {n: load_trajectory(root, n, cfg.imu_rate_hz, cfg.dvl_rate_hz, max_speed_mps)
               for n in tqdm(numbers, desc="load", disable=not progress)}
+    for n, t in loaded.items():
+        if t.invalid_dvl:
+            log.warning("trajectory %d: %d DVL sample(s) faster than dvl.max_speed_mps=%g are missing pings (at %s s)",
+                        n, len(t.invalid_dvl), max_speed_mps, ", ".join(f"{x:.1f}" for x in t.invalid_dvl[:10]))
     return [loaded[n] for n in cfg.train], [loaded[n] for n in cfg.test]
+
+
+def trajectory_spans(cfg: DataConfig) -> dict[int, tuple[float, float]]:
+    """Each ``data.train`` and ``data.test`` trajectory's DVL span [s], without loading it: the
+    simulator's ``[0, duration_s]``, or an A-KIT DVL file's first and last stamp (its first and
+    last lines). A trajectory the data does not hold is a DataError naming the key."""
+    numbers = {n: key for key in ("train", "test") for n in getattr(cfg, key)}
+    if cfg.sim is not None:
+        beyond = sorted(n for n in numbers if not 1 <= n <= cfg.sim.n_trajectories)
+        if beyond:
+            raise DataError(f"data.{numbers[beyond[0]]}: trajectory {beyond[0]} is not among the simulator's "
+                            f"1-{cfg.sim.n_trajectories} (data.sim.n_trajectories)")
+        return {n: (0.0, float(cfg.sim.duration_s)) for n in numbers}
+    root, spans = resolve_root(cfg), {}
+    for n, key in numbers.items():
+        path = trajectory_files(root, n)["DVL"]
+        if not path.is_file():
+            raise DataError(f"data.{key}: trajectory {n} is not in {root} ({path} not found)")
+        with open(path) as f:
+            lines = [line for line in f.read().splitlines()[1:] if line.strip()]
+        try:
+            spans[n] = (float(lines[0].split(",")[0]), float(lines[-1].split(",")[0]))
+        except (IndexError, ValueError) as e:
+            raise DataError(f"{path}: no readable {DVL_COLUMNS[0]!r} in its first and last lines ({e})") from e
+    return spans

@@ -23,8 +23,11 @@ DVL_COLUMNS = ["Time [s]", "DVL X [m/s]", "DVL Y [m/s]", "DVL Z [m/s]"]
 RATE_TOLERANCE = 0.05
 #: An interval longer than this many nominal intervals is a gap.
 GAP_FACTOR = 1.5
-#: GT and DVL are logged on the same clock; their timestamps may differ by at most this [s].
+#: GT and DVL are logged with the same time vector; their timestamps may differ by at most this [s].
 EPOCH_TOLERANCE_S = 1e-6
+#: How far the IMU's span may fall short of GT's at either end, in GT sampling intervals: as a gap
+#: (``GAP_FACTOR``). A-KIT's IMU files start and end up to 1.06 s off GT's by their clock fix.
+SPAN_TOLERANCE_SAMPLES = GAP_FACTOR
 HEADER_LINES = 1
 
 
@@ -86,8 +89,13 @@ def read_table(path: Path, columns: list[str], rate_hz: float) -> np.ndarray:
     return values
 
 
-def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0) -> Trajectory:
-    """Load and check trajectory ``n`` from an A-KIT root."""
+def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
+                    max_speed_mps: float | None = None) -> Trajectory:
+    """Load and check trajectory ``n`` from an A-KIT root: GT and the DVL share their stamps, and
+    the IMU covers GT's span to within ``SPAN_TOLERANCE_SAMPLES`` GT intervals (a shorter file is an
+    error naming both spans). A DVL sample faster than ``max_speed_mps`` (a spike, or the DVL's
+    own bad-velocity marker, -32.768 m/s for a Teledyne RDI) is a missing ping: NaN, its stamp in
+    ``Trajectory.invalid_dvl``."""
     files = trajectory_files(Path(root), n)
     imu = read_table(files["IMU"], IMU_COLUMNS, imu_rate_hz)
     gt = read_table(files["GT"], GT_COLUMNS, dvl_rate_hz)
@@ -95,11 +103,19 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
     if gt.shape[0] != dvl.shape[0] or np.max(np.abs(gt[:, 0] - dvl[:, 0])) > EPOCH_TOLERANCE_S:
         raise DataError(f"{files['DVL']}: timestamps differ from {files['GT'].name} "
                         f"({dvl.shape[0]} vs {gt.shape[0]} rows); GT and DVL must share epochs")
+    slack = SPAN_TOLERANCE_SAMPLES / dvl_rate_hz
+    if imu[0, 0] - 1.0 / imu_rate_hz > gt[0, 0] + slack or imu[-1, 0] < gt[-1, 0] - slack:
+        raise DataError(f"{files['IMU']}: spans {imu[0, 0]:.2f}-{imu[-1, 0]:.2f} s, short of {files['GT'].name}'s "
+                        f"{gt[0, 0]:.2f}-{gt[-1, 0]:.2f} s (a truncated file?); the IMU must cover GT and the DVL")
+    v = dvl[:, 1:4].copy()
+    invalid = np.linalg.norm(v, axis=1) > max_speed_mps if max_speed_mps is not None else np.zeros(len(v), dtype=bool)
+    v[invalid] = np.nan
     return Trajectory(
         number=n,
         imu=IMUData(t=imu[:, 0], acc=imu[:, 1:4], gyro=imu[:, 4:7]),
         gt=GroundTruth(t=gt[:, 0], lon=gt[:, 1], lat=gt[:, 2], alt=gt[:, 3], v_ned=gt[:, 4:7], euler=gt[:, 7:10]),
-        dvl=DVLData(t=dvl[:, 0], v=dvl[:, 1:4]),
+        dvl=DVLData(t=dvl[:, 0], v=v),
+        invalid_dvl=tuple(float(t) for t in dvl[invalid, 0]),
     )
 
 

@@ -110,10 +110,14 @@ class DVLData:
 
 @dataclass(frozen=True)
 class Trajectory:
+    """One trajectory's IMU, GT and DVL, and the stamps of the DVL samples its loader found
+    impossible (faster than ``dvl.max_speed_mps``: NaN, missing pings)."""
+
     number: int
     imu: IMUData
     gt: GroundTruth
     dvl: DVLData
+    invalid_dvl: tuple[float, ...] = ()
 
     @property
     def gt_at_pings(self) -> GroundTruth:

@@ -36,4 +36,7 @@ def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfi
                                                       float(np.median(np.diff(traj.dvl.t))))
         measurements = constrain(measurements, constraint)
     res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids)
+    if not len(res.t):
+        raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
+                         f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
     return res, smooth(res) if cfg.smoother == "rts" else None

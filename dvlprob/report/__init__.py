@@ -31,7 +31,8 @@ def write(uri: str, experiment: str, out: Path) -> Path:
             "reconstruction (`PROVENANCE.md`)." if errors else
             "EKF RMSE against GT at the 1 Hz epochs; each cell is `ours (paper, ours - paper)`, best per bias and "
             "column in bold. A-KIT IMU files are the documented reconstruction (`PROVENANCE.md`).")
-    lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}", ""]
+    lines = [f"# dvlprob report: MLflow experiment `{experiment}`", "", f"{len(runs)} configurations from `{uri}`. {what}",
+             "", setup(runs), ""]
     if not ablation and runs["scale"].nunique() > 1:
         lines += [f"![final position error vs scale factor]({position_vs_scale(runs, out).name})", ""]
     dropout = runs["scenario"].nunique() > 1
@@ -69,6 +70,18 @@ def write(uri: str, experiment: str, out: Path) -> Path:
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def setup(runs) -> str:
+    """What the runs assume of the DVL's clock and GT's point (``data.dvl_time_offsets``,
+    ``data.installation``): the paper's own setup, or the data's."""
+    clocks, points = sorted(set(runs["clock"])), sorted(set(runs["gt_point"]))
+    if clocks == ["none"] and points == ["configured"]:
+        return ("The paper's own setup: one clock for the DVL, GT and the IMU (`data.dvl_time_offsets=none`) and GT at "
+                "its own reference point (`data.installation=configured`); A-KIT's DVL runs 0.5-1.5 s behind and GT's "
+                "point is 1.9 m ahead of the IMU's (docs/data.md).")
+    return (f"DVL clock offsets: {', '.join(clocks)}; GT's point: {', '.join(points)} "
+            "(`data.dvl_time_offsets`, `data.installation`; docs/data.md).")
 
 
 def main(argv: list[str]) -> int:

@@ -80,6 +80,7 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                         "noise_model": param("estimator.noise_model", "constant"),
                         "labels": param("data.labels.source", "smoother"),
                         "linear_mean": param("estimator.linear_mean"), "target": runs.get("params.estimator._target_"),
+                        "clock": param("data.dvl_time_offsets", "none"), "gt_point": param("data.installation", "configured"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
     out["title"], out["baseline"] = zip(*(estimator_info(n, t) for n, t in zip(out["estimator"], out["target"])))
     out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states",

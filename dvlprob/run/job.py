@@ -18,7 +18,8 @@ from hydra.utils import instantiate
 from dvlprob import installation, labels, tracking
 from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, VelocityTruth, check
-from dvlprob.data import Trajectory, load_split, resolve_root
+from dvlprob.config.dvl import check_outages
+from dvlprob.data import Trajectory, load_split, resolve_root, trajectory_spans
 from dvlprob.data.context import Context
 from dvlprob.estimators import Estimator, estimator_class
 from dvlprob.estimators.gauss_markov import GaussMarkovR
@@ -50,11 +51,12 @@ def build_estimator(cfg: Config) -> Estimator:
     return build()
 
 
-def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory]
+def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory], data: str
                  ) -> tuple[Pairs, dict[str, Any] | None]:
     """The synthesised beams of ``train`` with their labels: the target velocity, or with
     ``data.truth=smoothed`` the smoother's labels (``dvlprob.labels``) on the trajectories that
-    ``check-data`` passes, cached by what makes them. Returns the pairs, and for smoothed labels
+    ``check-data`` passes, cached by what makes them (``data``: the training files' content). Returns
+    the pairs, and for smoothed labels
     what they are: ``{rmse, mean, raw_ls, pings, trajectories, left_out}`` (``labels.label_quality``)."""
     if VelocityTruth(cfg.data.truth) is not VelocityTruth.smoothed:
         return [synthesize_beams(t, cfg) for t in train], None
@@ -62,7 +64,7 @@ def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Tr
     pairs = [synthesize_beams(t, cfg) for t in used]
     numbers = [t.number for t in used]
     velocity = store.cached_labels(cfg.cache_dir, store.labels_key(params, root, numbers), numbers,
-                                   lambda: [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)])
+                                   lambda: [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)], data)
     info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
             "trajectories": numbers, "left_out": {str(n): f for n, f in left_out.items()}}
     return [(b, v, c) for (b, _, c), v in zip(pairs, velocity)], info
@@ -81,12 +83,13 @@ def fit(estimator: Estimator, pairs: Pairs) -> float:
     return time.perf_counter() - start
 
 
-def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs,
-                      estimator: Estimator) -> tuple[Estimator, float]:
+def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs, estimator: Estimator,
+                      data: str) -> tuple[Estimator, float]:
     """``estimator`` (``build_estimator``) trained on ``pairs``, or loaded from the model cache
-    (``store.cached_model``); and its training time (0 when cached)."""
+    (``store.cached_model``; ``data``: the training files' content); and its training time (0 when
+    cached)."""
     return store.cached_model(cfg.cache_dir, store.model_key(params, root, estimator), estimator,
-                              lambda: build_estimator(cfg), lambda e: fit(e, pairs))
+                              lambda: build_estimator(cfg), lambda e: fit(e, pairs), data)
 
 
 @contextmanager
@@ -103,7 +106,8 @@ def job_lock(cache_dir: str | None, key: str) -> Iterator[None]:
 def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str | None = None,
         overrides: str | None = None) -> dict[str, Any] | None:
     """Run one configuration; ``params`` is the resolved config as a plain dict (for MLflow),
-    ``overrides`` the job's overrides in a sweep (for the run's name).
+    ``overrides`` the job's overrides in a sweep (for the run's name). Every config value is
+    checked first (``config.check``, the trajectories against the data, the outages against them).
 
     Returns None without work when a FINISHED run of the same config is already tracked; a run
     left RUNNING by a killed job is marked KILLED first (``Tracker.finished``). With tracking on,
@@ -113,29 +117,37 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     the folder. When the store does not answer the folder is still complete, and the job ends
     with the TrackingUnavailable that names the store.
     """
+    check(cfg)  # before any data is read, simulated or loaded
     key = store.result_key(params, estimator_class(cfg.estimator["_target_"]).training_version)
-    tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name}
+    build_estimator(cfg)  # the estimator's own checks
+    check_outages(cfg.dvl.outages, trajectory_spans(cfg.data))  # the trajectories there, the outages in them
+    data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
+    tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data}
     name = outputs.run_name(cfg, overrides)
     with job_lock(cfg.cache_dir, key):
         tracker = tracking.Tracker(cfg.tracking)
-        done = tracker.finished(key)
+        done = tracker.finished(key, data)
+        folder = store.completed_folder(cfg.cache_dir, key, data)
         if done:
-            log.info("config %s already finished as MLflow run %s: skipped", key, done)
+            log.info("config %s already finished on the same data as MLflow run %s: skipped", key, done)
+            if folder is not None:  # this run's folder holds its run too
+                outputs.link_folder(folder, out_dir)
             return None
-        folder = store.completed_folder(cfg.cache_dir, key) if cfg.tracking.enabled else None
+        folder = folder if cfg.tracking.enabled else None
         if folder is not None:
             log.info("config %s is complete in %s: logged from there, not computed again", key, folder)
+            outputs.link_folder(folder, out_dir)
             with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
-                outputs.log_folder(mlrun, folder)
+                outputs.log_folder(mlrun, out_dir)
             tracker.raise_if_unavailable()
-            return json.loads((folder / "metrics.json").read_text())
+            return json.loads((out_dir / "metrics.json").read_text())
         out_dir.mkdir(parents=True, exist_ok=True)
         with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
             try:
                 metrics = compute(cfg, out_dir, params, name)
             finally:
                 outputs.log_folder(mlrun, out_dir)  # what was done, also when the job fails
-        store.record_completed(cfg.cache_dir, key, out_dir)
+        store.record_completed(cfg.cache_dir, key, out_dir, data)
     tracker.raise_if_unavailable()
     return metrics
 
@@ -144,16 +156,16 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
     """The job's work, into ``out_dir``: train (or load) the estimator, then per test
     trajectory its scores (``scores.score_trajectory``) and files, as metrics.json (``complete``
     once every trajectory is in), CSVs, PNGs, the model and the resolved config."""
-    check(cfg)  # before any data is loaded or model trained
-    estimator = build_estimator(cfg)  # the estimator's own checks, too
+    estimator = build_estimator(cfg)  # the estimator's own checks, before any data is loaded
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
-    train, test = load_split(cfg.data, root, progress=cfg.progress)
+    train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
+    data = store.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
     mount = installation.fit(cfg, train, test)
     train, test = mount.prepared(train), mount.prepared(test)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
-    pairs, label_info = training_set(cfg, params, root, train)
-    estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator)
+    pairs, label_info = training_set(cfg, params, root, train, data)
+    estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator, data)
     metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
                                "model": estimator.describe(),
                                "installation": mount.as_json(),

@@ -4,6 +4,8 @@ table, and the MLflow run logged from that folder (metrics, tags, a headline not
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +23,56 @@ from dvlprob.rotations import wrap_angle
 from dvlprob.run.scores import Scored
 
 
+#: Why a metric can be undefined, by the name of the part of metrics.json it is in (the first that
+#: matches, from the metric outwards).
+UNDEFINED = {"lowfreq_rmse": "no full 30 s window of finite errors", "acf1": "fewer than two finite errors, or constant",
+             "coverage_2sigma_by_speed": "no ping with an estimate in this third of the speed range",
+             "nis_mean": "no DVL update was used", "velocity_rmse": "no ping with a velocity estimate and a reference",
+             "coverage_2sigma": "no ping with a velocity estimate and a reference",
+             "velocity_error": "no ping with a velocity estimate and a reference"}
+
+
+def defined(tree: Any, path: str = "") -> tuple[Any, dict[str, str]]:
+    """``tree`` with every non-finite number replaced by null (valid JSON), and why each is
+    undefined, by its path (``trajectories/12/velocity_rmse/x``: ``UNDEFINED``)."""
+    if isinstance(tree, dict):
+        out, why = {}, {}
+        for k, v in tree.items():
+            out[k], w = defined(v, f"{path}/{k}" if path else str(k))
+            why.update(w)
+        return out, why
+    if isinstance(tree, list):
+        parts = [defined(v, f"{path}/{i}") for i, v in enumerate(tree)]
+        return [p for p, _ in parts], {k: w for _, d in parts for k, w in d.items()}
+    if isinstance(tree, float) and not np.isfinite(tree):
+        reason = next((UNDEFINED[part] for part in reversed(path.split("/")) if part in UNDEFINED),
+                      "not defined on this trajectory")
+        return None, {path: reason}
+    return tree, {}
+
+
 def write_metrics(folder: Path, metrics: dict[str, Any]) -> None:
-    """metrics.json of a run folder, written atomically (a reader never sees half of it)."""
+    """metrics.json of a run folder, written atomically (a reader never sees half of it): valid
+    JSON, an undefined metric null with its reason in ``undefined`` (``defined``)."""
+    tree, why = defined(metrics)
+    if why:
+        tree["undefined"] = why
     with atomic_write(folder / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=2))
+        tmp.write_text(json.dumps(tree, indent=2, allow_nan=False))
+
+
+def link_folder(source: Path, folder: Path) -> None:
+    """The files of a complete run folder ``source`` in ``folder`` too (hard links, copies across
+    file systems), so that the folder a job prints holds its run; files of its own (``app.log``)
+    are kept."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if source.resolve() == folder.resolve():
+        return
+    for file in (p for p in source.iterdir() if p.is_file() and not (folder / p.name).exists()):
+        try:
+            os.link(file, folder / file.name)
+        except OSError:
+            shutil.copy2(file, folder / file.name)
 
 
 def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config, estimator: str) -> None:
@@ -93,11 +141,16 @@ def rmse_table(metrics: dict[str, Any]) -> str:
     name = metrics["estimator"]
     rows = [f"{'traj':>5} {'method':>13} {'x':>7} {'y':>7} {'z':>7} {'norm':>7} {'lf_x':>7} {'lf_y':>7} {'dr_m':>7}"
             f"   velocity RMSE, low-frequency RMSE [m/s], DVL-only dead reckoning [m]"]
+
+    def cell(x: Any, fmt: str) -> str:  # an undefined metric (null in metrics.json) as "-"
+        return "-".rjust(int(fmt.split(".")[0])) if x is None or not np.isfinite(x) else format(x, fmt)
+
     for n, m in metrics["trajectories"].items():
         for label, r in ((name, m), ("oracle", m["oracle"])):
             v, lf = r["velocity_rmse"], r["velocity_error"]["lowfreq_rmse"]
-            rows.append(f"{n:>5} {label:>13} {v['x']:7.4f} {v['y']:7.4f} {v['z']:7.4f} {v['norm']:7.4f} "
-                        f"{lf['x']:7.4f} {lf['y']:7.4f} {r['dr_position_error_final_m']:7.2f}")
+            rows.append(f"{n:>5} {label:>13} " + " ".join(cell(x, "7.4f") for x in (v["x"], v["y"], v["z"], v["norm"], lf["x"],
+                                                                                     lf["y"]))
+                        + f" {cell(r['dr_position_error_final_m'], '7.2f')}")
     if any("ekf_rmse" in m for m in metrics["trajectories"].values()):
         rows.append(f"{'traj':>5} {'method':>13} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>7} {'nis':>6}"
                     "   EKF RMSE vs GT")
@@ -105,7 +158,7 @@ def rmse_table(metrics: dict[str, Any]) -> str:
             for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), ("pure INS", None)):
                 e = m["ins_rmse"] if r is None else r["ekf_rmse"]
                 pos = "" if r is None else f" {r['position_error_final_m']:7.2f}"
-                nis = f" {r['nis_mean']:6.2f}" if r is not None and "nis_mean" in r else ""
+                nis = f" {cell(r['nis_mean'], '6.2f')}" if r is not None and "nis_mean" in r else ""
                 rows.append(f"{n:>5} {label:>13} " + " ".join(f"{e[k]:9.4f}" for k in NAV_KEYS) + pos + nis)
     return "\n".join(rows)
 
@@ -116,7 +169,7 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
     def flatten(prefix: str, tree: Any) -> dict[str, float]:
         if isinstance(tree, dict):
             return {k: v for key, value in tree.items() for k, v in flatten(f"{prefix}_{key}", value).items()}
-        return {prefix: float(tree)}
+        return {} if tree is None else {prefix: float(tree)}  # an undefined metric is not logged
 
     return {f"traj{n}/{k[1:]}": v for k, v in flatten("", result).items()}
 
@@ -145,16 +198,21 @@ def log_folder(mlrun: tracking.Run, folder: Path) -> None:
 
 def headline(metrics: dict[str, Any]) -> str:
     """The run's description in MLflow: per test trajectory the velocity RMSE norm and the EKF
-    position error (final and RMSE over the run), beside the calibrated-LS oracle's."""
+    position error (final and RMSE over the run), beside the calibrated-LS oracle's ("-" where a
+    figure is undefined or not computed)."""
+    def cell(d: dict[str, Any], *path: str, fmt: str = ".2f") -> str:
+        for key in path:
+            d = d.get(key) if isinstance(d, dict) else None
+        return "-" if d is None or not np.isfinite(d) else format(d, fmt)
+
     rows = [f"**{metrics['estimator']}**, {metrics.get('description', '')}", "",
             "| traj | v RMSE norm [m/s] | EKF final [m] | EKF pos. RMSE [m] | oracle: v norm, final, RMSE |",
             "| --- | --- | --- | --- | --- |"]
     for n, m in metrics["trajectories"].items():
         o = m["oracle"]
-        cell = lambda d, k, f: format(d[k], f) if k in d else "-"  # noqa: E731
-        rows.append(f"| {n} | {m['velocity_rmse']['norm']:.4f} | {cell(m, 'position_error_final_m', '.2f')} | "
-                    f"{cell(m, 'position_rmse_m', '.2f')} | {o['velocity_rmse']['norm']:.4f}, "
-                    f"{cell(o, 'position_error_final_m', '.2f')}, {cell(o, 'position_rmse_m', '.2f')} |")
+        rows.append(f"| {n} | {cell(m, 'velocity_rmse', 'norm', fmt='.4f')} | {cell(m, 'position_error_final_m')} | "
+                    f"{cell(m, 'position_rmse_m')} | {cell(o, 'velocity_rmse', 'norm', fmt='.4f')}, "
+                    f"{cell(o, 'position_error_final_m')}, {cell(o, 'position_rmse_m')} |")
     return "\n".join(rows)
 
 

@@ -59,6 +59,9 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
     the configured update and aiding against GT, its DVL states, pure INS, then the oracle and
     the floor on the same beams and aiding."""
     beams, v, context = synthesize_beams(traj, cfg)
+    if not np.isfinite(beams).any():
+        raise ValueError(f"test trajectory {traj.number}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
+                         "dvl.dead_beams, or every DVL sample missing): nothing to score")
     v_hat, cov = estimator.predict(beams, context)
     result = score_velocity(traj, v_hat, cov, v)
     flags = check_trajectory(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]

@@ -3,9 +3,12 @@ the pointer to a finished run folder, in ``cache_dir``, each named by a hash of 
 
 A key is the ``digest`` of the resolved config less what does not change the result
 (``NOT_IN_KEY``), less the keys added after results were cached at the value that reproduces them
-(``NEUTRAL``, the key-compatibility table), with the estimator's training version. Parallel sweep
-jobs that need the same model train it once: the first holds the model's lock while it trains,
-the others wait for it and load the result; files are written atomically.
+(``NEUTRAL``, the key-compatibility table), with the estimator's training version. Each entry also
+records the content of the data files it was made from (``data_key``): an entry whose data has
+changed since (a file fixed in place) is made again, and replaced; the key of unchanged data, and
+so of every entry made from it, stays as it was. Parallel sweep jobs that need the same model
+train it once: the first holds the model's lock while it trains, the others wait for it and load
+the result; files are written atomically.
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ from typing import Any, Callable
 import numpy as np
 
 from dvlprob.config import VelocityTruth
+from dvlprob.data.akit import trajectory_files
 from dvlprob.estimators import Estimator
-from dvlprob.files import atomic_write, digest, file_lock
+from dvlprob.files import atomic_write, content_digest, digest, file_lock
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +40,9 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            ("data", "dvl_time_offsets"): "none", ("data", "installation"): "configured",
            ("data", "gt_lever_arm_m"): [0.0, 0.0, 0.0], ("dvl", "time_offset_s"): 0.0, ("dvl", "true_time_offset_s"): 0.0,
            ("data", "sim", "dvl_time_offset_s"): 0.0, ("ekf", "p0_time_offset_s"): 1.0,
-           ("ekf", "time_offset_rw_s_rts"): 0.0}
+           ("ekf", "time_offset_rw_s_rts"): 0.0,
+           # issue 25: impossible DVL samples are missing pings (none in any data before it)
+           ("dvl", "max_speed_mps"): 10.0}
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
@@ -96,17 +102,38 @@ def labels_key(params: dict[str, Any], root: Path, labelled: list[int]) -> str:
                    "seed": p["seed"], "root": str(root.resolve()), "labelled": labelled})
 
 
+def data_key(cache_dir: str | None, root: Path, numbers: list[int]) -> str:
+    """The content of trajectories ``numbers``' files under ``root`` (``files.content_digest``, with
+    its stat check in ``cache_dir/file_digests.json``)."""
+    paths = [p for n in sorted(set(numbers)) for p in trajectory_files(root, n).values()]
+    return content_digest(paths, Path(cache_dir) / "file_digests.json" if cache_dir else None)
+
+
+def made_from(path: Path) -> str | None:
+    """The data key a cached entry records (``<entry>.data``), None for an entry without one."""
+    record = path.with_name(path.name + ".data")
+    return record.read_text().strip() if record.is_file() else None
+
+
+def record_data(path: Path, data: str) -> None:
+    """Record which data a cached entry was made from, beside it (atomically)."""
+    with atomic_write(path.with_name(path.name + ".data")) as tmp:
+        tmp.write_text(data)
+
+
 def cached_model(cache_dir: str | None, key: str, estimator: Estimator, make: Callable[[], Estimator],
-                 train: Callable[[Estimator], float]) -> tuple[Estimator, float]:
+                 train: Callable[[Estimator], float], data: str) -> tuple[Estimator, float]:
     """``estimator`` trained by ``train`` (which returns its training time [s]), or loaded from
-    ``cache_dir/<name>-<key>.pt`` when the same config trained it before (0 s). A cached file that
-    does not load (saved by an older version of the model) is replaced by a fresh model from
-    ``make()``, trained."""
+    ``cache_dir/<name>-<key>.pt`` when the same config trained it before on the same data (``data``,
+    ``data_key``; 0 s). A cached file of other data, or that does not load (saved by an older
+    version of the model), is replaced by a fresh model from ``make()``, trained."""
     if not cache_dir:
         return estimator, train(estimator)
     path = Path(cache_dir) / f"{estimator.name}-{key}.pt"
     with file_lock(path.with_suffix(".lock")):
-        if path.is_file():
+        if path.is_file() and made_from(path) != data:
+            log.warning("cached model %s was trained on other data (its files have changed since): training again", path)
+        elif path.is_file():
             try:
                 estimator.load(path)
                 log.info("trained model from cache %s", path)
@@ -117,15 +144,16 @@ def cached_model(cache_dir: str | None, key: str, estimator: Estimator, make: Ca
         seconds = train(estimator)
         with atomic_write(path) as tmp:
             estimator.save(tmp)
+        record_data(path, data)
     return estimator, seconds
 
 
-def cached_labels(cache_dir: str | None, key: str, numbers: list[int], make: Callable[[], list[np.ndarray]]
-                  ) -> list[np.ndarray]:
+def cached_labels(cache_dir: str | None, key: str, numbers: list[int], make: Callable[[], list[np.ndarray]],
+                  data: str) -> list[np.ndarray]:
     """The labels of trajectories ``numbers`` (one (M, 3) array each) that ``make()`` computes, or
-    read from ``cache_dir/labels/<key>.npz``."""
+    read from ``cache_dir/labels/<key>.npz`` when they were made from the same data (``data``)."""
     path = Path(cache_dir) / "labels" / f"{key}.npz" if cache_dir else None
-    if path is not None and path.is_file():
+    if path is not None and path.is_file() and made_from(path) == data:
         cached = np.load(path)
         return [cached[str(n)] for n in numbers]
     velocity = make()
@@ -133,25 +161,30 @@ def cached_labels(cache_dir: str | None, key: str, numbers: list[int], make: Cal
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(path, ".npz") as tmp:  # np.savez appends .npz to a name without it
             np.savez(tmp, **{str(n): v for n, v in zip(numbers, velocity)})
+        record_data(path, data)
     return velocity
 
 
-def completed_folder(cache_dir: str | None, key: str) -> Path | None:
-    """The run folder of an earlier job of this config whose metrics.json is complete (its
-    tracking may have failed), from ``cache_dir/results/<key>.json``."""
+def completed_folder(cache_dir: str | None, key: str, data: str) -> Path | None:
+    """The run folder of an earlier job of this config on the same data (``data``) whose
+    metrics.json is complete (its tracking may have failed), from ``cache_dir/results/<key>.json``."""
     pointer = Path(cache_dir) / "results" / f"{key}.json" if cache_dir else None
     if pointer is None or not pointer.is_file():
         return None
-    folder = Path(json.loads(pointer.read_text())["run_dir"])
+    record = json.loads(pointer.read_text())
+    folder = Path(record["run_dir"])
     metrics = folder / "metrics.json"
-    return folder if metrics.is_file() and json.loads(metrics.read_text()).get("complete") else None
+    if record.get("data") != data or not metrics.is_file():
+        return None
+    return folder if json.loads(metrics.read_text()).get("complete") else None
 
 
-def record_completed(cache_dir: str | None, key: str, folder: Path) -> None:
-    """Point ``cache_dir/results/<key>.json`` at a complete run folder (written atomically)."""
+def record_completed(cache_dir: str | None, key: str, folder: Path, data: str) -> None:
+    """Point ``cache_dir/results/<key>.json`` at a complete run folder made from ``data`` (written
+    atomically)."""
     if not cache_dir:
         return
     pointer = Path(cache_dir) / "results" / f"{key}.json"
     pointer.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(pointer) as tmp:
-        tmp.write_text(json.dumps({"run_dir": str(folder.resolve())}))
+        tmp.write_text(json.dumps({"run_dir": str(folder.resolve()), "data": data}))
