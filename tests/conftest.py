@@ -2,7 +2,12 @@
 made once per session: an MLflow store with its schema migrated (about 1 s of alembic per new
 store), the small simulated missions, and the trained models (``tests/models.py``). Hydra jobs
 run in this process through the app's own entry point (``run_app``); a subprocess is used only
-where the process boundary is what a test checks."""
+where the process boundary is what a test checks.
+
+The tests run in one worker process per core (pytest-xdist, ``-n`` in pyproject's addopts), each
+with one BLAS and OpenMP thread: on 2 cores that is 1.5x faster than one process whose numpy and
+torch use both (measured: the suite 216 s against 326 s), since most of the work is small matrices
+in Python loops (the filter), where a second thread only waits."""
 
 import io
 import logging
@@ -21,8 +26,14 @@ from pathlib import Path
 
 import pytest
 
+#: One BLAS and OpenMP thread per test worker (see above); set before numpy or torch is first
+#: imported, which none of the imports above does.
+for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(variable, "1")
+
 ROOT = Path(__file__).resolve().parents[1]
-AKIT = Path(os.environ.get("DVLPROB_DATA", ROOT.parent / "shared" / "data" / "A-KIT"))
+#: Absolute, so that links made to it from a tmp dir resolve (the Makefile passes a relative path).
+AKIT = Path(os.environ.get("DVLPROB_DATA", ROOT.parent / "shared" / "data" / "A-KIT")).resolve()
 #: A small simulated split that keeps the end-to-end runs quick.
 SMALL_SIM = ["data=sim", "data.sim.n_trajectories=3", "data.sim.duration_s=60", "data.sim.gt_samples=60",
              "data.train=[1,2]", "data.test=[3]"]

@@ -11,6 +11,9 @@ from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import BeamsNet
 from dvlprob.estimators.beamsnet import BeamsNetV1, BeamsNetV2
 
+#: One xdist worker runs this module, so that the trained network (a module fixture) is made once.
+pytestmark = pytest.mark.xdist_group("beamsnet")
+
 
 def test_architectures_have_the_published_layer_sizes():
     v2 = BeamsNetV2()

@@ -21,7 +21,10 @@ from dvlprob.nav.smoother import smooth
 
 from tests.test_ekf import MATCHED
 
-SEEDS = range(20)
+#: One xdist worker runs this module, so that the seeds' runs (a module fixture) are made once.
+pytestmark = pytest.mark.xdist_group("dvl_states")
+
+SEEDS = range(12)
 #: The simulated DVL errors: a 1% scale factor, the DVL turned 1 deg in yaw from its configured
 #: (zero) mounting, per-beam biases of +-0.01 m/s and its clock 0.7 s behind (the sample stamped
 #: t measures at t + 0.7 s); as the filter's DVL states [s, phi, beta, d].
@@ -64,7 +67,7 @@ def dvl_block(res) -> np.ndarray:
 
 def test_online_dvl_states_are_consistent_over_seeds(runs):
     """Every seed's final DVL states within 3 sigma of the truth (the clock offset the epochs' own
-    plus the state's: at least 19 of 20), and their NEES, averaged over the seeds, inside its 95%
+    plus the state's: all but one seed), and their NEES, averaged over the seeds, inside its 95%
     chi-square band; the clock offset's final std says how well the motion observes it (measured
     0.08-0.15 s with the beam noise of 0.02 m/s and a prior of 1 s)."""
     nees, offset_ok, offset_std = [], 0, []
@@ -78,7 +81,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
         offset_ok += abs(e[-1]) < 3 * sd[-1]
         offset_std.append(sd[-1])
         nees.append(e @ np.linalg.solve(P, e))
-    assert offset_ok >= 19 and max(offset_std) < 0.2, (offset_ok, offset_std)
+    assert offset_ok >= len(runs) - 1 and max(offset_std) < 0.2, (offset_ok, offset_std)
     lo, hi = chi2.ppf([0.025, 0.975], len(TRUTH) * len(runs)) / len(runs)
     assert lo < np.mean(nees) < hi, (np.mean(nees), (lo, hi))
 

@@ -13,6 +13,9 @@ from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel, support
 from dvlprob.metrics import coverage_by_speed
 from tests.sensor_data import BIAS, MISSION_S, MISSIONS, SCALE, constant_error_missions, missions, oracle, toy
 
+#: One xdist worker runs this module and test_sparse.py: the trained sensors they share are made once.
+pytestmark = pytest.mark.xdist_group("sensors")
+
 
 def trained(n=300, iterations=30, **kw):
     beams, v = toy(n)

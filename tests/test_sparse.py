@@ -17,6 +17,9 @@ from dvlprob.estimators.mogpr.fast import CrossKernel, ExactNLL, Workspace
 from dvlprob.estimators.mogpr.model import LinearMean, flat_hyperparameters, noise_variances
 from tests.sensor_data import MISSION_S, constant_error_missions, missions, toy
 
+#: One xdist worker runs this module and test_mogpr_sensor.py: the trained sensors they share are made once.
+pytestmark = pytest.mark.xdist_group("sensors")
+
 KERNELS = ["rbf", "matern32", "rq"]
 DT = torch.float64
 

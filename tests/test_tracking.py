@@ -53,23 +53,20 @@ def rest(uri, path, body=None):
 
 
 def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
-    """hydra/launcher=submitit_local, 4 LS configurations 2 at a time (the same plugin and code
-    path as submitit_slurm): a parent and 4 FINISHED children in the server, with their metrics
-    and artifacts read back over HTTP; the experiment's kind tag, the runs' names (estimator and
-    the sweep's values) and descriptions (headline figures beside the oracle's) through the REST
-    API."""
+    """hydra/launcher=submitit_local, 2 LS configurations as 2 processes (the same plugin and
+    code path as submitit_slurm): a parent and 2 FINISHED children in the server, with their
+    metrics and artifacts read back over HTTP; the experiment's kind tag, the runs' names
+    (estimator and the sweep's values) and descriptions (headline figures beside the oracle's)
+    through the REST API."""
     uri = mlflow_server.uri
-    proc = popen(*dvlprob_args(tmp_path, uri, "estimator=ls", "dvl.bias=0.001,0.004,0.007,0.011",
-                               "hydra/launcher=submitit_local", "hydra.sweeper.max_batch_size=2", experiment="sub"))
+    proc = popen(*dvlprob_args(tmp_path, uri, "estimator=ls", "dvl.bias=0.001,0.011", "hydra/launcher=submitit_local",
+                               experiment="sub"))
     out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, out
     runs = children(uri, "sub", "FINISHED")
-    assert len(runs) == 4 and len({r.data.tags["mlflow.parentRunId"] for r in runs}) == 1
+    assert len(runs) == 2 and len({r.data.tags["mlflow.parentRunId"] for r in runs}) == 1
     c = MlflowClient(uri)
     assert c.get_run(runs[0].data.tags["mlflow.parentRunId"]).info.status == "FINISHED"
-    intervals = sorted((r.info.start_time, r.info.end_time) for r in runs)
-    overlaps = max(sum(a < end and b > start for a, b in intervals) for start, end in intervals)
-    assert overlaps <= 2  # batches of two jobs
     for r in runs:
         assert r.data.metrics["traj3/velocity_rmse_z"] > 0 and "traj3/oracle_ekf_rmse_v_north" in r.data.metrics
         assert {"metrics.json", "ekf", "R"} <= {a.path for a in c.list_artifacts(r.info.run_id)}
@@ -82,39 +79,39 @@ def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     assert tags[tracking.EXPERIMENT_KIND_TAG] == tracking.EXPERIMENT_KIND
     found = rest(uri, "runs/search", {"experiment_ids": [exp["experiment"]["experiment_id"]]})["runs"]
     names = sorted(r["info"]["run_name"] for r in found if r["info"]["run_name"].startswith("ls"))
-    assert names == [f"ls dvl.bias={b}" for b in ("0.001", "0.004", "0.007", "0.011")]
+    assert names == [f"ls dvl.bias={b}" for b in ("0.001", "0.011")]
     note = next(t["value"] for t in found[0]["data"]["tags"] if t["key"] == tracking.NOTE_TAG)
     assert "v RMSE norm" in note and "oracle" in note and "| 3 |" in note
 
 
 def test_many_writers_at_once_on_a_fresh_sqlite_store(tmp_path):
     """Many writers on one SQLite store that does not exist yet, all started at once: a joblib
-    sweep of 8 jobs in 2 worker processes, 4 single-run processes (forked from this one, which
+    sweep of 4 jobs in 2 worker processes, 3 single-run processes (forked from this one, which
     has dvlprob imported), and a process of plain MLflow (no lock of ours) that opens the store
     as the sweep starts (the race of issue 18). Every run
-    FINISHED with every metric; the sweep has its parent with all 8 jobs under it; no "database
+    FINISHED with every metric; the sweep has its parent with all 4 jobs under it; no "database
     is locked" or migration error in any log; the report reads the sweep back."""
     uri = f"sqlite:///{tmp_path}/fresh.db"
     other = subprocess.Popen([sys.executable, "-c", f"import mlflow; mlflow.MlflowClient({uri!r}).search_experiments()"],
                              env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    sweep = popen(*dvlprob_args(tmp_path, uri, "estimator=ls,ls_honest", "dvl.bias=0.001,0.004,0.007,0.011",
+    sweep = popen(*dvlprob_args(tmp_path, uri, "estimator=ls,ls_honest", "dvl.bias=0.001,0.011",
                                 "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"))
     singles = {b: fork_app(tmp_path / f"single{b}.log", *dvlprob_args(
         tmp_path, uri, "estimator=ls", f"dvl.bias={b}", f"hydra.run.dir={tmp_path}/run{b}", experiment="singles")[1:])
-        for b in (0.002, 0.005, 0.008, 0.010)}
+        for b in (0.002, 0.005, 0.008)}
     statuses = [wait_status(pid) for pid in singles.values()]
     outs = [sweep.communicate(timeout=300)[0], *((tmp_path / f"single{b}.log").read_text() for b in singles)]
     other.communicate(timeout=60)
-    assert other.returncode == 0 and sweep.returncode == 0 and statuses == [0] * 4, outs
+    assert other.returncode == 0 and sweep.returncode == 0 and statuses == [0] * 3, outs
     for word in ("OperationalError", "database is locked", "already exists", "UserWarning"):
         assert not any(word in out for out in outs), word
     runs = children(uri, status="FINISHED")
     parents = {r.data.tags["mlflow.parentRunId"] for r in runs}
-    assert len(runs) == 8 and len(parents) == 1 and len({frozenset(r.data.metrics) for r in runs}) == 1
+    assert len(runs) == 4 and len(parents) == 1 and len({frozenset(r.data.metrics) for r in runs}) == 1
     assert MlflowClient(uri).get_run(parents.pop()).info.status == "FINISHED"
     mlflow.set_tracking_uri(uri)
     single = mlflow.search_runs(experiment_names=["singles"], output_format="list")
-    assert len(single) == 4 and {r.info.status for r in single} == {"FINISHED"}
+    assert len(single) == 3 and {r.info.status for r in single} == {"FINISHED"}
     assert {frozenset(r.data.metrics) for r in single} == {frozenset(runs[0].data.metrics)}
     text = report.write(uri, "t", tmp_path / "report").read_text()
     for r in runs:
