@@ -30,13 +30,16 @@ the residuals are correlated in time, and a white-noise error would be too small
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from dvlprob.ar1 import identify
+from dvlprob.files import array_digest, atomic_write, file_lock
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.rotations import skew
 
@@ -64,6 +67,9 @@ MIN_SCALE_MPS = 0.001
 MAX_ITERATIONS = 20
 #: Central-difference step of the residual's derivative in d [s].
 OFFSET_STEP_S = 0.01
+#: Part of a cached calibration's key (``cached_calibration``): raised when ``calibrate`` fits
+#: differently, so that a calibration cached by the older fit is made again.
+CALIBRATION_VERSION = 1
 
 
 def design(traj: Trajectory, offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -118,6 +124,24 @@ class Calibration:
         rows.append(f"residual RMS x/y/z [m/s]: before {' '.join(f'{r:.4f}' for r in self.rms_before)}, "
                     f"after {' '.join(f'{r:.4f}' for r in self.rms_after)}")
         return "\n".join(rows)
+
+    def state(self) -> dict[str, Any]:
+        """Every field as JSON (arrays as lists, trajectory numbers as strings), which
+        ``from_state`` reads back exactly."""
+        def encode(x: Any) -> Any:
+            if isinstance(x, dict):
+                return {str(k): encode(v) for k, v in x.items()}
+            return x.tolist() if isinstance(x, np.ndarray) else x
+        return {f.name: encode(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> "Calibration":
+        arrays = ("theta", "se", "rms_before", "rms_after")
+        by_trajectory = lambda d, f: {int(k): f(v) for k, v in d.items()}  # noqa: E731
+        return cls(**{k: np.asarray(v) for k, v in state.items() if k in arrays},
+                   **{k: by_trajectory(state[k], float) for k in ("offsets", "offset_se", "offset_lever_x_corr")},
+                   rejected=by_trajectory(state["rejected"], list),
+                   rms_after_by_trajectory=by_trajectory(state["rms_after_by_trajectory"], np.asarray))
 
     def as_json(self) -> dict[str, Any]:
         """Everything ``table`` prints: ``{"time_offset_s": {traj: {value, std, corr_lever_x}},
@@ -196,6 +220,27 @@ def calibrate(trajectories: list[Trajectory], time_offsets: bool = True) -> Cali
         raise ValueError(f"calibrate: the fit did not converge in {MAX_ITERATIONS} alternations")
     theta = fit_theta(trajectories, offsets, keep)
     return summarise(trajectories, theta, offsets, keep, time_offsets)
+
+
+def cached_calibration(cache_dir: str | None, trajectories: list[Trajectory], time_offsets: bool = True) -> Calibration:
+    """``calibrate(trajectories, time_offsets)``, or the same read from ``cache_dir/calibration/``,
+    keyed by what eq. (1) reads of the trajectories (their numbers, DVL samples and clock offsets,
+    GT) and ``time_offsets``: every job, command and check of the same data shares one
+    calibration, made once."""
+    if not cache_dir:
+        return calibrate(trajectories, time_offsets)
+    key = array_digest([np.array([CALIBRATION_VERSION, time_offsets])] + [
+        a for t in trajectories for a in (np.array([t.number, t.dvl.time_offset]), t.dvl.t, t.dvl.v, t.gt.t, t.gt.lat,
+                                          t.gt.lon, t.gt.alt, t.gt.v_ned, t.gt.euler)])
+    path = Path(cache_dir) / "calibration" / f"{key}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(path.with_suffix(".lock")):
+        if path.is_file():
+            return Calibration.from_state(json.loads(path.read_text()))
+        cal = calibrate(trajectories, time_offsets)
+        with atomic_write(path) as tmp:
+            tmp.write_text(json.dumps(cal.state()))
+    return cal
 
 
 def fit_theta(trajectories: list[Trajectory], offsets: dict[int, float], keep: dict[int, np.ndarray]) -> np.ndarray:

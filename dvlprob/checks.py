@@ -10,7 +10,7 @@ import dataclasses
 
 import numpy as np
 
-from dvlprob.calibrate import calibrate
+from dvlprob.calibrate import cached_calibration
 from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.metrics import attitude_error
@@ -26,40 +26,46 @@ MAX_RATE_RMS_DPS = 0.2  # deg/s, IMU gyro vs GT rate per interval, worst axis (P
 
 
 
-def check_trajectory(traj: Trajectory, lever_arm: np.ndarray) -> dict[str, object]:
+def check_trajectory(traj: Trajectory, lever_arm: np.ndarray, imu: bool = True) -> dict[str, object]:
     """The consistency of one trajectory: DVL-vs-GT velocity RMS per axis, raw (GT at the
     stamps), with the lever arm, and with the lever arm at the DVL's measurement times (its clock
-    offset, ``DVLData.time_offset``); the worst attitude error of pure INS from the GT start; the
-    RMS of the IMU gyro (mean over each GT interval) against the GT-derived body rate; and the
-    failed checks (the DVL's on the last of its residuals; missing DVL samples left out, and
-    counted)."""
+    offset, ``DVLData.time_offset``); with ``imu`` the IMU's checks (``imu_checks``; without, only
+    the DVL's, all that GT labels need); and the failed checks (the DVL's on the last of its
+    residuals; missing DVL samples left out, and counted)."""
     stamped = dataclasses.replace(traj, dvl=dataclasses.replace(traj.dvl, time_offset=0.0))
     raw = traj.dvl.v - traj.gt.at(traj.dvl.t).v_body
     lever = traj.dvl.v - stamped.gt_at_dvl(lever_arm, np.eye(3))
     after = traj.dvl.v - traj.gt_at_dvl(lever_arm, np.eye(3))
-    idx, ins = dead_reckon(traj.imu, traj.gt)
-    drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
-    edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
-    rate = np.stack([traj.imu.gyro[a:b].mean(0) if b > a else np.full(3, np.nan) for a, b in zip(edges[:-1], edges[1:])])
-    C = euler_to_dcm(traj.gt.euler)
-    gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
-    rate_rms = np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))
     result = {"time_offset_s": float(traj.dvl.time_offset), "dvl_gt_rms_raw": np.sqrt(np.nanmean(raw**2, 0)),
               "dvl_gt_rms_lever_arm": np.sqrt(np.nanmean(lever**2, 0)), "dvl_gt_rms_after": np.sqrt(np.nanmean(after**2, 0)),
-              "invalid_dvl_samples": len(traj.invalid_dvl),
-              "ins_attitude_drift_deg": drift, "imu_rate_rms_dps": rate_rms}
+              "invalid_dvl_samples": len(traj.invalid_dvl)}
     flags = []
     if traj.invalid_dvl:
         flags.append(f"{len(traj.invalid_dvl)} impossible DVL sample(s), missing pings (at {traj.invalid_dvl[0]:.1f} s"
                      f"{', ...' if len(traj.invalid_dvl) > 1 else ''})")
     if result["dvl_gt_rms_after"].max() > MAX_DVL_GT_RMS:
         flags.append(f"DVL-GT velocity RMS {result['dvl_gt_rms_after'].max():.3f} m/s > {MAX_DVL_GT_RMS}")
-    if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:
-        flags.append(f"pure-INS attitude drift {drift.max():.2f} deg > {MAX_INS_ATTITUDE_DRIFT_DEG}")
-    if rate_rms.max() > MAX_RATE_RMS_DPS:
-        flags.append(f"IMU-GT rate RMS {rate_rms.max():.3f} deg/s > {MAX_RATE_RMS_DPS}")
+    if imu:
+        result.update(imu_checks(traj))
+        drift, rate_rms = result["ins_attitude_drift_deg"], result["imu_rate_rms_dps"]
+        if drift.max() > MAX_INS_ATTITUDE_DRIFT_DEG:
+            flags.append(f"pure-INS attitude drift {drift.max():.2f} deg > {MAX_INS_ATTITUDE_DRIFT_DEG}")
+        if rate_rms.max() > MAX_RATE_RMS_DPS:
+            flags.append(f"IMU-GT rate RMS {rate_rms.max():.3f} deg/s > {MAX_RATE_RMS_DPS}")
     result["flags"] = flags
     return result
+
+
+def imu_checks(traj: Trajectory) -> dict[str, np.ndarray]:
+    """The IMU against GT: the worst attitude error of pure INS from the GT start per axis [deg]
+    and the RMS of the gyro (mean over each GT interval) against GT's body rate [deg/s]."""
+    idx, ins = dead_reckon(traj.imu, traj.gt)
+    drift = np.rad2deg(np.abs(attitude_error(np.array([s.C for s in ins]), euler_to_dcm(traj.gt.euler[idx])))).max(0)
+    edges = np.searchsorted(traj.imu.t, traj.gt.t, side="right")  # IMU samples in (t_k, t_k+1]
+    rate = np.stack([traj.imu.gyro[a:b].mean(0) if b > a else np.full(3, np.nan) for a, b in zip(edges[:-1], edges[1:])])
+    C = euler_to_dcm(traj.gt.euler)
+    gt_rate = log_so3(np.swapaxes(C[:-1], -1, -2) @ C[1:]) / np.diff(traj.gt.t)[:, None]  # over each interval
+    return {"ins_attitude_drift_deg": drift, "imu_rate_rms_dps": np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))}
 
 
 def check_lever_arm(cfg: Config, train: list[Trajectory]) -> np.ndarray:
@@ -71,7 +77,7 @@ def check_lever_arm(cfg: Config, train: list[Trajectory]) -> np.ndarray:
     lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
     if lever.any() or cfg.data.installation == "calibrated":
         return lever
-    return calibrate(train, time_offsets=cfg.data.dvl_time_offsets != "none").lever_arm
+    return cached_calibration(cfg.cache_dir, train, cfg.data.dvl_time_offsets != "none").lever_arm
 
 
 def check_table(results: dict[int, dict[str, object]]) -> str:

@@ -4,7 +4,8 @@ Parallel sweep jobs (separate processes, maybe on separate hosts of a cluster) w
 cache folder; what makes that safe is here, once: a file is written to a private temporary
 name and renamed into place (a reader never sees half a file), an ``flock`` serialises the
 writers of one thing (released when the holder closes it, or dies), and a result is named by
-a hash of what made it: its config (``digest``) and its data files' contents (``content_digest``).
+a hash of what made it: its config (``digest``), its data files' contents (``content_digest``) or
+the arrays in memory it was computed from (``array_digest``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
+
+import numpy as np
 
 #: Hex digits of a config key (``digest``): 64 bits, no collision among any sweep's configs.
 KEY_LENGTH = 16
@@ -45,6 +48,17 @@ def digest(tree: Any, length: int = KEY_LENGTH) -> str:
     """The SHA-1 of a JSON tree (keys sorted; values JSON cannot hold by their ``str``), its first
     ``length`` hex digits: the key of a config, a model or a simulated mission set."""
     return hashlib.sha1(json.dumps(tree, sort_keys=True, default=str).encode()).hexdigest()[:length]
+
+
+def array_digest(arrays: list[np.ndarray], length: int = KEY_LENGTH) -> str:
+    """The SHA-1 of arrays' shapes and float64 bytes, in the order given, its first ``length`` hex
+    digits: the key of a result made from data in memory."""
+    sha = hashlib.sha1()
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        sha.update(str(a.shape).encode())
+        sha.update(a.tobytes())
+    return sha.hexdigest()[:length]
 
 
 #: Bytes read at a time when hashing a file's content.

@@ -54,62 +54,48 @@ def strict_json(path: Path) -> dict:
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
-def test_an_impossible_dvl_sample_is_a_missing_ping_and_an_outlier_is_gated(tmp_path, akit_root):
-    """1000 m/s on trajectory 12 (test) and 2 (training): a missing ping, counted, so the final
-    position error is the clean run's (within 10%; 1014.6 m before, against 3.7 m clean), and
-    ``check-data`` flags it and exits 4; calibrate's lever arm on 2 within 0.05 m of the clean
-    one's. A plausible spike (3 m/s) stays in the data and the innovation gate takes it."""
-    clean = app(tmp_path, akit_root, "clean", "data.test=[12]", "tracking=off")
-    assert clean.returncode == 0, clean.stderr
-    root = corrupted_copy(akit_root, tmp_path / "spiked", [2, 12], {(12, "DVL"): spiked(SPIKE_MPS),
-                                                                   (2, "DVL"): spiked(SPIKE_MPS)})
-    proc = app(tmp_path, root, "spiked", "data.test=[12]", "tracking=off")
-    assert proc.returncode == 0, proc.stderr
-    assert "1 DVL sample(s) faster than dvl.max_speed_mps=10 are missing pings" in proc.stderr
-    final = {k: strict_json(tmp_path / k / "metrics.json")["trajectories"]["12"]["position_error_final_m"]
-             for k in ("clean", "spiked")}
-    assert final["spiked"] == pytest.approx(final["clean"], rel=0.1), final
-    check = run_app("check-data", "data=akit", f"data.root={root}", "data.train=[2]", "data.test=[12]")
-    assert check.returncode == 4 and "impossible DVL sample" in check.stdout and "[2, 12]" in check.stderr
-    levers = []
-    for folder in (akit_root, root):
-        out = tmp_path / f"cal{len(levers)}.json"
-        assert run_app("calibrate", "data=akit", f"data.root={folder}", "data.train=[2]", "data.test=[12]", "--json",
-                       str(out)).returncode == 0
-        levers.append([json.loads(out.read_text())["installation"][f"lever_{a}_m"]["value"] for a in "xyz"])
-    np.testing.assert_allclose(levers[1], levers[0], atol=0.05)
-    plausible = corrupted_copy(akit_root, tmp_path / "plausible", [2, 12], {(12, "DVL"): spiked(PLAUSIBLE_SPIKE_MPS)})
-    gated = app(tmp_path, plausible, "gated", "data.test=[12]", "tracking=off")
-    m = strict_json(tmp_path / "gated" / "metrics.json")["trajectories"]["12"]
-    assert gated.returncode == 0 and m["ekf_measurements"]["gated"] >= 1
-    assert m["position_error_final_m"] == pytest.approx(final["clean"], rel=0.1)
+def test_spikes_are_missing_pings_or_gated_and_a_fix_in_place_is_new_data(tmp_path, akit_root, store):
+    """1000 m/s on trajectory 12 (test) and 2 (training), and on 12 a plausible spike (3 m/s) too:
+    the impossible one a missing ping, counted, the plausible one in the data, where the
+    innovation gate takes it; ``check-data`` flags it and exits 4. Then the files fixed in place:
+    the rerun does not take the finished run or the cached model of the spiked data (trained again:
+    the clean result, nothing gated), the spiked run's final position error is the clean one's
+    (within 10%; 1014.6 m before, against 3.7 m clean) and calibrate's lever arm on the spiked 2
+    within 0.05 m of the clean; with unchanged data a rerun is skipped, and a touch changes nothing."""
+    def both(frame: pd.DataFrame) -> pd.DataFrame:
+        return spiked(PLAUSIBLE_SPIKE_MPS, row=300)(spiked(SPIKE_MPS)(frame))
 
-
-def test_caches_and_finished_runs_are_keyed_by_the_data_content(tmp_path, akit_root, store):
-    """A spike (3 m/s, within the DVL's range) on 2 and 12, then the files fixed in place: the rerun
-    does not take the finished run or the cached model of the spiked data (trained again, the
-    clean result), and with unchanged data a rerun is skipped; the fixed data's key is the clean
-    data's (a touch changes nothing)."""
-    edits = {(12, "DVL"): spiked(PLAUSIBLE_SPIKE_MPS), (2, "DVL"): spiked(PLAUSIBLE_SPIKE_MPS)}
-    root = corrupted_copy(akit_root, tmp_path / "copy", [2, 12], edits)
+    root = corrupted_copy(akit_root, tmp_path / "copy", [2, 12], {(12, "DVL"): both, (2, "DVL"): spiked(SPIKE_MPS)})
     tracked = ["data.test=[12]", f"tracking.uri={store}", f"tracking.artifact_root={tmp_path}/artifacts"]
     first = app(tmp_path, root, "first", *tracked)
     assert first.returncode == 0, first.stderr
+    assert "1 DVL sample(s) faster than dvl.max_speed_mps=10 are missing pings" in first.stderr
+    commands = ["data=akit", f"data.root={root}", "data.train=[2]", "data.test=[12]", f"cache_dir={tmp_path}/cache"]
+    check = run_app("check-data", *commands)
+    assert check.returncode == 4 and "impossible DVL sample" in check.stdout and "[2, 12]" in check.stderr
+    out = tmp_path / "cal.json"
+    assert run_app("calibrate", *commands, "--json", str(out)).returncode == 0
+    lever = [json.loads(out.read_text())["installation"][f"lever_{a}_m"]["value"] for a in "xyz"]
     for n in (2, 12):  # the fix, in place
         path = trajectory_files(root, n)["DVL"]
         pd.read_csv(trajectory_files(akit_root, n)["DVL"]).to_csv(path, index=False)
     second = app(tmp_path, root, "second", *tracked)
     assert second.returncode == 0 and "already finished" not in second.stdout, second.stdout + second.stderr
     assert "trained on other data" in second.stderr
+    spiked_m, clean_m = (strict_json(tmp_path / k / "metrics.json") for k in ("first", "second"))
+    gated = [m["trajectories"]["12"]["ekf_measurements"]["gated"] for m in (spiked_m, clean_m)]
+    assert gated[0] >= 1 and gated[1] == 0, gated
+    final = [m["trajectories"]["12"]["position_error_final_m"] for m in (spiked_m, clean_m)]
+    assert final[0] == pytest.approx(final[1], rel=0.1), final
+    # the DVL sits at the IMU: the calibrated lever arm is GT's point from the IMU, negated
+    np.testing.assert_allclose(lever, -np.asarray(clean_m["installation"]["gt_lever_arm_m"]), atol=0.05)
+    for n in (2, 12):
+        trajectory_files(root, n)["DVL"].touch()
     again = app(tmp_path, root, "third", *tracked)
     assert "already finished (MLflow), skipped" in again.stdout
     mlflow.set_tracking_uri(store)
     runs = mlflow.search_runs(experiment_names=["dvlprob"], output_format="list")
-    data = {r.data.tags["dvlprob.data_key"] for r in runs}
-    assert len(runs) == 2 and len(data) == 2  # the spiked data's run, and the fixed data's
-    gated = [strict_json(tmp_path / k / "metrics.json")["trajectories"]["12"]["ekf_measurements"]["gated"]
-             for k in ("first", "second")]
-    assert gated[0] >= 1 and gated[1] == 0  # the spike was in the first run's data, not in the second's
+    assert len(runs) == 2 and len({r.data.tags["dvlprob.data_key"] for r in runs}) == 2  # the spiked data's, the fixed
 
 
 def test_a_truncated_imu_file_is_an_error_naming_both_spans(tmp_path, akit_root):

@@ -69,17 +69,18 @@ def test_check_data_flags_a_corrupted_trajectory(tmp_path):
     assert missing.returncode == 2 and "Trajectory3" in missing.stderr
 
 
-def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_root):
+def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_root, tmp_path):
     """The DVL 1.9 m behind GT's point once its clock is fitted with it (1.5 m without: the two are
     confounded in steady turns, PROVENANCE.md); the test trajectories pass the checks."""
-    proc = run_app("calibrate", "data=akit", f"data.root={akit_root}")
+    proc = run_app("calibrate", "data=akit", f"data.root={akit_root}", f"cache_dir={tmp_path}",
+                   "data.gt_velocity=recorded")  # as the motion constraint's defaults were measured
     assert proc.returncode == 0, proc.stderr
     lever_x = float(next(line.split()[1] for line in proc.stdout.splitlines() if line.strip().startswith("lever_x_m")))
     assert -2.0 < lever_x < -1.8
     # the motion constraint's defaults are what calibrate prints for the Snapir
     assert "ekf.constraint_std_mps=[0.234,0.051] ekf.constraint_time_s=[28.6,3.8]" in proc.stdout
     proc = run_app("check-data", "data=akit", f"data.root={akit_root}", "data.train=[4]", "data.test=[12,13]",
-                   "dvl.lever_arm_m=[-1.5,0,-0.3]")
+                   "dvl.lever_arm_m=[-1.5,0,-0.3]", f"cache_dir={tmp_path}")
     rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
     assert rows["12"].rstrip().endswith("ok") and rows["13"].rstrip().endswith("ok")
     assert "pure-INS attitude drift" in rows["4"]  # PROVENANCE.md: the rebuilt IMU of 4 disagrees with GT

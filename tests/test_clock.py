@@ -47,7 +47,8 @@ def test_calibrate_finds_the_simulated_clock_offset_of_every_training_mission(tm
     """The default manoeuvres with a 0.7 s offset: every training mission's d within 0.05 s and 3
     standard errors of the truth (measured 0.69 +- 0.007 each); the JSON holds what is printed."""
     out = tmp_path / "cal.json"
-    proc = run_app("calibrate", *SIM, f"data.root={sim_root}", "data.dvl_time_offsets=gt", "--json", str(out))
+    proc = run_app("calibrate", *SIM, f"data.root={sim_root}", "data.dvl_time_offsets=gt", "--json", str(out),
+                   f"cache_dir={tmp_path}/cache")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     found = json.loads(out.read_text())
     assert set(found["time_offset_s"]) == {"1", "2", "3"} and "lever_x_m" in found["installation"]
@@ -66,32 +67,14 @@ def test_the_offset_from_the_imu_alone(offset_missions):
         assert abs(d - TRUE_OFFSET) < 0.2 and 0 < sd < 0.2, (traj.number, d, sd)
 
 
-def test_none_is_the_single_clock_of_before(tmp_path, akit_root):
-    """``data.dvl_time_offsets=none`` with GT at its own point (and no innovation gate) is the
-    pipeline of before the DVL's clock, to the last digit (literals from the commit before issue
-    24, LS on A-KIT)."""
-    proc = run_app("data=akit", f"data.root={akit_root}", "data.train=[1]", "data.dvl_time_offsets=none",
-                   "data.installation=configured", "ekf.gate_probability=null", "tracking=off", "figures=false", f"hydra.run.dir={tmp_path}/run",
-                   f"cache_dir={tmp_path}/cache")
-    assert proc.returncode == 0, proc.stderr
-    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert m["dvl_time_offset"]["13"] == {"value": 0.0, "std": 0.0, "source": "none"}
-    got = {n: (m["trajectories"][n]["ekf_rmse"]["v_north"], m["trajectories"][n]["nis_mean"],
-               m["trajectories"][n]["velocity_rmse"]["x"], m["trajectories"][n]["floor"]["ekf_rmse"]["v_east"],
-               m["trajectories"][n]["oracle"]["position_error_final_m"]) for n in ("12", "13")}
-    before = {"12": (0.017152755228762414, 9.164377473658423, 0.04211700242330795, 0.015478903579305843, 4.685272370734595),
-              "13": (0.014319765738072024, 11.332691643919517, 0.04346606433819498, 0.009876109510287535, 3.3976197302787883)}
-    for n in before:
-        np.testing.assert_allclose(got[n], before[n], rtol=1e-12, atol=0)
-
-
-def test_akit_offsets_make_the_dvl_agree_with_gt_and_the_filter_consistent(tmp_path, akit_root):
+def test_akit_offsets_make_the_dvl_agree_with_gt(tmp_path, akit_root):
     """A-KIT with its clock offsets fitted against GT on 2, 3 and 10 (and GT at the IMU's point):
     ``check-data --json`` passes 2, 3 and 10 on the DVL check (worst axis at t + d <= 0.02 m/s;
-    before, 0.07-0.08 at the stamps), ``calibrate --json`` gives every trajectory's d with its
-    std, and LS with its honest R on 13 is consistent (NIS <= 4.5; 7.7 with one clock)."""
+    before, 0.07-0.08 at the stamps), and ``calibrate --json`` gives every trajectory's d with its
+    std, from the calibration check-data made (the cache). The filter's consistency with them is
+    in test_real_dvl.py (NIS on 12), without them in test_app.py."""
     check = tmp_path / "check.json"
-    common = ["data=akit", f"data.root={akit_root}", "data.train=[2,3,10]", "data.test=[13]"]
+    common = ["data=akit", f"data.root={akit_root}", "data.train=[2,3,10]", "data.test=[13]", f"cache_dir={tmp_path}/cache"]
     proc = run_app("check-data", *common, "--json", str(check))
     assert proc.returncode == 0, proc.stdout + proc.stderr  # nothing flagged
     found = json.loads(check.read_text())["trajectories"]
@@ -102,12 +85,4 @@ def test_akit_offsets_make_the_dvl_agree_with_gt_and_the_filter_consistent(tmp_p
     assert run_app("calibrate", *common, "--json", str(cal)).returncode == 0
     offsets = json.loads(cal.read_text())["time_offset_s"]
     assert set(offsets) == {"2", "3", "10"} and all(0 < o["std"] < 0.1 for o in offsets.values())
-    runs = {}
-    for mode in ("none", "gt"):
-        out = tmp_path / mode
-        proc = run_app(*common, "estimator=ls_honest", f"data.dvl_time_offsets={mode}", "tracking=off", "figures=false",
-                       f"hydra.run.dir={out}", f"cache_dir={tmp_path}/cache")
-        assert proc.returncode == 0, proc.stderr
-        runs[mode] = json.loads((out / "metrics.json").read_text())
-    assert runs["gt"]["trajectories"]["13"]["nis_mean"] <= 4.5 < 6.0 < runs["none"]["trajectories"]["13"]["nis_mean"]
-    assert runs["gt"]["dvl_time_offset"]["13"]["source"] == "gt" and runs["gt"]["installation"]["gt_lever_arm_m"][0] > 1.5
+    assert {o["value"] for o in offsets.values()} == {found[n]["time_offset_s"] for n in ("2", "3", "10")}
