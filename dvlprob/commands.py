@@ -69,13 +69,16 @@ def compose_config(overrides: list[str]) -> Config:
 
 def calibrate_command(args: list[str]) -> int:
     """``dvlprob calibrate [overrides] [--json FILE]``: scale factor, mounting, lever arm and each
-    trajectory's DVL clock offset from the training trajectories (``data.train``) with GT, with
+    trajectory's DVL clock offset from the training trajectories (``data.train``) with GT (its
+    velocity on its track with ``data.gt_velocity=track``), with
     standard errors (clock offsets unless ``data.dvl_time_offsets=none``), the epochs rejected as
     outliers, and the statistics of the EKF's motion constraint."""
     overrides, opts = options(args)
     cfg = compose_config(overrides)
     trajs = load(cfg, list(cfg.data.train))
-    cal = calibrate.calibrate(trajs, time_offsets=cfg.data.dvl_time_offsets != "none")
+    track = installation.track_factors(cfg, trajs)  # against GT as a run uses it
+    trajs = [installation.on_track(t, track) for t in trajs]
+    cal = calibrate.cached_calibration(cfg.cache_dir, trajs, cfg.data.dvl_time_offsets != "none")
     std, tau = calibrate.motion_statistics(trajs)
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
           f"(eq. (1) of dvlprob.calibrate):")

@@ -1,7 +1,17 @@
 """The installation a run uses, found before anything pairs a DVL sample or an IMU sample with
-GT: where GT's reference point is (``data.installation``), and each trajectory's DVL clock
-offset d against GT and the IMU (the DVL sample stamped t measures the velocity at t + d,
-``DVLData.time_offset``; ``data.dvl_time_offsets``).
+GT: GT's velocity made to agree with GT's own positions (``data.gt_velocity``), where GT's
+reference point is (``data.installation``), and each trajectory's DVL clock offset d against GT
+and the IMU (the DVL sample stamped t measures the velocity at t + d, ``DVLData.time_offset``;
+``data.dvl_time_offsets``).
+
+GT's velocity and GT's positions do not agree on A-KIT: the rate of GT's positions is GT's
+velocity scaled by -0.8% to +0.5% and turned by -0.2 to +0.1 deg, different per trajectory.
+Against GT's velocity the recorded DVL's along-track scale then reads -0.4% to +0.8%; against
+GT's track it is +0.18% to +0.31% on 1-10, 12 and 13 (0.41% on 11) and its yaw -0.16 to -0.26 deg:
+one sensor error, as a DVL has, and GT's velocity the part that varies. ``track`` scales and turns
+GT's horizontal velocity per trajectory onto the track (``GroundTruth.track_fit``) before anything
+uses it, the position fixes of the post-processing being the absolute reference (a DVL is
+calibrated against a position-fixed track, Joyce 1989, Kinsey & Whitcomb 2007).
 
 Three points of the vehicle matter: the IMU's (the INS's), the DVL's (``dvl.lever_arm_m`` from
 the IMU, used by the filter) and GT's reference point (``data.gt_lever_arm_m`` from the IMU). GT is
@@ -52,7 +62,7 @@ import numpy as np
 
 from dvlprob import earth
 from dvlprob.ar1 import identify
-from dvlprob.calibrate import OFFSET_STEP_S, Calibration, calibrate, minimise_offset, offsets_given
+from dvlprob.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, minimise_offset, offsets_given
 from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.dvl import janus_matrix, ls_covariance
@@ -78,36 +88,45 @@ class TimeOffset:
 @dataclass(frozen=True)
 class Installation:
     """What a run uses of the installation: GT's reference point from the IMU (3,) [m] and where
-    it comes from, and each trajectory's DVL clock offset."""
+    it comes from, each trajectory's DVL clock offset, and with ``data.gt_velocity=track`` each
+    trajectory's factor (s, psi) that puts GT's velocity on GT's track (``GroundTruth.track_fit``)."""
 
     gt_lever_arm: np.ndarray
     source: str
     offsets: dict[int, TimeOffset]
+    gt_velocity: dict[int, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
     def as_json(self) -> dict[str, object]:
-        return {"gt_lever_arm_m": [float(x) for x in self.gt_lever_arm], "source": self.source}
+        track = {str(n): {"scale": s, "turn_deg": float(np.rad2deg(a))} for n, (s, a) in self.gt_velocity.items()}
+        return {"gt_lever_arm_m": [float(x) for x in self.gt_lever_arm], "source": self.source,
+                **({"gt_velocity_on_track": track} if track else {})}
 
     def prepared(self, trajectories: list[Trajectory]) -> list[Trajectory]:
-        """The trajectories as every part of the run uses them: GT at the IMU's point and the DVL
-        at stamp + its offset (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
+        """The trajectories as every part of the run uses them: GT's velocity on its track
+        (``on_track``, where there is a factor), GT at the IMU's point and the DVL at stamp + its offset
+        (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
         out = []
         for t in trajectories:
-            t = t.with_gt_at_imu(self.gt_lever_arm)
+            t = on_track(t, self.gt_velocity).with_gt_at_imu(self.gt_lever_arm)
             d = self.offsets[t.number].value
             out.append(t.with_dvl_time_offset(d) if d else t)
         return out
 
 
 def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Installation:
-    """GT's reference point by ``data.installation`` and each trajectory's offset by
+    """GT's velocity on its track by ``data.gt_velocity`` (first: everything else is fitted against
+    it), GT's reference point by ``data.installation`` and each trajectory's offset by
     ``data.dvl_time_offsets`` (module docstring), plus ``dvl.time_offset_s``; ``train`` are the
     trajectories a calibration against GT is fitted on. One calibration serves both."""
     mode, constant = cfg.data.dvl_time_offsets, float(cfg.dvl.time_offset_s)
     everyone = train + [t for t in others if t.number not in {u.number for u in train}]
+    track = track_factors(cfg, everyone)
+    train, everyone = [on_track(t, track) for t in train], [on_track(t, track) for t in everyone]
     calibrated = cfg.data.installation == "calibrated"
     # the lever arm and the offsets are confounded in steady turns (v omega d = omega l_x): one is
     # fitted with the other, unless the run has one clock
-    cal: Calibration | None = calibrate(train, time_offsets=mode != "none") if calibrated or mode == "gt" else None
+    cal: Calibration | None = (cached_calibration(cfg.cache_dir, train, mode != "none") if calibrated or mode == "gt"
+                                else None)
     dvl_lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
     gt_lever = dvl_lever - cal.lever_arm if calibrated else np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
     source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
@@ -125,7 +144,26 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
     if mode != "none":
         log.info("DVL clock offsets (%s) [s]: %s", origin, ", ".join(f"{n}: {o.value:.3f} +- {o.std:.3f}"
                                                                    for n, o in offsets.items()))
-    return Installation(gt_lever, source, offsets)
+    return Installation(gt_lever, source, offsets, track)
+
+
+def track_factors(cfg: Config, trajectories: list[Trajectory]) -> dict[int, tuple[float, float]]:
+    """With ``data.gt_velocity=track``, each trajectory's factor (s, psi) that puts GT's velocity on
+    GT's track (``GroundTruth.track_fit``, logged), else none."""
+    if cfg.data.gt_velocity != "track":
+        return {}
+    track = {t.number: t.gt.track_fit() for t in trajectories}
+    log.info("GT's velocity on its track (scale [%%], turn [deg]): %s",
+             ", ".join(f"{n}: {100 * s:+.2f} {np.rad2deg(a):+.3f}" for n, (s, a) in track.items()))
+    return track
+
+
+def on_track(traj: Trajectory, factors: dict[int, tuple[float, float]]) -> Trajectory:
+    """The trajectory with GT's velocity on its track where ``factors`` (``track_factors``) has its
+    factor, else as it is."""
+    if traj.number not in factors:
+        return traj
+    return dataclasses.replace(traj, gt=traj.gt.velocity_turned(*factors[traj.number]))
 
 
 def true_offset(traj: Trajectory, cfg: Config) -> Trajectory:

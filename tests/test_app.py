@@ -71,16 +71,28 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path, dvlprob):
     assert run.data.metrics["traj3/oracle_position_error_final_m"] == pytest.approx(ekf["oracle"]["position_error_final_m"])
 
 
-def test_ls_run_on_akit(tmp_path, dvlprob, akit_root):
-    dvlprob("data=akit", f"data.root={akit_root}", "data.train=[1]", "tracking=off")  # LS: nothing to train
+def test_ls_run_on_akit_in_the_papers_setup_is_the_pipeline_of_before_the_dvls_clock(tmp_path, dvlprob, akit_root):
+    """LS on A-KIT (nothing to train, so data.train=[1]) in the paper's setup: one clock
+    (``data.dvl_time_offsets=none``), GT at its own point with its velocity as recorded and no
+    innovation gate. Its error is the
+    beam noise through (T^T T)^-1 T^T plus the bias on z (eq. (eqn:99)), and it is the pipeline of
+    before the DVL's clock (issue 24) to the last digit: literals from the commit before it."""
+    dvlprob("data=akit", f"data.root={akit_root}", "data.train=[1]", "data.dvl_time_offsets=none",
+            "data.installation=configured", "data.gt_velocity=recorded", "ekf.gate_probability=null", "tracking=off")
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert set(metrics["trajectories"]) == {"12", "13"}
+    assert metrics["dvl_time_offset"]["13"] == {"value": 0.0, "std": 0.0, "source": "none"}
     for m in metrics["trajectories"].values():
         assert m["ekf_rmse"]["v_north"] < 0.05 and m["position_error_final_m"] < 20
         r = m["velocity_rmse"]
-        # LS error is the beam noise through (T^T T)^-1 T^T plus the bias on z (eq. (eqn:99))
         assert r["x"] == pytest.approx(0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20))), rel=0.1)
         assert r["z"] == pytest.approx(np.hypot(0.011 / np.cos(np.deg2rad(20)), 0.01 / np.cos(np.deg2rad(20))), rel=0.1)
+    got = {n: (m["ekf_rmse"]["v_north"], m["nis_mean"], m["velocity_rmse"]["x"], m["floor"]["ekf_rmse"]["v_east"],
+               m["oracle"]["position_error_final_m"]) for n, m in metrics["trajectories"].items()}
+    before = {"12": (0.017152755228762414, 9.164377473658423, 0.04211700242330795, 0.015478903579305843, 4.685272370734595),
+              "13": (0.014319765738072024, 11.332691643919517, 0.04346606433819498, 0.009876109510287535, 3.3976197302787883)}
+    for n in before:
+        np.testing.assert_allclose(got[n], before[n], rtol=1e-12, atol=0)
 
 
 def test_config_typo_is_an_error_before_work(tmp_path, dvlprob):

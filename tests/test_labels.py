@@ -18,7 +18,7 @@ from dvlprob.data.sim import config_key, simulate_trajectory
 from dvlprob.data.trajectory import DVLData
 from dvlprob.dvl import janus_matrix, relative_mounting, simulate_beams
 from dvlprob.estimators import MOGPRSensor
-from dvlprob.estimators.oracle import CalibratedLS
+from dvlprob.estimators.oracle import OracleLS
 from tests.conftest import SMALL_SIM, run_app
 
 BIAS, SCALE = 0.011, 0.01
@@ -62,20 +62,20 @@ def test_the_oracle_removes_every_scenario_error(velocities):
                     beam_scale=list(BEAM_SCALE), noise_speed_coeff=c)
     C = relative_mounting(dvl.true_mounting_deg, dvl.mounting_deg)
     beams = simulate_beams(v, BIAS, SCALE, 0.0, np.random.default_rng(0), janus_matrix(), C, BEAM_SCALE)  # no noise
-    oracle = CalibratedLS(dvl)
+    oracle = OracleLS(dvl)
     v_hat, cov = oracle.predict(beams)
     assert np.abs(v_hat - v).max() < 1e-12
     corrected, variance = oracle.predict_beams(beams)
     assert np.abs(corrected - v @ oracle.beam_matrix.T).max() < 1e-12
     noisy = dataclasses.replace(dvl, noise_std=0.02)
-    v_hat, cov = CalibratedLS(noisy).predict(beams)
+    v_hat, cov = OracleLS(noisy).predict(beams)
     A = janus_matrix() @ C
     for j in (0, 17):
         std = (0.02 + c * np.linalg.norm(v[j])) / ((1 + SCALE) * (1 + BEAM_SCALE))
         W = np.diag(1 / std**2)
         M = np.linalg.solve(A.T @ W @ A, A.T @ W)
         assert np.allclose(cov[j], M @ np.diag(std**2) @ M.T, rtol=1e-9, atol=0)
-        assert np.allclose(CalibratedLS(noisy).predict_beams(beams)[1][j], std**2, rtol=1e-9)
+        assert np.allclose(OracleLS(noisy).predict_beams(beams)[1][j], std**2, rtol=1e-9)
 
 
 def small_config(**dvl) -> Config:
@@ -94,8 +94,8 @@ def test_a_flagged_trajectory_is_left_out_unless_listed_and_the_log_says_so(capl
     with caplog.at_level(logging.INFO, logger="dvlprob.labels"):
         used, left_out = labels.select([good, bad], cfg)
     assert [t.number for t in used] == [1] and list(left_out) == [2] and "DVL-GT velocity RMS" in left_out[2][0]
-    assert "trajectory 2 left out of the self-supervised training set" in caplog.text
-    assert "self-supervised labels from trajectories [1]" in caplog.text
+    assert "trajectory 2 left out of the set with smoothed labels" in caplog.text
+    assert "smoothed labels from trajectories [1]" in caplog.text
     cfg.data.labels = LabelsConfig(include_flagged=[2])
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="dvlprob.labels"):
@@ -185,9 +185,10 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     keys, models = [], []
     ungated = "ekf.gate_probability=null"  # the filter before issue 25
     one_clock = ["data=akit", "data.root=../shared/data/A-KIT",  # the root as given, whatever DVLPROB_DATA is
-                 "data.dvl_time_offsets=none", "data.installation=configured", ungated]  # GT and the DVL before issue 24
+                 "data.dvl_time_offsets=none", "data.installation=configured", ungated,  # GT and the DVL before
+                 "data.gt_velocity=recorded"]  # issues 24 and 26
     for overrides in (["data=sim", ungated], [*one_clock, "estimator=mogpr_sensor", "dvl.scale_factor=0.01"],
-                      [*one_clock, "estimator=mogpr_sensor_smoothed"], [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
+                      [*one_clock, "estimator=mogpr_sensor_smoothed", "data.labels.include_flagged=[2,3,10]"], [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
         node = composed(overrides)
         params = OmegaConf.to_container(node, resolve=True)
         keys.append(store.result_key(params, 1))

@@ -10,10 +10,12 @@ defaults:
   - override /hydra/launcher: joblib
 
 data:
-  # the paper's own setup: one clock for the DVL, GT and the IMU, and GT at its own point (as in
-  # the paper, unlike data=akit's default, docs/data.md); the report says so
+  # the paper's own setup: one clock for the DVL, GT and the IMU, GT at its own point and its
+  # velocity as recorded (as in the paper, unlike data=akit's defaults, docs/data.md); the report
+  # says so
   dvl_time_offsets: none
   installation: configured
+  gt_velocity: recorded
 dvl:
   noise_std: 0.02
   scale_factor: 0.0

@@ -23,6 +23,10 @@ MANOEUVRES = ("turn", "speed", "depth")
 #: lever arm (``data.installation``; ``dvlprob.installation``).
 TIME_OFFSET_SOURCES = ("none", "gt", "imu")
 INSTALLATIONS = ("configured", "calibrated")
+#: GT's velocity as recorded or on its track (``data.gt_velocity``).
+GT_VELOCITIES = ("recorded", "track")
+#: What per-ping scores are judged against (``data.reference``).
+REFERENCES = ("dvl", "gt")
 
 
 class VelocityTruth(str, Enum):
@@ -129,6 +133,11 @@ class DataConfig:
     #: paper's), ``gt`` (GT velocity in the body frame) or ``smoothed`` (beams and reference as
     #: ``dvl``, trained on the smoother's labels, ``labels``: no reference velocity needed).
     truth: VelocityTruth = VelocityTruth.dvl
+    #: What per-ping scores (and the oracle's) are judged against: ``dvl`` (the reference of
+    #: ``truth``; the recorded DVL velocity, the paper's) or ``gt`` (GT at the DVL's point in its
+    #: configured frame when each sample measures, ``Trajectory.gt_at_dvl``: the recorded DVL's own
+    #: error then counts as an error, and the corrected-DVL floor is scored beside the floor).
+    reference: str = "dvl"
     #: GT's reference point relative to the IMU, body frame [m]: GT is moved to the IMU's point
     #: before anything uses it (a reference INS reports its own point, not the IMU's).
     gt_lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -137,6 +146,11 @@ class DataConfig:
     #: minus GT's point; fitted jointly with the clock offsets unless ``dvl_time_offsets=none``;
     #: ``dvlprob.installation``).
     installation: str = "configured"
+    #: GT's velocity ``recorded`` (as the file has it) or on its ``track``: per trajectory, its
+    #: horizontal part scaled and turned to agree with GT's own positions (``GroundTruth.track_fit``;
+    #: on A-KIT they disagree by -0.8% to +0.5% and -0.2 to +0.1 deg per trajectory, and the DVL
+    #: against the track has one error on all of them; ``dvlprob.installation``).
+    gt_velocity: str = "recorded"
     #: Each trajectory's DVL clock offset d (its sample stamped t measures at t + d; ``dvlprob.installation``):
     #: ``none`` (d = 0, one clock), ``gt`` (fitted against GT jointly with the installation,
     #: ``dvlprob calibrate``: a data-preparation step like the IMU files' clock fix) or ``imu`` (from
@@ -164,6 +178,8 @@ def check(data: DataConfig) -> None:
     at_least("data.dvl_rate_hz", data.dvl_rate_hz, 0.0, strict=True)
     one_of("data.dvl_time_offsets", data.dvl_time_offsets, TIME_OFFSET_SOURCES)
     one_of("data.installation", data.installation, INSTALLATIONS)
+    one_of("data.reference", data.reference, REFERENCES)
+    one_of("data.gt_velocity", data.gt_velocity, GT_VELOCITIES)
     if len(data.gt_lever_arm_m) != 3:
         raise ValueError(f"data.gt_lever_arm_m must have 3 values, got {list(data.gt_lever_arm_m)}")
     one_of("data.labels.source", data.labels.source, LABEL_SOURCES)

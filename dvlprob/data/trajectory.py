@@ -9,7 +9,7 @@ import numpy as np
 
 from dvlprob.config import VelocityTruth
 from dvlprob.dvl import velocity_at_dvl
-from dvlprob.earth import geodetic_offset
+from dvlprob.earth import geodetic_offset, ned_displacement
 from dvlprob.rotations import cross, dcm_to_euler, euler_to_dcm, log_so3, rotvec_to_dcm
 
 
@@ -59,6 +59,25 @@ class GroundTruth:
         pos = pos + geodetic_offset(pos, C @ r)
         v = self.v_ned + np.einsum("eij,ej->ei", C, cross(self.body_rate(), r))
         return GroundTruth(t=self.t, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2], v_ned=v, euler=self.euler)
+
+    def track_fit(self) -> tuple[float, float]:
+        """How GT's horizontal velocity must be scaled and turned to agree with GT's own positions:
+        one complex factor ``(1 + s) exp(i psi)`` on ``v_N + i v_E``, the least-squares fit of the
+        position rate over each interval, ``(p_k+1 - p_k) / dt`` (north, east), to the mean of the
+        velocities at its ends. Returns s [-] and psi [rad] (positive: the velocity turned from
+        north towards east)."""
+        d = ned_displacement(self.lat[0], self.lon[0], self.alt[0], self.lat, self.lon, self.alt)
+        rate = np.diff(d[:, :2], axis=0) / np.diff(self.t)[:, None]
+        v = 0.5 * (self.v_ned[1:, :2] + self.v_ned[:-1, :2])
+        z_rate, z_v = rate[:, 0] + 1j * rate[:, 1], v[:, 0] + 1j * v[:, 1]
+        k = np.vdot(z_v, z_rate) / np.vdot(z_v, z_v)
+        return float(abs(k) - 1.0), float(np.angle(k))
+
+    def velocity_turned(self, scale: float, angle: float) -> "GroundTruth":
+        """GT with its horizontal velocity times ``(1 + scale) exp(i angle)`` (``track_fit``'s
+        factor), the vertical and everything else as they are."""
+        z = (self.v_ned[:, 0] + 1j * self.v_ned[:, 1]) * (1.0 + scale) * np.exp(1j * angle)
+        return dataclasses.replace(self, v_ned=np.column_stack([z.real, z.imag, self.v_ned[:, 2]]))
 
     def covers(self, t: np.ndarray) -> np.ndarray:
         """Which times t (E,) lie within the epochs' span, where ``at`` interpolates."""
