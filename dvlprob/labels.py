@@ -38,18 +38,22 @@ from dvlprob.streams import LABEL_AIDING, stream
 log = logging.getLogger(__name__)
 
 
-def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict[int, list[str]]]:
+def select(train: list[Trajectory], cfg: Config, source: str | None = None) -> tuple[list[Trajectory], dict[int, list[str]]]:
     """The training trajectories that get labels, and those left out with the ``check-data``
     flags that left them out (the checks' lever arm as ``check-data``'s, ``calibrate.check_lever_arm``;
-    a flagged trajectory listed in ``data.labels.include_flagged`` is kept, and logged as such). Raises when none is left, naming the key."""
+    a flagged trajectory listed in ``data.labels.include_flagged`` is kept, and logged as such). The
+    smoother's labels need every check (they come from the IMU); GT labels only the DVL's (the beams
+    are the recorded DVL's, the label is GT's); ``source`` (default ``data.labels.source``) says
+    which. Raises when none is left, naming the key."""
+    gt = (source or cfg.data.labels.source) == "gt"  # GT labels need no IMU
     lever_arm = check_lever_arm(cfg, train)
     used, left_out = [], {}
     for traj in train:
-        flags = check_trajectory(traj, lever_arm)["flags"]
+        flags = check_trajectory(traj, lever_arm, imu=not gt)["flags"]
         if flags and traj.number not in cfg.data.labels.include_flagged:
             left_out[traj.number] = flags
-            log.warning("trajectory %d left out of the self-supervised training set (check-data: %s)",
-                        traj.number, "; ".join(flags))
+            log.warning("trajectory %d left out of the set with %s labels (check-data: %s)",
+                        traj.number, "GT" if gt else "smoothed", "; ".join(flags))
             continue
         if flags:
             log.warning("trajectory %d is flagged (check-data: %s) and labelled on purpose "
@@ -58,7 +62,7 @@ def select(train: list[Trajectory], cfg: Config) -> tuple[list[Trajectory], dict
     if not used:
         raise ValueError(f"data.truth=smoothed: check-data flags every training trajectory ({sorted(left_out)}); "
                          "list those to label anyway in data.labels.include_flagged")
-    log.info("self-supervised labels from trajectories %s", [t.number for t in used])
+    log.info("%s labels from trajectories %s", "GT" if gt else "smoothed", [t.number for t in used])
     return used, left_out
 
 

@@ -5,10 +5,18 @@ in their own conf folder (``hydra.searchpath``): ``python -m dvlprob estimator=<
 end to end, with no edit to the package and no schema of its own."""
 
 import json
+import re
 import textwrap
+from functools import lru_cache
 
 import numpy as np
 import pytest
+import yaml
+from omegaconf import OmegaConf
+
+from dvlprob import config
+from dvlprob.config.store import composed
+from dvlprob.run.job import preflight
 
 from tests.conftest import SMALL_SIM, run_app
 
@@ -101,6 +109,7 @@ BAD_OPTIONS = [
     ("estimator=mogpr_sensor", "estimator.term_selection=aic", "estimator.term_selection"),
     ("estimator=beamsnet", "estimator.version=v3", "estimator.version"),
     ("estimator=ls", "estimator.covariance=sandwich", "estimator.covariance"),
+    ("estimator=ls_corrected", "estimator.correction=cubic", "estimator.correction"),
     ("estimator=ls", "estimator._target_=dvlprob.estimators.Nothing", "estimator._target_"),
     ("error_model=white", "error_model.name=pink", "error_model.name"),
     ("error_model=gauss_markov", "error_model.folds=5", "error_model.folds"),
@@ -120,6 +129,7 @@ BAD_OPTIONS = [
     ("data=sim", "data.labels.dvl_states=[heading]", "data.labels.dvl_states: unknown 'heading'"),
     ("data=sim", "data.dvl_time_offsets=radio", "data.dvl_time_offsets"),
     ("data=sim", "data.installation=guessed", "data.installation"),
+    ("data=sim", "data.reference=usbl", "data.reference"),
     ("dvl=janus", "dvl.beam_pitch_deg=95", "dvl.beam_pitch_deg"),
     ("dvl=janus", "dvl.noise_std=-1", "dvl.noise_std"),
     ("dvl=janus", "dvl.missing_beam_prob=1.5", "dvl.missing_beam_prob"),
@@ -134,8 +144,37 @@ BAD_OPTIONS = [
 ]
 
 
+def composed_with(group: str, override: str):
+    """The config of ``group`` and ``override`` as a job gets it, composed by Hydra (the base of
+    each data and group once, ``base``), the override set on it (a bad value of a typed key raises
+    there, as Hydra's own override would)."""
+    k, _, v = override.partition("=")
+    cfg = base("data=akit" if "true_time_offset" in override else "data=sim", group).copy()  # a simulator setting
+    OmegaConf.update(cfg, k, yaml.safe_load(v))  # on recorded data
+    return config.load(cfg)
+
+
+@lru_cache
+def base(data: str, group: str):
+    return composed([data, "data.train=[1,2]", "error_model.folds=2", group])
+
+
 @pytest.mark.parametrize("group,override,key", BAD_OPTIONS, ids=[o for _, o, _ in BAD_OPTIONS])
-def test_each_bad_option_exits_2_naming_its_key_before_any_data_is_read(tmp_path, group, override, key):
+def test_each_bad_option_is_refused_naming_its_key_before_any_data_is_read(group, override, key):
+    """What a job checks before it reads data (``preflight``), on each bad option."""
+    with pytest.raises(ValueError, match=re.escape(key)):
+        preflight(composed_with(group, override))
+
+
+#: One bad option per conf group, through the app: exit 2, the key named, nothing simulated.
+APP_CASES = [case for case in BAD_OPTIONS if case[1] in {
+    "estimator.mean=median", "estimator._target_=dvlprob.estimators.Nothing", "error_model.name=pink",
+    "ekf.update=sonar", "dvl.beam_scale=[0.01,0.01]", "data.dvl_time_offsets=radio", "data.test=[2]",
+    "data.truth=lidar", "tracking.heartbeat_s=0"}]
+
+
+@pytest.mark.parametrize("group,override,key", APP_CASES, ids=[o for _, o, _ in APP_CASES])
+def test_a_bad_option_exits_2_naming_its_key_before_any_data_is_read(tmp_path, group, override, key):
     root = tmp_path / "sim"
     data = "data=akit" if "true_time_offset" in override else "data=sim"  # a simulator setting on recorded data
     proc = run_app(data, f"data.root={root}", "data.train=[1,2]", "error_model.folds=2", group, override,

@@ -40,6 +40,8 @@ MOGPR_COVARIANCES = ("latent", "predictive")
 #: same with the DVL's misalignment, or each beam's own; its ``noise_model``.
 LINEAR_MEANS = ("common", "mounting", "per_beam")
 NOISE_MODELS = ("constant", "speed")
+#: ``estimator.correction`` of the calibrated LS: the models of ``dvlprob.correction``.
+CORRECTIONS = ("mounting", "linear")
 #: BeamsNet's ``version``.
 BEAMSNET_VERSIONS = ("v1", "v2")
 
@@ -82,6 +84,24 @@ class LSConfig(EstimatorConfig):
         one_of("estimator.covariance", self.covariance, tuple(c.value for c in LSCovariance))
         at_least("estimator.r_std", self.r_std, 0.0)
         at_least("estimator.beam_noise_std", self.beam_noise_std, 0.0)
+
+
+@dataclass
+class CalibratedLSConfig(LSConfig):
+    """LS with the DVL's installation calibrated on the training pairs (``dvlprob.correction``),
+    with its honest R by default."""
+
+    _target_: str = "dvlprob.estimators.CalibratedLeastSquares"
+    #: The estimator (``estimator=<option>`` sets it; its option family for reports).
+    name: str = "ls_calibrated"
+    covariance: LSCovariance = LSCovariance.propagated
+    #: ``mounting`` (scale factor and misalignment, the classical calibration) or ``linear`` (a 3x3
+    #: matrix and an offset).
+    correction: str = "mounting"
+
+    def check(self) -> None:
+        super().check()
+        one_of("estimator.correction", self.correction, CORRECTIONS)
 
 
 @dataclass

@@ -12,10 +12,11 @@ import importlib
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.beamsnet import BeamsNet
 from dvlprob.estimators.ls import LeastSquares
+from dvlprob.estimators.ls_calibrated import CalibratedLeastSquares
 from dvlprob.estimators.mogpr import MOGPR
 from dvlprob.estimators.mogpr_sensor import MOGPRSensor
 
-__all__ = ["BeamsNet", "Estimator", "LeastSquares", "MOGPR", "MOGPRSensor", "estimator_class"]
+__all__ = ["BeamsNet", "CalibratedLeastSquares", "Estimator", "LeastSquares", "MOGPR", "MOGPRSensor", "estimator_class"]
 
 
 def estimator_class(target: str) -> type[Estimator]:

@@ -25,7 +25,7 @@ from dvlprob.dvl import error_scenario, janus_matrix, solvable_patterns
 from dvlprob.estimators.base import Estimator
 
 
-class CalibratedLS(Estimator):
+class OracleLS(Estimator):
     name = "oracle"
 
     def __init__(self, dvl: DVLConfig):
@@ -40,7 +40,7 @@ class CalibratedLS(Estimator):
         """The corrected beams' matrix against the configured DVL frame, ``T C_rel`` (4, 3)."""
         return self.T @ self.C_rel
 
-    def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "CalibratedLS":
+    def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "OracleLS":
         return self  # it is told the error model, it learns nothing
 
     def corrected(self, beams: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dvlprob.report.plots import position_vs_scale, r_std_and_tracks, rmse_vs_bias, scenario_figure
+from dvlprob.report.plots import error_vs_speed, position_vs_scale, r_std_and_tracks, rmse_vs_bias, scenario_figure
 from dvlprob.report.runs import ABLATION_KEYS, DROPOUT_ORDER, ERROR_ORDER, collect, in_order, label, trajectories
 from dvlprob.report.tables import (NAVIGATION_NOTE, ablation_table, coverage_table, dropout_table, navigation_table,
                                    table)
@@ -24,7 +24,12 @@ def write(uri: str, experiment: str, out: Path) -> Path:
     runs = collect(uri, experiment)
     ablation = any(runs[k].nunique() > 1 for k in ABLATION_KEYS)
     errors = runs["error"].nunique() > 1
-    what = ("Velocity RMSE of each MOGPR kernel configuration against the reference velocity, best per column "
+    against_gt = (runs["reference"] == "gt").all()
+    what = ("Every estimator judged against GT at the DVL (`data.reference=gt`): per ping, where the recorded "
+            "DVL's own error counts as an error, and through the EKF, beside the floor (perfect aiding by the "
+            "recorded DVL) and the floor of the DVL corrected by a linear calibration fitted on the training "
+            "trajectories' GT. A-KIT IMU files are the documented reconstruction (`PROVENANCE.md`)." if against_gt else
+            "Velocity RMSE of each MOGPR kernel configuration against the reference velocity, best per column "
             "in bold." if ablation else
             "Each DVL error scenario (`conf/dvl_error`) judged per ping and through the EKF, beside the "
             "calibrated-LS oracle that removes the scenario's true error. A-KIT IMU files are the documented "
@@ -59,6 +64,9 @@ def write(uri: str, experiment: str, out: Path) -> Path:
             continue
         lines += [f"## Trajectory {traj}: per ping and through the EKF", "", NAVIGATION_NOTE, "",
                   navigation_table(runs, traj), ""]
+        if against_gt:
+            lines += [f"![mean error against GT by speed]({error_vs_speed(runs, traj, out).name})", ""]
+            continue
         if f"traj{traj}/ekf_rmse_v_north" not in runs:
             continue
         fig = rmse_vs_bias(runs, traj, out / f"rmse_vs_bias_traj{traj}.png")
@@ -73,15 +81,17 @@ def write(uri: str, experiment: str, out: Path) -> Path:
 
 
 def setup(runs) -> str:
-    """What the runs assume of the DVL's clock and GT's point (``data.dvl_time_offsets``,
-    ``data.installation``): the paper's own setup, or the data's."""
-    clocks, points = sorted(set(runs["clock"])), sorted(set(runs["gt_point"]))
-    if clocks == ["none"] and points == ["configured"]:
-        return ("The paper's own setup: one clock for the DVL, GT and the IMU (`data.dvl_time_offsets=none`) and GT at "
-                "its own reference point (`data.installation=configured`); A-KIT's DVL runs 0.5-1.5 s behind and GT's "
-                "point is 1.9 m ahead of the IMU's (docs/data.md).")
-    return (f"DVL clock offsets: {', '.join(clocks)}; GT's point: {', '.join(points)} "
-            "(`data.dvl_time_offsets`, `data.installation`; docs/data.md).")
+    """What the runs assume of the DVL's clock, GT's point and GT's velocity
+    (``data.dvl_time_offsets``, ``data.installation``, ``data.gt_velocity``): the paper's own
+    setup, or the data's."""
+    clocks, points, velocities = (sorted(set(runs[k])) for k in ("clock", "gt_point", "gt_velocity"))
+    if clocks == ["none"] and points == ["configured"] and velocities == ["recorded"]:
+        return ("The paper's own setup: one clock for the DVL, GT and the IMU (`data.dvl_time_offsets=none`), GT at "
+                "its own reference point (`data.installation=configured`) and GT's velocity as recorded "
+                "(`data.gt_velocity=recorded`); A-KIT's DVL runs 0.5-1.5 s behind, GT's point is 1.9 m ahead of the "
+                "IMU's and GT's velocity disagrees with GT's positions by up to 0.8% (docs/data.md).")
+    return (f"DVL clock offsets: {', '.join(clocks)}; GT's point: {', '.join(points)}; GT's velocity: "
+            f"{', '.join(velocities)} (`data.dvl_time_offsets`, `data.installation`, `data.gt_velocity`; docs/data.md).")
 
 
 def main(argv: list[str]) -> int:

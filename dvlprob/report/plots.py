@@ -123,3 +123,31 @@ def r_std_and_tracks(runs: pd.DataFrame, traj: str, out: Path) -> tuple[Path, Pa
     ax_t.legend()
     ax_t.grid(alpha=0.3)
     return save(fig_r, out / f"r_std_traj{traj}.png"), save(fig_t, out / f"tracks_traj{traj}.png")
+
+
+#: Speed bins of ``error_vs_speed``: equal numbers of pings (a test trajectory may hold one
+#: speed, 12 does: 2.0-2.2 m/s).
+SPEED_BINS = 5
+
+
+def error_vs_speed(runs: pd.DataFrame, traj: str, out: Path) -> Path:
+    """What each model removes of the error against the reference, by speed: per estimator row the
+    mean error (estimate - reference) along and across track (x, y) in ``SPEED_BINS`` bins of the
+    reference speed with as many pings each, at the bin's mean speed, from its per-ping file
+    (``pings/pings_trajN.csv``). LS's line is the error of the beams as they are; a model's
+    distance from it is what it removes."""
+    fig, axes = plt.subplots(1, 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.5), sharex=True)
+    for _, row in ordered(runs).iterrows():
+        pings = artifact_csv(row["run_id"], f"pings/pings_traj{traj}.csv")
+        speed = np.linalg.norm(pings[[f"reference_{a}" for a in "xyz"]].to_numpy(), axis=1)
+        order = np.argsort(speed)
+        bins = [b for b in np.array_split(order, SPEED_BINS) if len(b)]
+        for ax, axis in zip(axes, "xy"):
+            error = (pings[f"v_{axis}"] - pings[f"reference_{axis}"]).to_numpy()
+            ax.plot([speed[b].mean() for b in bins], [np.nanmean(error[b]) for b in bins], "o-", label=row["label"])
+    for ax, axis in zip(axes, ("along track (x)", "across track (y)")):
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set(xlabel="speed [m/s]", ylabel="mean error against GT [m/s]", title=f"{axis}, trajectory {traj}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return save(fig, out / f"error_vs_speed_traj{traj}.png")

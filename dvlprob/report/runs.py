@@ -81,11 +81,12 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                         "labels": param("data.labels.source", "smoother"),
                         "linear_mean": param("estimator.linear_mean"), "target": runs.get("params.estimator._target_"),
                         "clock": param("data.dvl_time_offsets", "none"), "gt_point": param("data.installation", "configured"),
+                        "reference": param("data.reference", "dvl"), "gt_velocity": param("data.gt_velocity", "recorded"), "correction": param("estimator.correction"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
     out["title"], out["baseline"] = zip(*(estimator_info(n, t) for n, t in zip(out["estimator"], out["target"])))
     out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states",
                                             "truth", "noise_model", "labels", "linear_mean",
-                                            "target"]].itertuples(index=False)]
+                                            "target", "correction"]].itertuples(index=False)]
     shown = ["label", "bias", "scale", "scenario", "error", "aiding", *ABLATION_KEYS]
     keep = ~out[shown].astype(str).duplicated()  # runs are newest first
     runs, out = runs[keep.to_numpy()], out[keep]
@@ -97,10 +98,11 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
 def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity",
           constraint: str | None = "True", dvl_states: str | None = "[]", truth: str | None = "dvl",
           noise_model: str | None = "constant", labels: str | None = "smoother",
-          linear_mean: str | None = None, target: str | None = None) -> str:
+          linear_mean: str | None = None, target: str | None = None, correction: str | None = None) -> str:
     """A row's name: the estimator's title (``estimator_info``), ``(honest R)`` for LS with the propagated covariance,
     ``(smoothed labels)`` for a model trained without a reference velocity (``data.truth=smoothed``;
-    ``(GT labels)`` with ``data.labels.source=gt``, their bound),
+    ``(GT labels)`` with ``data.labels.source=gt``, their bound), ``[linear]`` for a calibrated LS
+    with the linear correction,
     ``[speed noise]`` for a sensor whose beam noise grows with the speed, ``+ mounting`` for one
     with the DVL's misalignment in its mean,
     ``+ GM R`` with the Gauss-Markov error model, ``+ DVL states (...)`` with DVL error states in the
@@ -112,6 +114,7 @@ def label(estimator: str, covariance: str | None, error_model: str | None, updat
     if truth == "smoothed" and estimator != "ls":
         text += " (GT labels)" if labels == "gt" else " (smoothed labels)"
     text += " + mounting" if linear_mean == "mounting" else ""
+    text += " [linear]" if correction == "linear" else ""
     text += " [speed noise]" if noise_model == "speed" else ""
     text += " + GM R" if error_model == "gauss_markov" else ""
     states = json.loads(dvl_states) if isinstance(dvl_states, str) else []

@@ -123,7 +123,8 @@ def navigation_table(runs: pd.DataFrame, traj: str) -> str:
     """Every estimator judged twice, per ping and by the navigation it produces, each group of
     runs with the same beams (scale factor, bias) and aiding closed by the calibrated-LS oracle
     and the perfect-aiding floor measured on those beams; a run with the RTS smoother has its
-    smoothed row below its forward one (the oracle's too)."""
+    smoothed row below its forward one (the oracle's too); runs judged against GT
+    (``data.reference=gt``) also have the floor of the DVL corrected by its linear calibration."""
     head = "| Scale | Bias [m/s] | Aiding | Method | " + " | ".join(h for _, h, _ in NAV_TABLE) + " |"
     lines = [head, "|" + " --- |" * (len(NAV_TABLE) + 4)]
 
@@ -148,8 +149,10 @@ def navigation_table(runs: pd.DataFrame, traj: str) -> str:
         lines.append(f"{lead} *calibrated-LS oracle* | {cells(first, 'oracle_')} |")
         if pd.notna(first.get(f"traj{traj}/oracle_smoothed_ekf_rmse_v_north", np.nan)):
             lines.append(f"{lead} *calibrated-LS oracle* (smoothed) | {cells(smoothed(first, 'oracle_'), '', EKF_COLUMNS)} |")
-        floor = pd.Series({f"traj{traj}/{k}": first.get(f"traj{traj}/floor_{k}", np.nan) for k in EKF_COLUMNS})
-        lines.append(f"{lead} *floor (perfect aiding)* | {cells(floor, '', EKF_COLUMNS)} |")
+        for prefix, name in (("floor_", "floor (perfect aiding)"), ("floor_corrected_", "floor (corrected DVL)")):
+            floor = pd.Series({f"traj{traj}/{k}": first.get(f"traj{traj}/{prefix}{k}", np.nan) for k in EKF_COLUMNS})
+            if floor.notna().any():
+                lines.append(f"{lead} *{name}* | {cells(floor, '', EKF_COLUMNS)} |")
     return "\n".join(lines)
 
 

@@ -25,7 +25,7 @@ from dvlprob.estimators import Estimator, estimator_class
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.files import file_lock
 from dvlprob.run import outputs, store
-from dvlprob.run.scores import score_trajectory
+from dvlprob.run.scores import corrected_dvl, score_trajectory
 
 log = logging.getLogger(__name__)
 
@@ -103,11 +103,22 @@ def job_lock(cache_dir: str | None, key: str) -> Iterator[None]:
         yield
 
 
+def preflight(cfg: Config) -> type[Estimator]:
+    """Every check of a job before any data is read, simulated or loaded (a ValueError naming the
+    key): each group's options (``config.check``), the estimator's class and its own checks (built
+    once, untrained), the trajectories there and the outages in them. Returns the estimator's class."""
+    check(cfg)
+    cls = estimator_class(cfg.estimator["_target_"])
+    build_estimator(cfg)
+    check_outages(cfg.dvl.outages, trajectory_spans(cfg.data))
+    return cls
+
+
 def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str | None = None,
         overrides: str | None = None) -> dict[str, Any] | None:
     """Run one configuration; ``params`` is the resolved config as a plain dict (for MLflow),
     ``overrides`` the job's overrides in a sweep (for the run's name). Every config value is
-    checked first (``config.check``, the trajectories against the data, the outages against them).
+    checked first (``preflight``).
 
     Returns None without work when a FINISHED run of the same config is already tracked; a run
     left RUNNING by a killed job is marked KILLED first (``Tracker.finished``). With tracking on,
@@ -117,10 +128,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     the folder. When the store does not answer the folder is still complete, and the job ends
     with the TrackingUnavailable that names the store.
     """
-    check(cfg)  # before any data is read, simulated or loaded
-    key = store.result_key(params, estimator_class(cfg.estimator["_target_"]).training_version)
-    build_estimator(cfg)  # the estimator's own checks
-    check_outages(cfg.dvl.outages, trajectory_spans(cfg.data))  # the trajectories there, the outages in them
+    key = store.result_key(params, preflight(cfg).training_version)
     data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
     tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data}
     name = outputs.run_name(cfg, overrides)
@@ -173,13 +181,16 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
                                "trajectories": {}}
     if label_info is not None:
         metrics["labels"] = label_info
+    correction = corrected_dvl(train, cfg) if cfg.data.reference == "gt" else None
+    if correction is not None:
+        metrics["corrected_dvl"] = correction.as_json()
     if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
         gm = estimator.model
         metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))
                                    for k in ("phi", "tau", "sigma", "inflation")}
     estimator.save(out_dir / "model.pt")
     for traj in test:
-        scored = score_trajectory(traj, estimator, cfg)
+        scored = score_trajectory(traj, estimator, cfg, correction)
         outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
         metrics["trajectories"][str(traj.number)] = scored.result
         outputs.write_metrics(out_dir, metrics)

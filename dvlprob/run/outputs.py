@@ -76,9 +76,11 @@ def link_folder(source: Path, folder: Path) -> None:
 
 
 def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config, estimator: str) -> None:
-    """A scored trajectory's files: the R trace ``R_trajN.csv``, the filter's and smoother's
-    time series ``ekf_trajN.csv`` and ``smoothed_trajN.csv``, with their PNGs when ``figures``."""
+    """A scored trajectory's files: the estimate and its reference per ping ``pings_trajN.csv``,
+    the R trace ``R_trajN.csv``, the filter's and smoother's time series ``ekf_trajN.csv`` and
+    ``smoothed_trajN.csv``, with their PNGs when ``figures``."""
     n = traj.number
+    pings_frame(traj.dvl.t, scored.v_hat, scored.reference).to_csv(folder / f"pings_traj{n}.csv", index=False)
     r_trace = r_frame(traj.dvl.t, scored.cov)
     r_trace.to_csv(folder / f"R_traj{n}.csv", index=False)
     if cfg.figures:
@@ -129,6 +131,13 @@ def ekf_frame(sol: Solution, traj: Trajectory, layout: StateLayout) -> pd.DataFr
     return pd.DataFrame(cols)
 
 
+def pings_frame(t: np.ndarray, v_hat: np.ndarray, reference: np.ndarray) -> pd.DataFrame:
+    """Per ping: time, the estimate and the reference it is judged against (``data.reference``)
+    [m/s], DVL frame."""
+    return pd.DataFrame({"t": t, **{f"v_{a}": v_hat[:, i] for i, a in enumerate("xyz")},
+                         **{f"reference_{a}": reference[:, i] for i, a in enumerate("xyz")}})
+
+
 def r_frame(t: np.ndarray, cov: np.ndarray) -> pd.DataFrame:
     """The measurement-noise trace R_k: time and per-axis std [m/s]."""
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
@@ -137,7 +146,8 @@ def r_frame(t: np.ndarray, cov: np.ndarray) -> pd.DataFrame:
 
 def rmse_table(metrics: dict[str, Any]) -> str:
     """The run's results as text: per ping (RMSE, low-frequency RMSE, DVL-only dead reckoning)
-    and through the EKF, each trajectory with the calibrated-LS oracle and the floor beside it."""
+    and through the EKF, each trajectory with the calibrated-LS oracle and the floor beside it (and
+    the corrected-DVL floor where there is one)."""
     name = metrics["estimator"]
     rows = [f"{'traj':>5} {'method':>13} {'x':>7} {'y':>7} {'z':>7} {'norm':>7} {'lf_x':>7} {'lf_y':>7} {'dr_m':>7}"
             f"   velocity RMSE, low-frequency RMSE [m/s], DVL-only dead reckoning [m]"]
@@ -155,7 +165,8 @@ def rmse_table(metrics: dict[str, Any]) -> str:
         rows.append(f"{'traj':>5} {'method':>13} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>7} {'nis':>6}"
                     "   EKF RMSE vs GT")
         for n, m in metrics["trajectories"].items():
-            for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), ("pure INS", None)):
+            extra = (("floor, corr.", m["floor_corrected"]),) if "floor_corrected" in m else ()
+            for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), *extra, ("pure INS", None)):
                 e = m["ins_rmse"] if r is None else r["ekf_rmse"]
                 pos = "" if r is None else f" {r['position_error_final_m']:7.2f}"
                 nis = f" {cell(r['nis_mean'], '6.2f')}" if r is not None and "nis_mean" in r else ""
@@ -175,7 +186,7 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
 
 
 #: Where each file of a run folder goes among the MLflow run's artifacts (by name prefix).
-ARTIFACT_FOLDERS = {"R_traj": "R", "ekf_traj": "ekf", "smoothed_traj": "ekf"}
+ARTIFACT_FOLDERS = {"R_traj": "R", "ekf_traj": "ekf", "smoothed_traj": "ekf", "pings_traj": "pings"}
 
 
 def log_folder(mlrun: tracking.Run, folder: Path) -> None:

@@ -14,12 +14,14 @@ from dvlprob import installation
 from dvlprob.beams import synthesize_beams
 from dvlprob.calibrate import recorded_dvl_error
 from dvlprob.checks import check_trajectory
+from dvlprob.correction import VelocityCorrection, fit_correction
 from dvlprob.config import Config, VelocityTruth
 from dvlprob.data.context import Context
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl import error_scenario, janus_matrix
 from dvlprob.estimators import Estimator
-from dvlprob.estimators.oracle import CalibratedLS
+from dvlprob.estimators.oracle import OracleLS
+from dvlprob.labels import gt_labels, select
 from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed, dead_reckoning_error_final,
                              horizontal_error_final, horizontal_error_rmse, navigation_rmse, nees, velocity_error_stats,
                              velocity_rmse)
@@ -43,33 +45,53 @@ ORACLE_SCORES = (*SOLUTION_SCORES, "nis_mean", "smoothed")
 
 @dataclass
 class Scored:
-    """One test trajectory scored: its ``result`` (metrics.json's entry), the estimator's
-    covariance per ping ``cov`` (M, 3, 3) (the R trace), and its filter's and smoother's solutions
-    (None where not run)."""
+    """One test trajectory scored: its ``result`` (metrics.json's entry), the estimator's velocity
+    ``v_hat`` (M, 3) and covariance per ping ``cov`` (M, 3, 3) (the R trace) with the ``reference``
+    it is judged against (M, 3), and its filter's and smoother's solutions (None where not run)."""
 
     result: dict[str, Any]
+    v_hat: np.ndarray
     cov: np.ndarray
+    reference: np.ndarray
     filtered: EKFResult | None = None
     smoothed: Solution | None = None
 
 
-def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config) -> Scored:
+def reference_velocity(traj: Trajectory, v: np.ndarray, cfg: Config) -> np.ndarray:
+    """What per-ping scores judge against (``data.reference``): the target velocity v (M, 3) of
+    ``data.truth`` (``dvl``), or GT at the DVL when each sample measures (``gt``,
+    ``labels.gt_labels``). ``(M, 3)`` [m/s]."""
+    return gt_labels(traj, cfg) if cfg.data.reference == "gt" else v
+
+
+def corrected_dvl(train: list[Trajectory], cfg: Config) -> VelocityCorrection:
+    """The recorded DVL's linear correction (``dvlprob.correction``, ``linear``) fitted against GT
+    at the DVL on the training trajectories whose DVL agrees with GT (``labels.select`` for GT
+    labels): the DVL of the corrected-DVL floor."""
+    used, _ = select(train, cfg, source="gt")
+    return fit_correction([t.dvl.v for t in used], [gt_labels(t, cfg) for t in used], "linear")
+
+
+def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
+                     correction: VelocityCorrection | None = None) -> Scored:
     """The trajectory's beams through the trained ``estimator``: the per-ping scores against the
-    target velocity, the data checks' flag count, the EKF (and smoother, ``ekf.smoother``) with
-    the configured update and aiding against GT, its DVL states, pure INS, then the oracle and
-    the floor on the same beams and aiding."""
+    reference velocity (``reference_velocity``), the data checks' flag count, the EKF (and
+    smoother, ``ekf.smoother``) with the configured update and aiding against GT, its DVL states,
+    pure INS, then the oracle and the floor on the same beams and aiding (and with ``correction``
+    the floor aided by the DVL it corrects, ``corrected_dvl``)."""
     beams, v, context = synthesize_beams(traj, cfg)
     if not np.isfinite(beams).any():
         raise ValueError(f"test trajectory {traj.number}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
                          "dvl.dead_beams, or every DVL sample missing): nothing to score")
     v_hat, cov = estimator.predict(beams, context)
-    result = score_velocity(traj, v_hat, cov, v)
+    reference = reference_velocity(traj, v, cfg)
+    result = score_velocity(traj, v_hat, cov, reference)
     flags = check_trajectory(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]
     if flags:
         log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", traj.number, "; ".join(flags))
     result["data_check_flags"] = len(flags)
     aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
-    scored = Scored(result, cov)
+    scored = Scored(result, v_hat, cov, reference)
     if cfg.ekf.enabled:
         scored.filtered, scored.smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg),
                                                     cfg.ekf, aids)
@@ -79,9 +101,9 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
     told = installation.true_offset(traj, cfg)  # the oracle and the floor know the DVL's clock
     if told is not traj:
         same = np.isin(traj.dvl.t, told.dvl.t)
-        beams, v, context = beams[same], v[same], context[same]
+        beams, v, reference, context = beams[same], v[same], reference[same], context[same]
         aids = simulate_aiding(told, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
-    result.update(references(told, beams, context, v, cfg, aids))
+    result.update(references(told, beams, context, v, reference, cfg, aids, correction))
     return scored
 
 
@@ -191,25 +213,29 @@ def ins_rmse(traj: Trajectory) -> dict[str, float]:
                            traj.gt.v_ned[ins_idx], traj.gt.euler[ins_idx])
 
 
-def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndarray, cfg: Config,
-               aids: list[list[Measurement]] | None = None) -> dict[str, Any]:
-    """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (true beam
-    error model removed, honest R) per ping and through the EKF with the run's update type and
-    aiding, and the perfect-aiding ``floor`` (the EKF fed the target velocity with R =
-    FLOOR_R_STD^2 I, the same aiding). Both know the DVL's errors, so their filter estimates no
-    DVL state."""
-    oracle_model = CalibratedLS(cfg.dvl)
+def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndarray, reference: np.ndarray,
+               cfg: Config, aids: list[list[Measurement]] | None = None,
+               correction: VelocityCorrection | None = None) -> dict[str, Any]:
+    """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (the
+    simulated beam error removed, honest R) per ping against ``reference`` and through the EKF
+    with the run's update type and aiding, and the perfect-aiding ``floor`` (the EKF fed the
+    target velocity v with R = FLOOR_R_STD^2 I, the same aiding); with ``correction``, also the
+    ``floor_corrected`` (the same, v corrected by it). They know the DVL's errors (the floor: those
+    of its velocity), so their filter estimates no DVL state."""
+    oracle_model = OracleLS(cfg.dvl)
     oracle_v, oracle_cov = oracle_model.predict(beams)
-    oracle = score_velocity(traj, oracle_v, oracle_cov, v)
-    floor: dict[str, Any] = {}
+    oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
+    out: dict[str, Any] = {"oracle": oracle, "floor": {}}
     if cfg.ekf.enabled:
         ekf = dataclasses.replace(cfg.ekf, dvl_states=[])
         res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), ekf,
                                  aids)
         nav = filter_scores(traj, res, smoothed)
         oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
+        floors = {"floor": v, **({"floor_corrected": correction.correct(v)} if correction is not None else {})}
         floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
-        res, smoothed = navigate(traj, velocity_updates(v, floor_R, DVLMount.from_config(cfg.dvl)), ekf, aids)
-        nav = filter_scores(traj, res, smoothed)
-        floor = {k: nav[k] for k in SOLUTION_SCORES}
-    return {"oracle": oracle, "floor": floor}
+        for name, aiding in floors.items():
+            res, smoothed = navigate(traj, velocity_updates(aiding, floor_R, DVLMount.from_config(cfg.dvl)), ekf, aids)
+            nav = filter_scores(traj, res, smoothed)
+            out[name] = {k: nav[k] for k in SOLUTION_SCORES}
+    return out

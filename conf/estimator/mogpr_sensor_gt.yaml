@@ -1,0 +1,11 @@
+# @package _global_
+# MOGPRSensor with the DVL's misalignment in its mean (mogpr_sensor_mounting) trained on GT labels:
+# GT at the DVL under the run's installation (lever arm, clock offsets), on every training trajectory
+# whose DVL agrees with GT (GT labels need no IMU). The learned answer to the real DVL's own error,
+# judged against ls_calibrated (issue 26); the bound of mogpr_sensor_smoothed.
+defaults:
+  - mogpr_sensor_mounting@estimator
+data:
+  truth: smoothed
+  labels:
+    source: gt
