@@ -8,7 +8,7 @@ import torch
 from dvlprob.config import MOGPRSensorConfig, TrainerConfig
 from dvlprob.dvl import janus_matrix, least_squares, simulate_beams
 from dvlprob.estimators import MOGPRSensor
-from dvlprob.estimators.mogpr import fast, gp
+from dvlprob.estimators.mogpr import fast, gp, transfer
 from dvlprob.estimators.mogpr.cache import PosteriorCache, cross_kernel, supported_weights
 from dvlprob.metrics import coverage_by_speed
 from tests.sensor_data import BIAS, MISSION_S, MISSIONS, SCALE, constant_error_missions, missions, oracle, toy
@@ -384,3 +384,48 @@ def test_a_noise_that_grows_with_speed_gets_an_r_that_follows_it():
     assert np.allclose(std, 0.02 + 0.03 * speeds[:, 0], rtol=0.1), std
     assert ((coverage["speed"] >= 0.90) & (coverage["speed"] <= 0.99)).all(), coverage["speed"]
     assert (coverage["constant"][0] > 0.99).all() and (coverage["constant"][2] < 0.905).all(), coverage["constant"]
+
+
+def test_held_out_residuals_are_the_gp_conditioned_on_the_other_trajectories():
+    """transfer.held_out_residuals (the leave-one-group-out formula, R&W sec. 5.4.2) against the
+    posterior mean of the same GP (the kernel plus the broad linear-mean prior) conditioned on
+    the other groups' pings only, solved directly; a beam not observed on a ping is NaN there."""
+    est = trained(n=60, iterations=10, kernels=["rbf", "matern32"])
+    X, Y = est.model.train_inputs[0], est.model.train_targets.clone()
+    Y[5, 2] = float("nan")
+    groups = np.repeat([1, 2, 3], 20)
+    noise = np.array([0.3, 0.4, 0.5, 0.6])
+    spec = gp.kernel_spec(est.model, ["rbf", "matern32"])
+    got = transfer.held_out_residuals(X, Y, noise, spec, groups)
+    H = torch.cat([X, torch.ones(len(X), 1, dtype=X.dtype)], 1)
+    K = (cross_kernel(spec, X, X) + transfer.MEAN_PRIOR_VARIANCE * H @ H.T).numpy()
+    for j in range(4):
+        for g in (1, 2, 3):
+            train = np.flatnonzero((groups != g) & np.isfinite(Y[:, j].numpy()))
+            held = np.flatnonzero((groups == g) & np.isfinite(Y[:, j].numpy()))
+            mean = K[np.ix_(held, train)] @ np.linalg.solve(K[np.ix_(train, train)] + noise[j] * np.eye(len(train)),
+                                                            Y[train, j].numpy())
+            np.testing.assert_allclose(got[held, j], Y[held, j].numpy() - mean, rtol=1e-7, atol=1e-9)
+    assert np.isnan(got[5, 2]) and np.isfinite(got[5, [0, 1, 3]]).all()
+
+
+def test_the_error_velocity_is_the_beam_noise_without_the_labels_error():
+    """Labels with an error of their own (0.015 m/s per axis, the part GT labels add): the GP's
+    sigma_n holds it, so R with noise_level=likelihood is too large; the error velocity holds the
+    beams' own noise only (0.02 m/s), so R with noise_level=error_velocity is LS's honest R to
+    within 10% (measured +4%: the estimate's error and the GP's own variance var_r; +56% with
+    the likelihood's)."""
+    beams, v = toy(600, seed=4)
+    label = v + np.random.default_rng(5).normal(0.0, 0.015, v.shape)
+    T = janus_matrix()
+    honest = 0.02**2 * np.linalg.inv(T.T @ T)
+    R = {}
+    for level in ("likelihood", "error_velocity"):
+        est = MOGPRSensor(cache_rank=0, kernels=["rbf"], noise_level=level,
+                          trainer=TrainerConfig(iterations=30)).fit(beams, label)
+        R[level] = est.predict(beams[:50])[1].mean(0)
+    ratio = {k: np.diag(r)[:2] / np.diag(honest)[:2] for k, r in R.items()}
+    assert (ratio["likelihood"] > 1.3).all(), ratio  # 0.02^2 + the label's 0.015^2 through T
+    np.testing.assert_allclose(ratio["error_velocity"], 1.0, atol=0.1)
+    with pytest.raises(ValueError, match="estimator.noise_level"):
+        MOGPRSensor(noise_level="spectral")

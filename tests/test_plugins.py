@@ -107,6 +107,7 @@ BAD_OPTIONS = [
     ("estimator=mogpr_sensor", "estimator.linear_mean=quadratic", "estimator.linear_mean"),
     ("estimator=mogpr_sensor", "estimator.noise_model=depth", "estimator.noise_model"),
     ("estimator=mogpr_sensor", "estimator.term_selection=aic", "estimator.term_selection"),
+    ("estimator=mogpr_sensor", "estimator.noise_level=spectral", "estimator.noise_level"),
     ("estimator=beamsnet", "estimator.version=v3", "estimator.version"),
     ("estimator=ls", "estimator.covariance=sandwich", "estimator.covariance"),
     ("estimator=ls_corrected", "estimator.correction=cubic", "estimator.correction"),

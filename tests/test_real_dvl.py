@@ -107,14 +107,14 @@ def test_a_calibration_is_cached_by_what_it_was_fitted_on(tmp_path):
 
 
 def test_the_real_dvl_experiment_judges_against_gt_and_reports_the_corrected_floor(tmp_path, akit_root, store):
-    """``+experiment=real_dvl`` (in this process), LS with its honest R and
-    LS calibrated against GT, trained on 1 and 2 (1 fails the IMU checks, which GT labels do not
+    """``+experiment=real_dvl`` (in this process), LS with its honest R,
+    LS calibrated against GT and MOGPRSensor on GT labels, trained on 1 and 2 (1 fails the IMU checks, which GT labels do not
     need), tested on 12: every per-ping score is against GT at the DVL (the file of the pings
     holds both, and its RMSE is the metric; with no simulated error the oracle is LS itself); the
     calibration removes most of the DVL's mean cross-track error (+0.0075 m/s on 12: about 0.2
-    deg of yaw) and improves v_N; LS's filter is consistent (NIS); the floor of the DVL corrected by the linear fit beats the floor
+    deg of yaw) and improves v_N, and the learned model is as good (within 5%); LS's filter is consistent (NIS); the floor of the DVL corrected by the linear fit beats the floor
     on v_N and v_E; the report has both floors and the figure of the error by speed."""
-    proc = run_app("-m", "+experiment=real_dvl", "estimator=ls_honest,ls_calibrated",
+    proc = run_app("-m", "+experiment=real_dvl", "estimator=ls_honest,ls_calibrated,mogpr_sensor_gt",
                    "data.train=[1,2]", "data.test=[12]", f"data.root={akit_root}", f"tracking.uri={store}",
                    f"tracking.artifact_root={tmp_path}/artifacts", f"hydra.sweep.dir={tmp_path}/sweep",
                    f"cache_dir={tmp_path}/cache", "figures=false")
@@ -130,6 +130,8 @@ def test_the_real_dvl_experiment_judges_against_gt_and_reports_the_corrected_flo
     mean_y = [m["velocity_error"]["mean"]["y"] for m in (honest, calibrated)]
     assert mean_y[0] > 0.005 and abs(mean_y[1]) < 0.5 * mean_y[0], mean_y
     assert calibrated["ekf_rmse"]["v_north"] < honest["ekf_rmse"]["v_north"]
+    learned = runs["mogpr_sensor"][1]["trajectories"]["12"]  # measured v_N 0.0159 against 0.0156 and 0.0172
+    assert learned["ekf_rmse"]["v_north"] < min(honest["ekf_rmse"]["v_north"], 1.05 * calibrated["ekf_rmse"]["v_north"])
     assert honest["nis_mean"] < 4.5  # consistent with the clock offsets; 9.2 without (test_app.py)
     for k in ("v_north", "v_east"):
         assert honest["floor_corrected"]["ekf_rmse"][k] < honest["floor"]["ekf_rmse"][k]

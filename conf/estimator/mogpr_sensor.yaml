@@ -9,8 +9,9 @@ ard: true
 max_lengthscale: null
 noise: shared       # shared (one sigma_n for the four beams) | per_task
 noise_model: constant   # constant | speed (beam noise std grows with |v|, profile fitted to the residuals)
+noise_level: likelihood # likelihood (the GP's sigma_n) | error_velocity (the beams' own noise, without the label's error)
 linear_mean: common # common (eq. 7: one scale factor and bias for all beams) | per_beam
-term_selection: bic # bic (drop kernel terms and mean weights the data do not support) | none
+term_selection: bic # bic (drop kernel terms and mean weights the data do not support) | transfer (bic, then only terms that help held-out trajectories) | none
 inference: auto     # auto (exact up to 5,000 pings, sparse above) | exact | sparse | sgpr | svgp
 inducing: 512       # inducing points of sparse inference (k-means initialised)
 engine: fast        # fast exact path | gpytorch (plain autograd, the reference)

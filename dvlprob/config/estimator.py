@@ -32,7 +32,7 @@ INFERENCE = ("auto", "exact", "sparse", "sgpr", "svgp")
 ENGINES = ("fast", "gpytorch")
 #: ``estimator.term_selection``: keep every kernel term, or drop the terms the data do not support
 #: by the Bayesian information criterion (``dvlprob.estimators.mogpr.gp.select_terms``).
-TERM_SELECTION = ("none", "bic")
+TERM_SELECTION = ("none", "bic", "transfer")
 #: MOGPR's ``mean`` and ``covariance``.
 MOGPR_MEANS = ("zero", "ls")
 MOGPR_COVARIANCES = ("latent", "predictive")
@@ -40,6 +40,8 @@ MOGPR_COVARIANCES = ("latent", "predictive")
 #: same with the DVL's misalignment, or each beam's own; its ``noise_model``.
 LINEAR_MEANS = ("common", "mounting", "per_beam")
 NOISE_MODELS = ("constant", "speed")
+#: MOGPRSensor's ``noise_level``: the beam noise of its R from the GP's likelihood or the error velocity.
+NOISE_LEVELS = ("likelihood", "error_velocity")
 #: ``estimator.correction`` of the calibrated LS: the models of ``dvlprob.correction``.
 CORRECTIONS = ("mounting", "linear")
 #: BeamsNet's ``version``.
@@ -227,12 +229,20 @@ class MOGPRSensorConfig(GPConfig):
     #: support are dropped after training (``gp.select_terms``, ``cache.supported_weights``; exact
     #: and SGPR inference, SVGP keeps every term), so that a constant systematic error is not
     #: modelled as structure fitted to the beam noise, nor a scale factor of 0 as a noisy
-    #: estimate; ``none`` keeps every term.
+    #: estimate; ``transfer``: BIC's, then only the terms that lower the slow horizontal velocity
+    #: error on held-out training trajectories (``estimator.mogpr.transfer``: labels whose own
+    #: error is correlated in time give a term structure that does not carry over); ``none``
+    #: keeps every term.
     term_selection: str = "bic"
     #: ``constant`` (one beam noise level) or ``speed`` (its std grows linearly with the speed,
     #: the profile fitted to the training residuals: where the DVL's noise grows with speed, an R
     #: that follows it).
     noise_model: str = "constant"
+    #: The level of the beam noise in R: ``likelihood`` (the GP's sigma_n, which also holds the
+    #: label's own error) or ``error_velocity`` (the beams' noise alone, from the training
+    #: residuals' error velocity, ``MOGPRSensor.error_velocity_scale``: for labels with an error
+    #: of their own, GT's).
+    noise_level: str = "likelihood"
     #: Gauss-Newton stops when no ping's step exceeds ``gn_tolerance`` [m/s] or after
     #: ``gn_max_iterations``.
     gn_max_iterations: int = 10
@@ -243,6 +253,7 @@ class MOGPRSensorConfig(GPConfig):
         one_of("estimator.linear_mean", self.linear_mean, LINEAR_MEANS)
         one_of("estimator.term_selection", self.term_selection, TERM_SELECTION)
         one_of("estimator.noise_model", self.noise_model, NOISE_MODELS)
+        one_of("estimator.noise_level", self.noise_level, NOISE_LEVELS)
         at_least("estimator.gn_max_iterations", self.gn_max_iterations, 1)
         at_least("estimator.gn_tolerance", self.gn_tolerance, 0.0, strict=True)
 

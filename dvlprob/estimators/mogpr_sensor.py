@@ -51,9 +51,9 @@ import torch
 from dvlprob.config.estimator import MOGPRSensorConfig, build
 from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
 from dvlprob.estimators.base import Estimator
-from dvlprob.estimators.mogpr import gp
+from dvlprob.estimators.mogpr import gp, transfer
 from dvlprob.estimators.mogpr.cache import Posterior, SharedBasis
-from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel
+from dvlprob.estimators.mogpr.model import LinearMean, MOGPRModel, noise_variances
 from dvlprob.estimators.training import History
 
 log = logging.getLogger(__name__)
@@ -163,9 +163,11 @@ class MOGPRSensor(Estimator):
                  "(estimator.inference=%s)", len(X), int((ok & ~complete).sum()), self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
-        self.kept = self.select_terms()
+        groups = None if context is None else np.asarray(context.trajectory)[:: self.cfg.subsample][ok]
+        self.kept = self.select_terms(groups)
         self.cache = self.posterior()
         self.noise_profile = self.fit_noise_profile(velocity, residual)
+        self.noise_profile = self.noise_profile * self.error_velocity_scale(velocity, residual)
         return self
 
     def fit_noise_profile(self, velocity: np.ndarray, residual: np.ndarray) -> np.ndarray:
@@ -186,26 +188,69 @@ class MOGPRSensor(Estimator):
         log.info("mogpr_sensor: beam noise std factor %.3f + %.3f |v| (noise_model=speed)", *profile)
         return profile
 
+    def error_velocity_scale(self, velocity: np.ndarray, residual: np.ndarray) -> float:
+        """``noise_level=error_velocity``: the factor on the beam noise std that makes its mean
+        variance over the training pings the error velocity's (1.0 for ``likelihood``).
+
+        A Janus DVL's four beams measure three velocity components; what is left, the error
+        velocity e = n^T b with n the unit left null vector of T (n^T T = 0), holds the beams'
+        own noise and none of the velocity (Teledyne RD Instruments 2010, "ADCP coordinate
+        transformation", the error velocity): for independent beam noise E e^2 = sigma^2. The
+        training residual's noise (sigma_n) also holds the label's error, T times the label's
+        velocity error, which lies in T's columns and so not in e. Here e = n^T (r - mu_r(v)) over
+        the training pings (n, 3), residuals (n, k) with every beam."""
+        if self.cfg.noise_level == "likelihood":
+            return 1.0
+        if self.trained.sum() != self.T.shape[0]:
+            raise ValueError("estimator.noise_level=error_velocity needs all four beams in the training data")
+        n = np.linalg.svd(self.T)[0][:, -1]  # the left null vector
+        r = residual - self.systematic_mean(velocity)
+        full = np.isfinite(r).all(1)
+        level = np.mean((r[full] @ n) ** 2)
+        model = np.mean(self.noise_variance()) * np.mean(self.noise_factor(velocity[full]))
+        log.info("mogpr_sensor: beam noise std %.4f m/s from the error velocity, %.4f from the likelihood "
+                 "(estimator.noise_level=error_velocity)", np.sqrt(level), np.sqrt(model))
+        return float(np.sqrt(level / model))
+
     def noise_factor(self, velocity: np.ndarray) -> np.ndarray:
         """(a + c |v|)^2 at velocities (M, 3), the factor on sigma_n^2, ``(M,)``."""
         return (self.noise_profile[0] + self.noise_profile[1] * np.linalg.norm(velocity, axis=1)) ** 2
 
-    def select_terms(self) -> np.ndarray:
+    def select_terms(self, groups: np.ndarray | None = None) -> np.ndarray:
         """The kernel terms to keep (``estimator.term_selection``; BIC needs the exact NLL or
-        SGPR's collapsed bound, so an SVGP model keeps all), logged."""
+        SGPR's collapsed bound, so an SVGP model keeps all; ``transfer`` then tests BIC's terms
+        on held-out trajectories, ``groups`` (n,) the training pings' trajectories, with exact
+        inference and two trajectories or more), logged."""
         kept = np.ones(len(self.cfg.kernels), dtype=bool)
-        if self.cfg.term_selection == "bic" and self.inference in gp.SELECTABLE:
+        if self.cfg.term_selection in ("bic", "transfer") and self.inference in gp.SELECTABLE:
             kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels), self.inference))
+        if self.cfg.term_selection == "transfer":
+            if self.inference != "exact" or groups is None or len(np.unique(groups)) < 2:
+                log.warning("mogpr_sensor: term_selection=transfer needs exact inference and two training trajectories "
+                            "or more; BIC's terms are kept")
+            else:
+                kept = np.array(self.transferable(kept, groups))
         log.info("mogpr_sensor: kernel terms kept %s of %s", [k for k, keep in zip(self.cfg.kernels, kept) if keep],
                  list(self.cfg.kernels))
         return kept
+
+    def transferable(self, kept: np.ndarray, groups: np.ndarray) -> list[bool]:
+        """BIC's ``kept`` terms less those that do not lower the held-out trajectories' slow
+        horizontal velocity error (``transfer.select_transferable``)."""
+        X, Y = self.model.train_inputs[0], self.model.train_targets
+        with torch.no_grad():
+            noise = np.broadcast_to(noise_variances(self.model.likelihood).numpy().reshape(-1), (Y.shape[1],))
+        P = np.linalg.pinv(self.T[self.trained])[:2]  # the horizontal rows of the beams' LS inverse
+        window = max(1, round(transfer.LOWFREQ_PINGS / self.cfg.subsample))
+        return transfer.select_transferable(X, Y, noise, gp.kernel_spec(self.model, list(self.cfg.kernels)),
+                                            kept.tolist(), groups, self.y_std, P, window)
 
     def posterior(self) -> Posterior:
         """The prediction cache: the kept kernel terms, the GLS linear mean (shared or per beam;
         with ``term_selection=bic``, eq. (eqn:7)'s common scale factor and bias only where the
         data support them)."""
         return gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis(),
-                            kept=self.kept.tolist(), select_mean=self.cfg.term_selection == "bic")
+                            kept=self.kept.tolist(), select_mean=self.cfg.term_selection in ("bic", "transfer"))
 
     def _all_beams(self, trained: np.ndarray, fill: float = np.nan) -> np.ndarray:
         """Columns of the trained beams (M, k, ...) placed among all beams (M, 4, ...); ``fill``

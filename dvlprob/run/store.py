@@ -44,7 +44,7 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            # issue 25: impossible DVL samples are missing pings (none in any data before it)
            ("dvl", "max_speed_mps"): 10.0,
            # issue 26: judged against GT
-           ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded"}
+           ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded", ("estimator", "noise_level"): "likelihood"}
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
