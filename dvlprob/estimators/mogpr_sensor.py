@@ -58,6 +58,9 @@ from dvlprob.estimators.training import History
 
 log = logging.getLogger(__name__)
 
+#: The ``term_selection`` values whose terms and mean weights start from BIC's.
+BIC_SELECTIONS = ("bic", "transfer")
+
 #: Standardisation keys saved with a model.
 STATS = ("x_mean", "x_std", "y_mean", "y_std", "trained", "kept")
 #: The noise profile (a, c) of ``noise_model=constant``, also that of models saved before profiles.
@@ -222,7 +225,7 @@ class MOGPRSensor(Estimator):
         on held-out trajectories, ``groups`` (n,) the training pings' trajectories, with exact
         inference and two trajectories or more), logged."""
         kept = np.ones(len(self.cfg.kernels), dtype=bool)
-        if self.cfg.term_selection in ("bic", "transfer") and self.inference in gp.SELECTABLE:
+        if self.cfg.term_selection in BIC_SELECTIONS and self.inference in gp.SELECTABLE:
             kept = np.array(gp.select_terms(self.model, list(self.cfg.kernels), self.inference))
         if self.cfg.term_selection == "transfer":
             if self.inference != "exact" or groups is None or len(np.unique(groups)) < 2:
@@ -250,7 +253,7 @@ class MOGPRSensor(Estimator):
         with ``term_selection=bic``, eq. (eqn:7)'s common scale factor and bias only where the
         data support them)."""
         return gp.posterior(self.model, self.cfg, self.inference, basis_mean=True, shared=self.shared_basis(),
-                            kept=self.kept.tolist(), select_mean=self.cfg.term_selection in ("bic", "transfer"))
+                            kept=self.kept.tolist(), select_mean=self.cfg.term_selection in BIC_SELECTIONS)
 
     def _all_beams(self, trained: np.ndarray, fill: float = np.nan) -> np.ndarray:
         """Columns of the trained beams (M, k, ...) placed among all beams (M, 4, ...); ``fill``
