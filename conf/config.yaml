@@ -1,8 +1,8 @@
 # Root config. Schema: dvlprob.config.root.Config. One conf group per swappable part.
 defaults:
   - schema
-  - data: sim
   - dvl: janus
+  - data: sim       # after dvl: a log folder's data=log sets the DVL's geometry and installation
   - ekf: default
   - estimator: ls
   - error_model: white

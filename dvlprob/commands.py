@@ -7,10 +7,15 @@
                                                    trajectory; exit 4 when one is flagged
     dvlprob labels [overrides] [--json FILE]       the self-supervised labels' quality before
                                                    training on them
+    dvlprob export-log [overrides] --out DIR       the train and test trajectories of A-KIT or
+                                                   the simulator as a log folder (data=log)
+    dvlprob import-log BAG --out DIR --mission NAME --topic imu=/a --topic dvl=/b [...]
+                                                   one ROS bag as one mission of a log folder
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -21,7 +26,8 @@ import numpy as np
 from dvlprob import calibrate, checks, config, installation
 from dvlprob.config import Config
 from dvlprob.config.store import composed
-from dvlprob.data import load_trajectory, resolve_root, trajectory_spans
+from dvlprob.dvl import beam_matrix
+from dvlprob.data import load_trajectory, resolve_missions, resolve_root, trajectory_spans
 
 
 #: Exit status of ``check-data`` when it flags a trajectory (bad input is 2, a tracking store down 3).
@@ -64,6 +70,7 @@ def compose_config(overrides: list[str]) -> Config:
     """The typed config of ``conf/`` with Hydra overrides, outside a Hydra job, checked."""
     cfg = config.load(composed(overrides))
     config.check(cfg)
+    resolve_missions(cfg.data)
     return cfg
 
 
@@ -147,5 +154,43 @@ def labels_command(args: list[str]) -> int:
     return 0
 
 
+def export_log_command(args: list[str]) -> int:
+    """``dvlprob export-log [overrides] --out DIR``: the trajectories of ``data.train`` and
+    ``data.test`` as missions of the log folder DIR (``dvlprob.data.logfolder``), each named
+    ``<data.name><number>`` and keeping its number, with the beams that ``data.beams=synthesized``
+    makes from this config as the recorded beams (eq. (eqn:7) on the DVL velocity; exact ones with
+    ``dvl.bias=0 dvl.noise_std=0``) at the configured geometry. A-KIT has no absolute time: its
+    missions start at 0 ns."""
+    from dvlprob.beams import synthesize_beams
+    from dvlprob.data import logfolder as vehicle_log
+
+    overrides, opts = options(args, values=("--out",))
+    if not opts["--out"]:
+        raise ValueError("export-log needs --out DIR (the log folder to write)")
+    cfg = compose_config(overrides)
+    numbers = list(dict.fromkeys(list(cfg.data.train) + list(cfg.data.test)))
+    trajs = load(cfg, numbers)
+    out = Path(opts["--out"])
+    vehicle_log.write_vehicle(out, vehicle_log.Vehicle(
+        beam_unit_vectors=beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors).tolist(),
+        lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg),
+        imu_rate_hz=cfg.data.imu_rate_hz, dvl_rate_hz=cfg.data.dvl_rate_hz))
+    for traj in trajs:
+        recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, cfg)[0])
+        name = f"{cfg.data.name}{traj.number}"
+        vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), 0,
+                                  f"dvlprob export-log {' '.join(overrides)}")
+        print(f"{out / vehicle_log.MISSIONS / name}: trajectory {traj.number} of {resolve_root(cfg.data)}")
+    return 0
+
+
+def import_log_command(args: list[str]) -> int:
+    """``dvlprob import-log BAG --out DIR --mission NAME --topic KIND=TOPIC ...``: ``dvlprob.data.bag``."""
+    from dvlprob.data import bag
+
+    return bag.main(args)
+
+
 COMMANDS: dict[str, Callable[[list[str]], int]] = {"calibrate": calibrate_command, "check-data": check_data_command,
-                                                   "labels": labels_command}
+                                                   "labels": labels_command, "export-log": export_log_command,
+                                                   "import-log": import_log_command}

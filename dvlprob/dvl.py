@@ -30,6 +30,29 @@ def janus_matrix(theta_deg: float = DEFAULT_BEAM_PITCH_DEG) -> np.ndarray:
     return np.stack([np.cos(psi) * np.sin(th), np.sin(psi) * np.sin(th), np.full(4, np.cos(th))], 1)
 
 
+#: How far a given beam direction's norm may be from 1 (a vehicle file's rounding).
+UNIT_TOLERANCE = 1e-6
+
+
+def beam_matrix(beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, beam_unit_vectors=None) -> np.ndarray:
+    """The DVL's beam matrix T (4, 3), eq. (eqn:4): the rows of ``beam_unit_vectors`` (the beams'
+    unit vectors in the DVL frame, FRD, one row per beam in the log's beam order: a recorded DVL's
+    own geometry, ``dvl.beam_unit_vectors``), else the Janus matrix of ``beam_pitch_deg``
+    (``janus_matrix``). A row that is not a unit vector, or beams that do not span 3-D, is a
+    ValueError."""
+    if beam_unit_vectors is None:
+        return janus_matrix(beam_pitch_deg)
+    T = np.asarray(beam_unit_vectors, dtype=float)
+    if T.shape != (N_BEAMS, 3):
+        raise ValueError(f"dvl.beam_unit_vectors must be {N_BEAMS} rows of 3, got shape {T.shape}")
+    norms = np.linalg.norm(T, axis=1)
+    if np.any(np.abs(norms - 1.0) > UNIT_TOLERANCE):
+        raise ValueError(f"dvl.beam_unit_vectors: every row must be a unit vector, norms {np.round(norms, 6).tolist()}")
+    if np.linalg.matrix_rank(T) < 3:
+        raise ValueError("dvl.beam_unit_vectors: the beams do not span 3-D (rank < 3)")
+    return T
+
+
 def simulate_beams(
     v: np.ndarray,
     bias: float | np.ndarray,

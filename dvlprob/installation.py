@@ -65,7 +65,7 @@ from dvlprob.ar1 import identify
 from dvlprob.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, minimise_offset, offsets_given
 from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
-from dvlprob.dvl import janus_matrix, ls_covariance
+from dvlprob.dvl import beam_matrix, ls_covariance
 from dvlprob.nav.measurements import DVLMount, velocity_updates
 from dvlprob.nav.mission import navigate
 from dvlprob.rotations import cross, euler_to_dcm
@@ -176,7 +176,7 @@ def imu_time_offset(traj: Trajectory, cfg: Config) -> tuple[float, float]:
     """``imu``: d [s] and its standard error by eq. (2) (module docstring), the installation's
     lever arm and mounting in ``cfg.dvl``."""
     mount = DVLMount.from_config(cfg.dvl)
-    R = ls_covariance(np.ones((len(traj.dvl.v), 4)), janus_matrix(cfg.dvl.beam_pitch_deg), cfg.dvl.noise_std)
+    R = ls_covariance(np.ones((len(traj.dvl.v), 4)), beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), cfg.dvl.noise_std)
     _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount),
                       dataclasses.replace(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"))
     solution = GroundTruth(t=nav.t, lat=nav.pos[:, 0], lon=nav.pos[:, 1], alt=nav.pos[:, 2], v_ned=nav.v_ned,

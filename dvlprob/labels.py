@@ -28,7 +28,7 @@ import numpy as np
 from dvlprob.checks import check_lever_arm, check_trajectory
 from dvlprob.config import Config, LSCovariance
 from dvlprob.data.trajectory import Trajectory
-from dvlprob.dvl import janus_matrix, least_squares, velocity_at_dvl
+from dvlprob.dvl import beam_matrix, least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.nav.measurements import DVLMount, beam_updates
@@ -95,7 +95,7 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     corrected, variance = sensor.predict_beams(beams)
     mount = DVLMount.from_config(cfg.dvl)
     aids = simulate_aiding(traj, ekf, stream(LABEL_AIDING, cfg.seed, traj.number))
-    _, sm = navigate(traj, beam_updates(corrected, variance, janus_matrix(cfg.dvl.beam_pitch_deg), mount), ekf, aids)
+    _, sm = navigate(traj, beam_updates(corrected, variance, beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), mount), ekf, aids)
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)
@@ -109,7 +109,7 @@ def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list
     """The labels' error against GT at the DVL (``velocity_at_dvl`` of GT, the configured mount),
     pooled over the labelled pings: ``{rmse, mean}`` per axis, and the same for raw LS on the
     same beams (what the labels improve on)."""
-    T = janus_matrix(cfg.dvl.beam_pitch_deg)
+    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
     label_err, ls_err = [], []
     for traj, label, b in zip(trajs, labels, beams):
         u = gt_labels(traj, cfg)

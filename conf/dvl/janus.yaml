@@ -1,5 +1,6 @@
 # Janus "x" DVL: beam pitch and the beam error model of eq. (eqn:7), the paper's worst case.
 beam_pitch_deg: 20.0
+beam_unit_vectors: null   # a recorded DVL's own beam unit vectors (4 x 3, FRD); null: the Janus x of beam_pitch_deg
 bias: 0.011
 scale_factor: 0.0
 noise_std: 0.02

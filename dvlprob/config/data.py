@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import List, Optional
+from typing import Any, List, Optional
 
 from omegaconf import MISSING
 
@@ -27,6 +27,8 @@ INSTALLATIONS = ("configured", "calibrated")
 GT_VELOCITIES = ("recorded", "track")
 #: What per-ping scores are judged against (``data.reference``).
 REFERENCES = ("dvl", "gt")
+#: Which beams the estimators see (``data.beams``): eq. (eqn:7) on the truth velocity, or the DVL's own.
+BEAM_SOURCES = ("synthesized", "recorded")
 
 
 class VelocityTruth(str, Enum):
@@ -126,9 +128,18 @@ class DataConfig:
     name: str = MISSING
     #: A-KIT root (upstream layout); for the simulator, the cache folder it writes into.
     root: str = MISSING
-    #: Trajectory numbers to train on and to test on (the paper: 1-11 and 12, 13).
-    train: List[int] = field(default_factory=lambda: list(PAPER_TRAIN))
-    test: List[int] = field(default_factory=lambda: list(PAPER_TEST))
+    #: Trajectory numbers to train on and to test on (the paper: 1-11 and 12, 13); a log folder's
+    #: missions by number or by name (typed Any: OmegaConf has no int-or-str list).
+    train: List[Any] = field(default_factory=lambda: list(PAPER_TRAIN))
+    test: List[Any] = field(default_factory=lambda: list(PAPER_TEST))
+    #: The beams estimators train and predict on: ``synthesized`` (eq. (eqn:7) and the DVL error
+    #: scenario on the truth velocity, ``dvlprob.beams``) or ``recorded`` (the log's own beam
+    #: velocities, invalid beams missing, at ``dvl.beam_unit_vectors``; no simulated error).
+    beams: str = "synthesized"
+    #: Where a mission without GT and without a position fix starts: latitude, longitude [deg],
+    #: altitude [m]; and its heading [deg] when its IMU reports no orientation (null: not given).
+    start: Optional[List[float]] = None
+    start_heading_deg: Optional[float] = None
     #: The regression target and velocity reference: ``dvl`` (the recorded DVL velocity, the
     #: paper's), ``gt`` (GT velocity in the body frame) or ``smoothed`` (beams and reference as
     #: ``dvl``, trained on the smoother's labels, ``labels``: no reference velocity needed).
@@ -180,6 +191,9 @@ def check(data: DataConfig) -> None:
     one_of("data.installation", data.installation, INSTALLATIONS)
     one_of("data.reference", data.reference, REFERENCES)
     one_of("data.gt_velocity", data.gt_velocity, GT_VELOCITIES)
+    one_of("data.beams", data.beams, BEAM_SOURCES)
+    if data.start is not None and len(data.start) != 3:
+        raise ValueError(f"data.start must be [lat_deg, lon_deg, alt_m], got {list(data.start)}")
     if len(data.gt_lever_arm_m) != 3:
         raise ValueError(f"data.gt_lever_arm_m must have 3 values, got {list(data.gt_lever_arm_m)}")
     one_of("data.labels.source", data.labels.source, LABEL_SOURCES)

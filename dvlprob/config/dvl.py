@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
 from dvlprob.config.rules import at_least, check_beam_pitch
-from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, N_BEAMS
+from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, N_BEAMS, beam_matrix
 
 
 @dataclass
@@ -16,6 +16,10 @@ class DVLConfig:
 
     #: Angle of each beam from the DVL's vertical axis [deg] (Janus "x" pattern, eq. (eqn:4)).
     beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG
+    #: A recorded DVL's own beam unit vectors in its frame (FRD), one row per beam in the log's beam
+    #: order (4 x 3); null: the Janus "x" of ``beam_pitch_deg``. ``data=log`` takes the vehicle
+    #: file's (``dvlprob.data.logfolder``); every beam matrix of a run is this one (``dvl.beam_matrix``).
+    beam_unit_vectors: Optional[List[Any]] = None
     #: Bias added to every beam [m/s].
     bias: float = 0.011
     #: Scale factor on every velocity axis [-].
@@ -67,6 +71,7 @@ def check(dvl: DVLConfig) -> None:
         if value is not None and len(value) != size:
             raise ValueError(f"{key} must have {size} values, got {list(value)}")
     check_beam_pitch("dvl.beam_pitch_deg", dvl.beam_pitch_deg)
+    beam_matrix(dvl.beam_pitch_deg, dvl.beam_unit_vectors)  # a ValueError naming dvl.beam_unit_vectors
     at_least("dvl.max_speed_mps", dvl.max_speed_mps, 0.0, strict=True)
     at_least("dvl.noise_std", dvl.noise_std, 0.0)
     if not all(k > -1 for k in dvl.beam_scale):

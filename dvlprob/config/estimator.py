@@ -164,8 +164,10 @@ class GPConfig(EstimatorConfig):
     cache_rank: int = 256
     #: Train on every k-th training ping (1 = all).
     subsample: int = 1
-    #: Beam geometry (the YAML ties it to ``dvl.beam_pitch_deg``).
+    #: Beam geometry (the YAML ties it to ``dvl.beam_pitch_deg``), and a recorded DVL's own beam
+    #: unit vectors (4 x 3; the app passes ``dvl.beam_unit_vectors`` when set, ``dvl.beam_matrix``).
     beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG
+    beam_unit_vectors: Optional[List[Any]] = None
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
 
     def check(self) -> None:

@@ -9,7 +9,9 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
 
 from dvlprob.config.estimator import schema_name, schemas
 from dvlprob.config.root import Config
@@ -18,8 +20,21 @@ from dvlprob.config.root import Config
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
+def vehicle_value(root: str, key: str) -> Any:
+    """``${vehicle:ROOT,KEY}``: the value of KEY in the log folder ROOT's ``vehicle.json``
+    (``dvlprob.data.logfolder.read_vehicle``; conf/data/log.yaml), so that a run's DVL geometry and
+    installation are the vehicle's, in its resolved config and its keys. Where ROOT is no log
+    folder (Hydra resolves it while merging, before ``data.root`` is overridden) it is the
+    schema's default: the reader then says what ROOT is not."""
+    from dvlprob.config.dvl import DVLConfig
+    from dvlprob.data.logfolder import is_log, read_vehicle
+
+    return getattr(read_vehicle(root), key) if is_log(Path(root)) else getattr(DVLConfig(), key)
+
+
 def register() -> None:
-    """Register the root schema and every built-in estimator schema."""
+    """Register the root schema, every built-in estimator schema and the ``vehicle`` resolver."""
+    OmegaConf.register_new_resolver("vehicle", vehicle_value, replace=True)
     cs = ConfigStore.instance()
     cs.store(name="schema", node=Config)
     for cls in schemas().values():

@@ -1,4 +1,5 @@
-"""Trajectories: the A-KIT reader, the mission simulator that writes the same layout, and
+"""Trajectories: the A-KIT reader, the mission simulator that writes the same layout, a vehicle's
+own log folder (``dvlprob.data.logfolder``; a ``data.root`` with a ``vehicle.json``), and
 ``resolve_root``/``load_split``, which turn a ``data`` config into train and test trajectories."""
 
 from __future__ import annotations
@@ -9,11 +10,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from dvlprob.config import DataConfig
-from dvlprob.data.akit import DVL_COLUMNS, DataError, load_trajectory, trajectory_files
+from dvlprob.data import akit, logfolder as vehicle_log
+from dvlprob.data.akit import DVL_COLUMNS, DataError, trajectory_files
 from dvlprob.data.sim import simulate_missions
 from dvlprob.data.trajectory import Trajectory
 
-__all__ = ["DataError", "Trajectory", "load_split", "load_trajectory", "resolve_root", "trajectory_spans"]
+__all__ = ["DataError", "Trajectory", "data_files", "load_split", "load_trajectory", "resolve_missions", "resolve_root",
+           "trajectory_spans"]
 log = logging.getLogger(__name__)
 
 
@@ -26,6 +29,36 @@ def resolve_root(cfg: DataConfig) -> Path:
     if not root.is_dir():
         raise DataError(f"data.root: {root} is not a folder (set data.root=PATH or DVLPROB_DATA, or use data=sim)")
     return root
+
+
+def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
+                    max_speed_mps: float | None = None) -> Trajectory:
+    """Trajectory ``n`` of ``root``: a log folder's mission (its rates from ``vehicle.json``) or
+    A-KIT's (``akit.load_trajectory``, at the given rates)."""
+    if vehicle_log.is_log(Path(root)):
+        return vehicle_log.load_mission(root, n, max_speed_mps)
+    return akit.load_trajectory(root, n, imu_rate_hz, dvl_rate_hz, max_speed_mps)
+
+
+def data_files(root: Path, n: int) -> list[Path]:
+    """The files trajectory ``n`` of ``root`` is read from (its content, ``run.store.data_key``)."""
+    if vehicle_log.is_log(root):
+        return vehicle_log.mission_files(root, n)
+    return list(trajectory_files(root, n).values())
+
+
+def resolve_missions(cfg: DataConfig) -> None:
+    """``data.train`` and ``data.test`` as trajectory numbers, in place: a log folder's missions may
+    be named (``log.mission_number``); elsewhere a name is a DataError naming the key."""
+    for key in ("train", "test"):
+        names = list(getattr(cfg, key))
+        if all(isinstance(n, int) for n in names):
+            if cfg.sim is not None or not vehicle_log.is_log(Path(cfg.root)):
+                continue
+        elif cfg.sim is not None or not vehicle_log.is_log(Path(cfg.root)):
+            bad = next(n for n in names if not isinstance(n, int))
+            raise DataError(f"data.{key}: {bad!r} is not a trajectory number ({cfg.root} names its trajectories by number)")
+        setattr(cfg, key, [vehicle_log.mission_number(cfg.root, n, f"data.{key}") for n in names])
 
 
 def load_split(cfg: DataConfig, root: Path, max_speed_mps: float | None = None, progress: bool = False
@@ -54,6 +87,9 @@ def trajectory_spans(cfg: DataConfig) -> dict[int, tuple[float, float]]:
                             f"1-{cfg.sim.n_trajectories} (data.sim.n_trajectories)")
         return {n: (0.0, float(cfg.sim.duration_s)) for n in numbers}
     root, spans = resolve_root(cfg), {}
+    if vehicle_log.is_log(root):
+        return {n: vehicle_log.mission_span(root, vehicle_log.mission_number(root, n, f"data.{key}"))
+                for n, key in numbers.items()}
     for n, key in numbers.items():
         path = trajectory_files(root, n)["DVL"]
         if not path.is_file():

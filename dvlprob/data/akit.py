@@ -71,22 +71,38 @@ def read_table(path: Path, columns: list[str], rate_hz: float) -> np.ndarray:
                     else "NaN" if cell.lower() == "nan" else f"non-numeric value {cell!r}")
             raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: {what} in column {c!r} ({bad.size} such rows)")
         values[:, j] = num
-    t = values[:, 0]
+    check_times(path, values[:, 0], rate_hz, "line", HEADER_LINES + 1)
+    return values
+
+
+def check_times(path: Path, t: np.ndarray, rate_hz: float, row: str = "row", first: int = 0,
+                gaps: bool = False) -> None:
+    """A table's times t (N,) [s]: increasing, at ``rate_hz`` (the median interval within
+    ``RATE_TOLERANCE``) and, unless ``gaps`` are allowed, without an interval longer than
+    ``GAP_FACTOR`` nominal ones. A DataError names ``path`` and the ``row`` (numbered from ``first``)."""
     dt = np.diff(t)
     back = np.flatnonzero(dt <= 0)
     if back.size:
         i = back[0] + 1
-        raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: time {t[i]} s does not increase (previous {t[i - 1]} s)")
+        raise DataError(f"{path}: {row} {i + first}: time {t[i]} s does not increase (previous {t[i - 1]} s)")
     nominal = 1.0 / rate_hz
     median = float(np.median(dt))
     if abs(median - nominal) > RATE_TOLERANCE * nominal:
         raise DataError(f"{path}: median sampling interval {median:.4g} s, expected {nominal:.4g} s ({rate_hz} Hz)")
-    gaps = np.flatnonzero(dt > GAP_FACTOR * nominal)
-    if gaps.size:
-        i = gaps[0] + 1
-        raise DataError(f"{path}: line {i + 1 + HEADER_LINES}: gap of {dt[i - 1]:.4g} s before t = {t[i]} s "
-                        f"({gaps.size} gaps longer than {GAP_FACTOR} sampling intervals)")
-    return values
+    long = np.flatnonzero(dt > GAP_FACTOR * nominal)
+    if long.size and not gaps:
+        i = long[0] + 1
+        raise DataError(f"{path}: {row} {i + first}: gap of {dt[i - 1]:.4g} s before t = {t[i]} s "
+                        f"({long.size} gaps longer than {GAP_FACTOR} sampling intervals)")
+
+
+def impossible_missing(t: np.ndarray, v: np.ndarray, max_speed_mps: float | None) -> tuple[np.ndarray, tuple[float, ...]]:
+    """DVL velocities v (M, 3) with each sample faster than ``max_speed_mps`` NaN (a missing ping),
+    and those samples' stamps."""
+    v = v.copy()
+    invalid = np.linalg.norm(v, axis=1) > max_speed_mps if max_speed_mps is not None else np.zeros(len(v), dtype=bool)
+    v[invalid] = np.nan
+    return v, tuple(float(x) for x in t[invalid])
 
 
 def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
@@ -107,15 +123,13 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
     if imu[0, 0] - 1.0 / imu_rate_hz > gt[0, 0] + slack or imu[-1, 0] < gt[-1, 0] - slack:
         raise DataError(f"{files['IMU']}: spans {imu[0, 0]:.2f}-{imu[-1, 0]:.2f} s, short of {files['GT'].name}'s "
                         f"{gt[0, 0]:.2f}-{gt[-1, 0]:.2f} s (a truncated file?); the IMU must cover GT and the DVL")
-    v = dvl[:, 1:4].copy()
-    invalid = np.linalg.norm(v, axis=1) > max_speed_mps if max_speed_mps is not None else np.zeros(len(v), dtype=bool)
-    v[invalid] = np.nan
+    v, invalid = impossible_missing(dvl[:, 0], dvl[:, 1:4], max_speed_mps)
     return Trajectory(
         number=n,
         imu=IMUData(t=imu[:, 0], acc=imu[:, 1:4], gyro=imu[:, 4:7]),
         gt=GroundTruth(t=gt[:, 0], lon=gt[:, 1], lat=gt[:, 2], alt=gt[:, 3], v_ned=gt[:, 4:7], euler=gt[:, 7:10]),
         dvl=DVLData(t=dvl[:, 0], v=v),
-        invalid_dvl=tuple(float(t) for t in dvl[invalid, 0]),
+        invalid_dvl=invalid,
     )
 
 

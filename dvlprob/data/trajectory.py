@@ -20,6 +20,9 @@ class IMUData:
     t: np.ndarray
     acc: np.ndarray  # specific force f_ib^b [m/s^2]
     gyro: np.ndarray  # angular rate w_ib^b [rad/s]
+    #: The IMU's own attitude (roll, pitch, yaw [rad], body FRD in NED) where it reports one (a
+    #: log's ``sensor_msgs/Imu`` orientation), else None: the start of a mission without GT.
+    euler: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,9 @@ class DVLData:
     t: np.ndarray
     v: np.ndarray
     time_offset: float = 0.0
+    #: The DVL's own beam velocities (M, 4) [m/s] where the log records them (NaN: an invalid
+    #: beam, a missing beam), in the beam order of ``dvl.beam_unit_vectors``; else None.
+    beams: np.ndarray | None = None
 
     @property
     def epochs(self) -> np.ndarray:
@@ -128,15 +134,40 @@ class DVLData:
 
 
 @dataclass(frozen=True)
+class Depth:
+    """A depth sensor's depth below the surface [m] at its stamps t [s]. Shapes (K,), (K,)."""
+
+    t: np.ndarray
+    depth: np.ndarray
+
+
+@dataclass(frozen=True)
+class PositionFixes:
+    """Geodetic position fixes (USBL, GNSS at the surface) at their stamps t [s]: latitude and
+    longitude [rad], altitude [m] and the horizontal std [m] (NaN: not reported). Shapes (K,)."""
+
+    t: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    alt: np.ndarray
+    std: np.ndarray
+
+
+@dataclass(frozen=True)
 class Trajectory:
     """One trajectory's IMU, GT and DVL, and the stamps of the DVL samples its loader found
-    impossible (faster than ``dvl.max_speed_mps``: NaN, missing pings)."""
+    impossible (faster than ``dvl.max_speed_mps``: NaN, missing pings). A vehicle's own log
+    (``dvlprob.data.logfolder``) may hold no GT (None: a mission to navigate, not to score), and the
+    vehicle's depth and position fixes; ``name`` is its mission's name there."""
 
     number: int
     imu: IMUData
-    gt: GroundTruth
+    gt: GroundTruth | None
     dvl: DVLData
     invalid_dvl: tuple[float, ...] = ()
+    depth: Depth | None = None
+    fixes: PositionFixes | None = None
+    name: str = ""
 
     @property
     def gt_at_pings(self) -> GroundTruth:
@@ -159,13 +190,16 @@ class Trajectory:
 
     def with_gt_at_imu(self, gt_lever_arm) -> "Trajectory":
         """The trajectory with GT moved from its reference point, ``gt_lever_arm`` (3,) [m] from the
-        IMU in the body frame, to the IMU's (``GroundTruth.at_point``)."""
+        IMU in the body frame, to the IMU's (``GroundTruth.at_point``); without GT, as it is."""
+        if self.gt is None:
+            return self
         return dataclasses.replace(self, gt=self.gt.at_point(-np.asarray(gt_lever_arm, dtype=float)))
 
     def with_dvl_time_offset(self, offset: float) -> "Trajectory":
         """The trajectory with the DVL measuring at stamp + ``offset`` [s], less the samples whose
-        time falls outside GT's span (where nothing pairs with them)."""
+        time falls outside GT's span (where nothing pairs with them; without GT, the IMU's)."""
         t = self.dvl.t + offset
-        keep = self.gt.covers(t)
-        dvl = DVLData(self.dvl.t[keep], self.dvl.v[keep], float(offset))
+        keep = self.gt.covers(t) if self.gt is not None else (t >= self.imu.t[0]) & (t <= self.imu.t[-1])
+        beams = None if self.dvl.beams is None else self.dvl.beams[keep]
+        dvl = DVLData(self.dvl.t[keep], self.dvl.v[keep], float(offset), beams)
         return dataclasses.replace(self, dvl=dvl)

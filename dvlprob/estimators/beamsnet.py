@@ -62,10 +62,11 @@ class BeamsNetV1(nn.Module):
 class BeamsNet(Estimator):
     name, title = "beamsnet", "BeamsNet"
 
-    def __init__(self, beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, **options: Any):
+    def __init__(self, beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, beam_unit_vectors: list | None = None,
+                 **options: Any):
         """``options``: the keys of ``BeamsNetConfig`` (conf/estimator/beamsnet.yaml; ``trainer``
         as a dict or a ``TrainerConfig``), checked. The network learns the beam geometry itself,
-        so ``beam_pitch_deg`` is not used."""
+        so ``beam_pitch_deg`` and ``beam_unit_vectors`` are not used."""
         self.cfg = build(BeamsNetConfig, options)
         self.cfg.check()
         self.name = self.cfg.name

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from dvlprob.config.estimator import DVL_MANUFACTURER_STD, LSConfig, LSCovariance
-from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, janus_matrix, least_squares, ls_covariance
+from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, beam_matrix, least_squares, ls_covariance
 from dvlprob.estimators.base import Estimator
 
 
@@ -22,11 +22,12 @@ class LeastSquares(Estimator):
 
     def __init__(self, name: str = "ls", covariance: LSCovariance | str = LSCovariance.constant,
                  r_std: float = DVL_MANUFACTURER_STD, beam_noise_std: float = DVL_MANUFACTURER_STD,
-                 beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG):
-        """The keys of ``LSConfig`` (conf/estimator/ls.yaml) and the DVL's beam pitch [deg]."""
+                 beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG, beam_unit_vectors: list | None = None):
+        """The keys of ``LSConfig`` (conf/estimator/ls.yaml) and the DVL's beam geometry: its beam
+        pitch [deg], or a recorded DVL's own beam unit vectors (4 x 3, ``dvl.beam_matrix``)."""
         LSConfig(name=name, covariance=covariance, r_std=r_std, beam_noise_std=beam_noise_std).check()
         self.name = name
-        self.T = janus_matrix(beam_pitch_deg)
+        self.T = beam_matrix(beam_pitch_deg, beam_unit_vectors)
         self.propagated = LSCovariance(covariance) is LSCovariance.propagated
         self.R = beam_noise_std**2 * np.linalg.inv(self.T.T @ self.T) if self.propagated else r_std**2 * np.eye(3)
         self.beam_variance = beam_noise_std**2

@@ -27,11 +27,13 @@ class CalibratedLeastSquares(LeastSquares):
 
     def __init__(self, name: str = "ls_calibrated", covariance: LSCovariance | str = LSCovariance.propagated,
                  r_std: float = DVL_MANUFACTURER_STD, beam_noise_std: float = DVL_MANUFACTURER_STD,
-                 correction: str = "mounting", beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG):
-        """The keys of ``CalibratedLSConfig`` (conf/estimator/ls_calibrated.yaml) and the DVL's beam pitch [deg]."""
+                 correction: str = "mounting", beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG,
+                 beam_unit_vectors: list | None = None):
+        """The keys of ``CalibratedLSConfig`` (conf/estimator/ls_calibrated.yaml) and the DVL's beam
+        geometry (``LeastSquares``)."""
         CalibratedLSConfig(name=name, covariance=covariance, r_std=r_std, beam_noise_std=beam_noise_std,
                            correction=correction).check()
-        super().__init__(name, covariance, r_std, beam_noise_std, beam_pitch_deg)
+        super().__init__(name, covariance, r_std, beam_noise_std, beam_pitch_deg, beam_unit_vectors)
         self.kind = correction
         self.M, self.c = np.eye(3), np.zeros(3)
         self.correction: VelocityCorrection | None = None

@@ -49,7 +49,7 @@ import pandas as pd
 import torch
 
 from dvlprob.config.estimator import MOGPRSensorConfig, build
-from dvlprob.dvl import MIN_BEAMS, janus_matrix, least_squares
+from dvlprob.dvl import MIN_BEAMS, beam_matrix, least_squares
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp, transfer
 from dvlprob.estimators.mogpr.cache import Posterior, SharedBasis
@@ -84,7 +84,7 @@ class MOGPRSensor(Estimator):
         self.cfg = build(MOGPRSensorConfig, options)
         self.cfg.check()
         self.name = self.cfg.name
-        self.T = janus_matrix(self.cfg.beam_pitch_deg)
+        self.T = beam_matrix(self.cfg.beam_pitch_deg, self.cfg.beam_unit_vectors)
         self.history: History | None = None
         self.cache: Posterior | None = None
         self.inference = "exact"  # resolved from cfg.inference by fit
@@ -349,7 +349,7 @@ class MOGPRSensor(Estimator):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
         self.inference = state["inference"]
-        self.T = janus_matrix(self.cfg.beam_pitch_deg)
+        self.T = beam_matrix(self.cfg.beam_pitch_deg, self.cfg.beam_unit_vectors)
         for k in STATS:
             setattr(self, k, state[k].numpy())
         self.noise_profile = state["noise_profile"].numpy() if "noise_profile" in state else np.array(CONSTANT_PROFILE)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from dvlprob.config import DVLConfig
-from dvlprob.dvl import error_scenario, janus_matrix, solvable_patterns
+from dvlprob.dvl import beam_matrix, error_scenario, solvable_patterns
 from dvlprob.estimators.base import Estimator
 
 
@@ -30,7 +30,7 @@ class OracleLS(Estimator):
 
     def __init__(self, dvl: DVLConfig):
         scenario = error_scenario(dvl)
-        self.T = janus_matrix(dvl.beam_pitch_deg)
+        self.T = beam_matrix(dvl.beam_pitch_deg, dvl.beam_unit_vectors)
         self.bias, self.scale, self.noise_std = dvl.bias, dvl.scale_factor, dvl.noise_std
         self.C_rel, self.beam_scale = scenario["C_rel"], scenario["beam_scale"]
         self.noise_speed_coeff = scenario["noise_speed_coeff"]

@@ -19,7 +19,7 @@ from dvlprob import installation, labels, tracking
 from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, VelocityTruth, check
 from dvlprob.config.dvl import check_outages
-from dvlprob.data import Trajectory, load_split, resolve_root, trajectory_spans
+from dvlprob.data import Trajectory, load_split, resolve_missions, resolve_root, trajectory_spans
 from dvlprob.data.context import Context
 from dvlprob.estimators import Estimator, estimator_class
 from dvlprob.estimators.gauss_markov import GaussMarkovR
@@ -35,12 +35,16 @@ Pairs = list[tuple[np.ndarray, np.ndarray, Context]]
 
 def build_estimator(cfg: Config) -> Estimator:
     """The configured ``estimator``, untrained: the class its YAML's ``_target_`` names, built
-    from the YAML's keys and ``beam_pitch_deg`` (Hydra's ``instantiate``), with the
+    from the YAML's keys, ``beam_pitch_deg`` and ``beam_unit_vectors`` when set (Hydra's
+    ``instantiate``), with the
     ``error_model``'s treatment of its R_k. A constructor that refuses its keys is a ValueError
     that names the estimator's class."""
     def build() -> Estimator:
+        geometry = {"beam_pitch_deg": cfg.dvl.beam_pitch_deg}
+        if cfg.dvl.beam_unit_vectors is not None:  # a recorded DVL's own (data=log)
+            geometry["beam_unit_vectors"] = cfg.dvl.beam_unit_vectors
         try:
-            estimator = instantiate(cfg.estimator, beam_pitch_deg=cfg.dvl.beam_pitch_deg, _convert_="all")
+            estimator = instantiate(cfg.estimator, **geometry, _convert_="all")
         except InstantiationException as e:
             raise ValueError(f"estimator: {e}".replace("\n", " ")) from e
         estimator.progress = cfg.progress
@@ -105,9 +109,11 @@ def job_lock(cache_dir: str | None, key: str) -> Iterator[None]:
 
 def preflight(cfg: Config) -> type[Estimator]:
     """Every check of a job before any data is read, simulated or loaded (a ValueError naming the
-    key): each group's options (``config.check``), the estimator's class and its own checks (built
+    key): each group's options (``config.check``), the missions a log folder names
+    (``data.resolve_missions``), the estimator's class and its own checks (built
     once, untrained), the trajectories there and the outages in them. Returns the estimator's class."""
     check(cfg)
+    resolve_missions(cfg.data)
     cls = estimator_class(cfg.estimator["_target_"])
     build_estimator(cfg)
     check_outages(cfg.dvl.outages, trajectory_spans(cfg.data))

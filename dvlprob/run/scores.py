@@ -18,7 +18,7 @@ from dvlprob.correction import VelocityCorrection, fit_correction
 from dvlprob.config import Config, VelocityTruth
 from dvlprob.data.context import Context
 from dvlprob.data.trajectory import Trajectory
-from dvlprob.dvl import error_scenario, janus_matrix
+from dvlprob.dvl import beam_matrix, error_scenario
 from dvlprob.estimators import Estimator
 from dvlprob.estimators.oracle import OracleLS
 from dvlprob.labels import gt_labels, select
@@ -115,7 +115,7 @@ def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, 
     mount = DVLMount.from_config(cfg.dvl)
     if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
         corrected, variance = estimator.predict_beams(beams, context)
-        T = janus_matrix(cfg.dvl.beam_pitch_deg) if estimator.beam_matrix is None else estimator.beam_matrix
+        T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors) if estimator.beam_matrix is None else estimator.beam_matrix
         return beam_updates(corrected, variance, T, mount)
     if cfg.ekf.update == "beams":
         log.warning("ekf.update=beams: %s has no beam-level output; it is used through the velocity update",

@@ -22,7 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from dvlprob.config import VelocityTruth
-from dvlprob.data.akit import trajectory_files
+from dvlprob.data import data_files
 from dvlprob.estimators import Estimator
 from dvlprob.files import atomic_write, content_digest, digest, file_lock
 
@@ -44,7 +44,10 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            # issue 25: impossible DVL samples are missing pings (none in any data before it)
            ("dvl", "max_speed_mps"): 10.0,
            # issue 26: judged against GT
-           ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded", ("estimator", "noise_level"): "likelihood"}
+           ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded", ("estimator", "noise_level"): "likelihood",
+           # issue 29: a vehicle's own logs (the recorded DVL's beams and geometry)
+           ("dvl", "beam_unit_vectors"): None, ("estimator", "beam_unit_vectors"): None, ("data", "beams"): "synthesized",
+           ("data", "start"): None, ("data", "start_heading_deg"): None}
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
@@ -107,7 +110,7 @@ def labels_key(params: dict[str, Any], root: Path, labelled: list[int]) -> str:
 def data_key(cache_dir: str | None, root: Path, numbers: list[int]) -> str:
     """The content of trajectories ``numbers``' files under ``root`` (``files.content_digest``, with
     its stat check in ``cache_dir/file_digests.json``)."""
-    paths = [p for n in sorted(set(numbers)) for p in trajectory_files(root, n).values()]
+    paths = [p for n in sorted(set(numbers)) for p in data_files(root, n)]
     return content_digest(paths, Path(cache_dir) / "file_digests.json" if cache_dir else None)
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from dvlprob.config.estimator import MOGPRConfig, build
-from dvlprob.dvl import janus_matrix
+from dvlprob.dvl import beam_matrix
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.mogpr import gp
 from dvlprob.estimators.mogpr.cache import Posterior
@@ -53,7 +53,7 @@ class MOGPR(Estimator):
         if self.cfg.mean == "zero":
             self.mean_A, self.mean_c = np.zeros((N_OUTPUTS, beams.shape[1])), np.zeros(N_OUTPUTS)
         else:  # ls: standardised LS, y_s = (pinv(T) (x_s * x_std + x_mean) - y_mean) / y_std
-            Tp = np.linalg.pinv(janus_matrix(self.cfg.beam_pitch_deg))
+            Tp = np.linalg.pinv(beam_matrix(self.cfg.beam_pitch_deg, self.cfg.beam_unit_vectors))
             self.mean_A = (Tp * self.x_std[None, :]) / self.y_std[:, None]
             self.mean_c = (Tp @ self.x_mean - self.y_mean) / self.y_std
 
