@@ -131,8 +131,13 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
     gt_lever = dvl_lever - cal.lever_arm if calibrated else np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
     source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
               else "data.gt_lever_arm_m")
+    no_gt = [t for t in everyone if t.gt is None]
     if mode == "gt":
-        found = offsets_given(cal, everyone)
+        found = offsets_given(cal, [t for t in everyone if t.gt is not None])
+        if no_gt:  # nothing to fit against: the IMU's offset, and said so
+            log.warning("data.dvl_time_offsets=gt: trajectories %s have no GT; their DVL clock offsets are the IMU's "
+                        "(imu mode)", [t.number for t in no_gt])
+            found |= {t.number: imu_time_offset(t, cfg) for t in no_gt}
     elif mode == "imu":
         found = {t.number: imu_time_offset(t.with_gt_at_imu(gt_lever), cfg) for t in everyone}
     else:
@@ -152,7 +157,7 @@ def track_factors(cfg: Config, trajectories: list[Trajectory]) -> dict[int, tupl
     GT's track (``GroundTruth.track_fit``, logged), else none."""
     if cfg.data.gt_velocity != "track":
         return {}
-    track = {t.number: t.gt.track_fit() for t in trajectories}
+    track = {t.number: t.gt.track_fit() for t in trajectories if t.gt is not None}
     log.info("GT's velocity on its track (scale [%%], turn [deg]): %s",
              ", ".join(f"{n}: {100 * s:+.2f} {np.rad2deg(a):+.3f}" for n, (s, a) in track.items()))
     return track

@@ -60,7 +60,7 @@ class Vehicle:
     """``vehicle.json``: the DVL's geometry and installation, the nominal rates, the origin of the
     vehicle's local ENU frame (``lat_deg``, ``lon_deg``, ``alt_m``; None when none was given)."""
 
-    beam_unit_vectors: list[list[float]]
+    beam_unit_vectors: list[list[float]] | None  # None: a DVL that logs its velocity only (Janus of dvl.beam_pitch_deg)
     lever_arm_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     mounting_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     imu_rate_hz: float = 100.0
@@ -102,7 +102,8 @@ def write_vehicle(root: Path, vehicle: Vehicle) -> None:
     path = Path(root) / VEHICLE_FILE
     if path.is_file():
         old = read_vehicle(root)
-        same = (np.allclose(old.beam_unit_vectors, vehicle.beam_unit_vectors, atol=1e-12)
+        same = ((old.beam_unit_vectors is None) == (vehicle.beam_unit_vectors is None)
+                and (old.beam_unit_vectors is None or np.allclose(old.beam_unit_vectors, vehicle.beam_unit_vectors, atol=1e-12))
                 and np.allclose(old.lever_arm_m, vehicle.lever_arm_m) and np.allclose(old.mounting_deg, vehicle.mounting_deg)
                 and (old.imu_rate_hz, old.dvl_rate_hz) == (vehicle.imu_rate_hz, vehicle.dvl_rate_hz))
         if not same:

@@ -10,7 +10,8 @@ them, with ``h``, ``H`` and ``R`` like the DVL models (``dvlprob.nav.measurement
 Both need the position error states (``StateLayout`` adds them with any aiding). Without a depth
 sensor, a bias common to the four beams is indistinguishable from vertical velocity; without
 position fixes, a scale factor on a straight leg at constant speed looks like an initial
-velocity error. ``simulate`` makes them from GT with white noise on a seeded stream.
+velocity error. ``simulate`` makes them from GT with white noise on a seeded stream; ``recorded``
+takes a log's own (a mission without GT).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dvlprob.config import EKFConfig
-from dvlprob.data.trajectory import GroundTruth
+from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.earth import geodetic_offset, ned_displacement
 from dvlprob.nav.states import FilterState, IMUSample
 
@@ -89,4 +90,23 @@ def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[
             lat, lon, _ = pos + geodetic_offset(pos, np.r_[fix_noise[j], 0.0])
             aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2)))
         out.append(aids)
+    return out
+
+
+def recorded(traj: Trajectory, cfg: EKFConfig) -> list[list]:
+    """The aiding of ``cfg.aiding`` from a log's own sensors at the trajectory's DVL epochs: its
+    depth interpolated at each epoch inside the depth sensor's span, each position fix at the first
+    epoch at or after it (R from the fix's reported std, else ``fix_std_m``). One list per epoch."""
+    t = traj.dvl.epochs
+    out: list[list] = [[] for _ in t]
+    if "depth" in cfg.aiding and traj.depth is not None:
+        d = traj.depth
+        for j in np.flatnonzero((t >= d.t[0]) & (t <= d.t[-1])):
+            out[j].append(DepthMeasurement(np.array([np.interp(t[j], d.t, d.depth)]), np.array([[cfg.depth_std_m**2]])))
+    if "position_fix" in cfg.aiding and traj.fixes is not None:
+        f = traj.fixes
+        for k, j in enumerate(np.searchsorted(t, f.t)):
+            if j < len(t):
+                std = f.std[k] if np.isfinite(f.std[k]) else cfg.fix_std_m
+                out[j].append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2)))
     return out

@@ -14,23 +14,70 @@ from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement, Solution
 from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.smoother import smooth
+from dvlprob.rotations import euler_to_dcm
 
 
 def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) -> list[list[Measurement]] | None:
     """The aiding of ``cfg.aiding`` at the trajectory's DVL epochs (when its samples measure),
-    from GT with the noise of ``rng`` (``aiding.simulate``); None without aiding."""
+    from GT with the noise of ``rng`` (``aiding.simulate``), or a mission without GT its own
+    recorded depth and fixes (``aiding.recorded``); None without aiding."""
     if not cfg.aiding:
         return None
+    if traj.gt is None:
+        return aiding.recorded(traj, cfg)
     return aiding.simulate(traj.gt_at_pings, cfg, rng)
 
 
+#: Seconds of IMU samples a static alignment averages (roll and pitch from the specific force,
+#: Groves 2013, sec. 14.2.1): a vehicle at rest on deck or at the surface before a dive.
+STATIC_ALIGNMENT_S = 10.0
+
+
+def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading_deg: float | None = None) -> NavState:
+    """A mission without GT starts at its first DVL epoch the IMU covers (as ``ins.first_epoch``
+    for GT; sample 0 covers one interval before its stamp): at its first
+    position fix (else ``start``, [lat_deg, lon_deg, alt_m], ``data.start``), at its depth there
+    when it has a depth sensor, with the IMU's own attitude (else a static alignment over the first
+    ``STATIC_ALIGNMENT_S``, heading ``heading_deg``, ``data.start_heading_deg``) and the velocity of
+    the first DVL sample that has one, turned into NED. A ValueError names the key it lacks."""
+    epochs = traj.dvl.epochs
+    covered = np.flatnonzero(epochs >= traj.imu.t[0] - np.median(np.diff(traj.imu.t[:100])))
+    if not covered.size:
+        raise ValueError(f"trajectory {traj.number}: no DVL epoch inside the IMU's span")
+    t0 = float(epochs[covered[0]])
+    if traj.fixes is not None:
+        pos = np.array([traj.fixes.lat[0], traj.fixes.lon[0], traj.fixes.alt[0]])
+    elif start is not None:
+        pos = np.array([np.deg2rad(start[0]), np.deg2rad(start[1]), float(start[2])])
+    else:
+        raise ValueError(f"trajectory {traj.number} has no GT and no position fix: give data.start=[lat_deg,lon_deg,alt_m]")
+    if traj.depth is not None:
+        pos[2] = -float(np.interp(t0, traj.depth.t, traj.depth.depth))
+    k = min(int(np.searchsorted(traj.imu.t, t0)), len(traj.imu.t) - 1)
+    if traj.imu.euler is not None:
+        euler = traj.imu.euler[k]
+    elif heading_deg is not None:
+        f = traj.imu.acc[traj.imu.t <= traj.imu.t[0] + STATIC_ALIGNMENT_S].mean(0)  # f^b = -C_n^b g^n at rest
+        euler = np.array([np.arctan2(-f[1], -f[2]), np.arctan2(f[0], np.hypot(f[1], f[2])), np.deg2rad(heading_deg)])
+    else:
+        raise ValueError(f"trajectory {traj.number}: its IMU gives no orientation; give data.start_heading_deg "
+                         "(static alignment)")
+    C = euler_to_dcm(euler)
+    finite = covered[np.isfinite(traj.dvl.v[covered]).all(1)]
+    v_body = traj.dvl.v[finite[0]] if finite.size else np.zeros(3)
+    return NavState(t0, pos, C @ v_body, C)
+
+
 def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
-             aids: list[list[Measurement]] | None = None) -> tuple[EKFResult, Solution | None]:
-    """``INSDVLFilter(cfg).run`` over the trajectory from its GT state at the first epoch the
-    IMU covers, with ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams
-    and each epoch's aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts``
-    (else None)."""
-    start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
+             aids: list[list[Measurement]] | None = None, start: NavState | None = None
+             ) -> tuple[EKFResult, Solution | None]:
+    """``INSDVLFilter(cfg).run`` over the trajectory from ``start`` (default: its GT state at the
+    first epoch the IMU covers; a mission without GT: ``start_without_gt``), with
+    ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams and each epoch's
+    aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts`` (else None)."""
+    if start is None:
+        start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt)) if traj.gt is not None \
+            else start_without_gt(traj)
     if cfg.motion_constraint:
         constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
                                                       float(np.median(np.diff(traj.dvl.t))))

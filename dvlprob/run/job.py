@@ -25,7 +25,7 @@ from dvlprob.estimators import Estimator, estimator_class
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.files import file_lock
 from dvlprob.run import outputs, store
-from dvlprob.run.scores import corrected_dvl, score_trajectory
+from dvlprob.run.scores import corrected_dvl, navigate_mission, score_trajectory
 
 log = logging.getLogger(__name__)
 
@@ -196,7 +196,8 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
                                    for k in ("phi", "tau", "sigma", "inflation")}
     estimator.save(out_dir / "model.pt")
     for traj in test:
-        scored = score_trajectory(traj, estimator, cfg, correction)
+        scored = (score_trajectory(traj, estimator, cfg, correction) if traj.gt is not None
+                  else navigate_mission(traj, estimator, cfg))
         outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
         metrics["trajectories"][str(traj.number)] = scored.result
         outputs.write_metrics(out_dir, metrics)

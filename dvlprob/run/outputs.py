@@ -78,7 +78,8 @@ def link_folder(source: Path, folder: Path) -> None:
 def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config, estimator: str) -> None:
     """A scored trajectory's files: the estimate and its reference per ping ``pings_trajN.csv``,
     the R trace ``R_trajN.csv``, the filter's and smoother's time series ``ekf_trajN.csv`` and
-    ``smoothed_trajN.csv``, with their PNGs when ``figures``."""
+    ``smoothed_trajN.csv`` with their tracks as GeoJSON (``geojson_track``), and their PNGs when
+    ``figures`` (the error plots where there is GT)."""
     n = traj.number
     pings_frame(traj.dvl.t, scored.v_hat, scored.reference).to_csv(folder / f"pings_traj{n}.csv", index=False)
     r_trace = r_frame(traj.dvl.t, scored.cov)
@@ -91,27 +92,38 @@ def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config
             continue
         frame = ekf_frame(sol, traj, scored.filtered.layout)
         frame.to_csv(folder / f"{name}_traj{n}.csv", index=False)
-        if cfg.figures:
+        (folder / f"{name}_traj{n}.geojson").write_text(json.dumps(geojson_track(sol, f"{estimator}, trajectory {n}")))
+        if cfg.figures and traj.gt is not None:
             title = f"{'EKF' if name == 'ekf' else 'RTS-smoothed'} errors, {estimator}, trajectory {n}"
             figures.plot_ekf(frame, title, folder / f"{name}_traj{n}.png")
+
+
+def geojson_track(sol: Solution, name: str) -> dict[str, Any]:
+    """A navigation solution's track as a GeoJSON Feature (RFC 7946: WGS-84 longitude, latitude
+    [deg], altitude [m]) with its times [s] from the mission's start."""
+    coords = np.column_stack([np.rad2deg(sol.pos[:, 1]), np.rad2deg(sol.pos[:, 0]), sol.pos[:, 2]])
+    return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords.tolist()},
+            "properties": {"name": name, "t_s": sol.t.tolist()}}
 
 
 def ekf_frame(sol: Solution, traj: Trajectory, layout: StateLayout) -> pd.DataFrame:
     """A navigation solution's time series (the filter's, or the smoother's): NED velocity, Euler
     angles [deg], position, bias estimates, the DVL states the layout has (misalignment in deg),
     P diagonal (as std), errors against GT, and for the filter the measurement status per epoch."""
-    gt = traj.gt.at(sol.t)
+    gt = traj.gt.at(sol.t) if traj.gt is not None else None  # a mission without GT: no error columns
     sd = np.sqrt(np.diagonal(sol.P, axis1=1, axis2=2))
     euler_deg = np.rad2deg(sol.euler)
-    cols = {"t": sol.t, "lat": sol.pos[:, 0], "lon": sol.pos[:, 1], "alt": sol.pos[:, 2],
-            "gt_lat": gt.lat, "gt_lon": gt.lon}
+    cols = {"t": sol.t, "lat": sol.pos[:, 0], "lon": sol.pos[:, 1], "alt": sol.pos[:, 2]}
+    if gt is not None:
+        cols |= {"gt_lat": gt.lat, "gt_lon": gt.lon}
     V, PSI = layout["v"].start, layout["psi"].start
     for i, key in enumerate(NAV_KEYS):
         value = sol.v_ned[:, i] if i < 3 else euler_deg[:, i - 3]
-        ref = gt.v_ned[:, i] if i < 3 else np.rad2deg(gt.euler[:, i - 3])
         cols[key] = value
-        cols[key.replace("_deg", "_err_deg") if i >= 3 else f"{key}_err"] = (
-            value - ref if i < 3 else np.rad2deg(wrap_angle(np.deg2rad(value - ref))))
+        if gt is not None:
+            ref = gt.v_ned[:, i] if i < 3 else np.rad2deg(gt.euler[:, i - 3])
+            cols[key.replace("_deg", "_err_deg") if i >= 3 else f"{key}_err"] = (
+                value - ref if i < 3 else np.rad2deg(wrap_angle(np.deg2rad(value - ref))))
         cols[f"P_{key}"] = sd[:, V + i] if i < 3 else np.rad2deg(sd[:, PSI + i - 3])
     for i, axis in enumerate("xyz"):
         cols[f"b_a_{axis}"], cols[f"b_g_{axis}"] = sol.b_a[:, i], sol.b_g[:, i]
@@ -155,22 +167,28 @@ def rmse_table(metrics: dict[str, Any]) -> str:
     def cell(x: Any, fmt: str) -> str:  # an undefined metric (null in metrics.json) as "-"
         return "-".rjust(int(fmt.split(".")[0])) if x is None or not np.isfinite(x) else format(x, fmt)
 
-    for n, m in metrics["trajectories"].items():
+    navigated = {n: m for n, m in metrics["trajectories"].items() if m.get("scored") is False}
+    scored = {n: m for n, m in metrics["trajectories"].items() if n not in navigated}
+    for n, m in scored.items():
         for label, r in ((name, m), ("oracle", m["oracle"])):
             v, lf = r["velocity_rmse"], r["velocity_error"]["lowfreq_rmse"]
             rows.append(f"{n:>5} {label:>13} " + " ".join(cell(x, "7.4f") for x in (v["x"], v["y"], v["z"], v["norm"], lf["x"],
                                                                                      lf["y"]))
                         + f" {cell(r['dr_position_error_final_m'], '7.2f')}")
-    if any("ekf_rmse" in m for m in metrics["trajectories"].values()):
+    if any("ekf_rmse" in m for m in scored.values()):
         rows.append(f"{'traj':>5} {'method':>13} " + " ".join(f"{k:>9}" for k in NAV_KEYS) + f" {'pos_m':>7} {'nis':>6}"
                     "   EKF RMSE vs GT")
-        for n, m in metrics["trajectories"].items():
+        for n, m in scored.items():
             extra = (("floor, corr.", m["floor_corrected"]),) if "floor_corrected" in m else ()
             for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), *extra, ("pure INS", None)):
                 e = m["ins_rmse"] if r is None else r["ekf_rmse"]
                 pos = "" if r is None else f" {r['position_error_final_m']:7.2f}"
                 nis = f" {cell(r['nis_mean'], '6.2f')}" if r is not None and "nis_mean" in r else ""
                 rows.append(f"{n:>5} {label:>13} " + " ".join(f"{e[k]:9.4f}" for k in NAV_KEYS) + pos + nis)
+    for n, m in navigated.items():
+        p, sd = m["final_position"], m.get("final_position_std_m")
+        rows.append(f"{n:>5} {name:>13} navigated, not scored (no GT): final {p['lat_deg']:.7f} {p['lon_deg']:.7f} "
+                    f"{p['alt_m']:.2f} m" + (f", std N/E/D {sd[0]:.2f}/{sd[1]:.2f}/{sd[2]:.2f} m" if sd else ""))
     return "\n".join(rows)
 
 
@@ -180,7 +198,8 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
     def flatten(prefix: str, tree: Any) -> dict[str, float]:
         if isinstance(tree, dict):
             return {k: v for key, value in tree.items() for k, v in flatten(f"{prefix}_{key}", value).items()}
-        return {} if tree is None else {prefix: float(tree)}  # an undefined metric is not logged
+        # an undefined metric is not logged, nor a text (a mission's reason for having no score)
+        return {} if tree is None or isinstance(tree, str) else {prefix: float(tree)}
 
     return {f"traj{n}/{k[1:]}": v for k, v in flatten("", result).items()}
 
@@ -220,7 +239,7 @@ def headline(metrics: dict[str, Any]) -> str:
             "| traj | v RMSE norm [m/s] | EKF final [m] | EKF pos. RMSE [m] | oracle: v norm, final, RMSE |",
             "| --- | --- | --- | --- | --- |"]
     for n, m in metrics["trajectories"].items():
-        o = m["oracle"]
+        o = m.get("oracle", {})  # a mission without GT has none
         rows.append(f"| {n} | {cell(m, 'velocity_rmse', 'norm', fmt='.4f')} | {cell(m, 'position_error_final_m')} | "
                     f"{cell(m, 'position_rmse_m')} | {cell(o, 'velocity_rmse', 'norm', fmt='.4f')}, "
                     f"{cell(o, 'position_error_final_m')}, {cell(o, 'position_rmse_m')} |")

@@ -28,7 +28,7 @@ from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed,
 from dvlprob.nav.ekf import EKFResult, Measurement, Solution
 from dvlprob.nav.ins import dead_reckon
 from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
-from dvlprob.nav.mission import navigate, simulate_aiding
+from dvlprob.nav.mission import navigate, simulate_aiding, start_without_gt
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
 from dvlprob.streams import AIDING, stream
@@ -105,6 +105,33 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
         aids = simulate_aiding(told, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
     result.update(references(told, beams, context, v, reference, cfg, aids, correction))
     return scored
+
+
+#: Why a mission without GT has no scores (metrics.json's ``reason``).
+NO_GT = "a mission without GT: navigated, not scored (every score needs GT)"
+
+
+def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Scored:
+    """A test mission without GT: its beams through the trained ``estimator`` and the EKF (and
+    smoother) with the log's own depth and fixes as aiding, from ``nav.mission.start_without_gt``
+    (``data.start``, ``data.start_heading_deg``). Its ``result`` has no score, the reason, the
+    final position and its std where the filter has position states, and the mean NIS."""
+    beams, v, context = synthesize_beams(traj, cfg)
+    v_hat, cov = estimator.predict(beams, context)
+    aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
+    start = start_without_gt(traj, cfg.data.start, cfg.data.start_heading_deg)
+    filtered, smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf, aids,
+                                  start)
+    final = smoothed if smoothed is not None else filtered
+    result: dict[str, Any] = {"scored": False, "reason": NO_GT, "pings": int(len(traj.dvl.t)),
+                              "final_position": {"lat_deg": float(np.rad2deg(final.pos[-1, 0])),
+                                                 "lon_deg": float(np.rad2deg(final.pos[-1, 1])),
+                                                 "alt_m": float(final.pos[-1, 2])},
+                              "nis_mean": float(np.nanmean(filtered.nis)) if np.isfinite(filtered.nis).any() else None}
+    if "p" in filtered.layout:
+        p = filtered.layout["p"].start
+        result["final_position_std_m"] = [float(np.sqrt(final.P[-1, p + i, p + i])) for i in range(3)]
+    return Scored(result, v_hat, cov, np.full_like(v_hat, np.nan), filtered, smoothed)
 
 
 def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, v_hat: np.ndarray, cov: np.ndarray,

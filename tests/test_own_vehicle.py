@@ -1,0 +1,195 @@
+"""A vehicle's own logs (issue 29): bags written with rosbags itself (tests/bags.py) from A-KIT and
+the simulator, imported (ROS 1, ROS 2 sqlite3, MCAP; vendor DVL types known only from the bag;
+FLU/ENU frames; absolute stamps), then run as data=log: against A-KIT's own reader, LS on the
+recorded beams at a geometry that is not dvlprob's, calibrate's clock offsets, a mission without
+GT navigated; and every bad input an exit 2 that names it."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.bags import BagSpec, other_geometry, write_bag
+from tests.conftest import SMALL_SIM, run_app
+from dvlprob.data import bag, logfolder
+from dvlprob.data.akit import load_trajectory
+from dvlprob.dvl import least_squares
+
+#: The tests that share the imported A-KIT bags run in one worker.
+SHARED_BAGS = pytest.mark.xdist_group("own_vehicle")
+TOPICS = ["--topic", "imu=/imu", "--topic", "dvl=/dvl"]
+ORIGIN = ["--origin", "32.86,34.92,0"]
+RUN = ["tracking=off", "figures=false", "cache_dir=null"]
+
+
+@pytest.fixture(scope="session")
+def akit_log(akit_root, tmp_path_factory):
+    """A-KIT 2 and 12 as MCAP bags (Dvl at another tilt and beam order, an invalid beam on pings 5
+    and 7 of 12, a repeated and a swapped IMU message), imported as missions t2 and t12; 2 with its
+    first 5 s of IMU only (calibrate, its use, reads GT and the DVL)."""
+    folder = tmp_path_factory.mktemp("akit_log")
+    out = folder / "log"
+    summaries = {}
+    for n in (2, 12):
+        spec = BagSpec(storage="mcap", invalid_pings=(5, 7) if n == 12 else (), repeats=(10,), swaps=(20,),
+                       imu_stop_s=None if n == 12 else 5.0)
+        path = write_bag(folder / f"t{n}", load_trajectory(akit_root, n), spec)
+        assert bag.main([str(path), "--out", str(out), "--mission", f"t{n}", *TOPICS, "--topic", "gt=/odom",
+                         *ORIGIN]) == 0
+        summaries[n] = json.loads((out / "missions" / f"t{n}" / "mission.json").read_text())["streams"]
+    return out, summaries
+
+
+@SHARED_BAGS
+def test_ls_on_the_logs_own_beams_recovers_the_dvl_velocity(akit_log, akit_root):
+    out, summaries = akit_log
+    T = np.asarray(logfolder.read_vehicle(out).beam_unit_vectors)
+    assert np.abs(T - other_geometry()).max() < 1e-15  # FLU in the bag, FRD in the log
+    traj, akit = logfolder.load_mission(out, logfolder.mission_number(out, "t12")), load_trajectory(akit_root, 12)
+    v = least_squares(traj.dvl.beams, T).velocity
+    assert np.abs(v - akit.dvl.v).max() < 1e-5
+    assert np.isnan(traj.dvl.beams).sum() == 2 and np.isnan(traj.dvl.beams[[5, 7], 1]).all()
+    assert summaries[12]["dvl"]["invalid_beams"] == 2
+    assert summaries[12]["imu"]["repeats"] == 1 and summaries[12]["imu"]["reordered"] == 1
+    assert np.array_equal(traj.imu.t, akit.imu.t) or np.abs(traj.imu.t - akit.imu.t).max() < 1e-9  # sorted back
+    assert np.abs(traj.imu.acc - akit.imu.acc).max() == 0
+    assert np.abs(traj.gt.lat - akit.gt.lat).max() < 1e-12 and np.abs(traj.gt.alt - akit.gt.alt).max() < 1e-6
+    assert np.abs(traj.gt.v_ned - akit.gt.v_ned).max() < 1e-12
+
+
+@SHARED_BAGS
+def test_calibrate_on_the_log_finds_akits_clock_offsets(akit_log, tmp_path):
+    """calibrate on the imported bags (absolute stamps, ENU GT through pymap3d) and on A-KIT's files:
+    the same clock offset and installation."""
+    out, _ = akit_log
+    fits = []
+    for data in (["data=akit", "data.train=[12]", "data.test=[2]"],
+                 ["data=log", f"data.root={out}", "data.train=[t12]", "data.test=[t2]"]):
+        r = run_app("calibrate", *data, "data.dvl_time_offsets=gt", "data.gt_velocity=track", "cache_dir=null", "--json", str(tmp_path / "c.json"))
+        assert r.returncode == 0, r.stderr
+        fits.append(json.loads((tmp_path / "c.json").read_text()))
+    akit, log = fits
+    (d_akit,), (d_log,) = akit["time_offset_s"].values(), log["time_offset_s"].values()
+    assert d_akit["value"] > 0.5 and abs(d_akit["value"] - d_log["value"]) < 1e-4
+    for p, x in akit["installation"].items():  # the bag's 1-ns stamps move each by far less than its std
+        assert abs(x["value"] - log["installation"][p]["value"]) < 0.1 * x["std"], (p, x, log["installation"][p])
+
+
+def test_a_run_on_the_exported_log_equals_akit(akit_root, tmp_path):
+    """export-log, then data=log with eq. (7) beams: every metric of data=akit to 1e-6 relative."""
+    log = tmp_path / "log"
+    assert run_app("export-log", "data=akit", "data.train=[2]", "data.test=[12]", "--out", str(log)).returncode == 0
+    same = ["data.train=[2]", "data.test=[12]", "data.gt_velocity=track", "data.dvl_time_offsets=gt",
+            "data.installation=calibrated", *RUN]
+    metrics = []
+    for data, folder in ((["data=akit"], "akit"), (["data=log", f"data.root={log}", "data.beams=synthesized"], "log")):
+        r = run_app(*data, *same, f"hydra.run.dir={tmp_path / folder}")
+        assert r.returncode == 0, r.stderr
+        metrics.append(json.loads((tmp_path / folder / "metrics.json").read_text()))
+
+    def numbers(tree, path=""):
+        if isinstance(tree, dict):
+            for k, v in tree.items():
+                if k not in ("train_seconds", "description"):
+                    yield from numbers(v, f"{path}/{k}")
+        elif isinstance(tree, list):
+            for i, v in enumerate(tree):
+                yield from numbers(v, f"{path}[{i}]")
+        elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+            yield path, float(tree)
+
+    a, b = dict(numbers(metrics[0])), dict(numbers(metrics[1]))
+    assert a.keys() == b.keys() and len(a) > 100
+    worst = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-12) for k in a)
+    assert worst < 1e-6
+
+
+@pytest.fixture(scope="session")
+def sim_mission(sim_root):
+    """Simulated mission 3 of the small set (60 s) with GT."""
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.data import resolve_root
+
+    root = resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data)
+    return load_trajectory(root, 3)
+
+
+@pytest.mark.parametrize("storage, dvl_type", [("ros1", "waterlinked"), ("sqlite3", "twist")])
+def test_other_storages_and_dvl_types(sim_mission, tmp_path, storage, dvl_type):
+    path = write_bag(tmp_path / ("m.bag" if storage == "ros1" else "m"), sim_mission,
+                     BagSpec(storage=storage, dvl_type=dvl_type, invalid_pings=(3,)))
+    units = ";".join(",".join(map(str, r)) for r in other_geometry())
+    extra = [f"--beam-unit-vectors={units}"] if dvl_type == "waterlinked" else []
+    assert bag.main([str(path), "--out", str(tmp_path / "log"), "--mission", "m", *TOPICS, *extra]) == 0
+    traj = logfolder.load_mission(tmp_path / "log", 1)
+    assert np.abs(traj.dvl.v - sim_mission.dvl.v).max() < 1e-12
+    assert np.abs(traj.imu.gyro - sim_mission.imu.gyro).max() == 0
+    if dvl_type == "waterlinked":
+        v = least_squares(traj.dvl.beams, np.asarray(logfolder.read_vehicle(tmp_path / "log").beam_unit_vectors)).velocity
+        assert np.abs(v - sim_mission.dvl.v).max() < 1e-5 and np.isnan(traj.dvl.beams[3, 1])
+    else:
+        assert traj.dvl.beams is None and logfolder.read_vehicle(tmp_path / "log").beam_unit_vectors is None
+    # a driver that publishes FRD: --frame flips nothing that FRD already is
+    assert bag.main([str(path), "--out", str(tmp_path / "frd"), "--mission", "m", *TOPICS, *extra, "--frame",
+                     "imu=frd"]) == 0
+    frd = logfolder.load_mission(tmp_path / "frd", 1)
+    assert np.array_equal(frd.imu.acc * [1, -1, -1], traj.imu.acc)
+
+
+def test_each_bad_input_exits_2_naming_it(sim_mission, tmp_path, capsys):
+    path = write_bag(tmp_path / "m", sim_mission, BagSpec(storage="mcap"))
+    out = ["--out", str(tmp_path / "log"), "--mission", "m"]
+    cases = {
+        "not in": [str(path), *out, "--topic", "imu=/nope", "--topic", "dvl=/dvl"],  # lists the bag's topics
+        "is not one dvlprob reads": [str(path), *out, "--topic", "imu=/dvl", "--topic", "dvl=/imu"],
+        "--origin": [str(path), *out, *TOPICS, "--topic", "gt=/odom"],
+    }
+    for expected, args in cases.items():
+        assert bag.main(args) == 2
+        err = capsys.readouterr().err
+        assert expected in err, err
+    assert "/odom (nav_msgs/msg/Odometry)" in (bag.main(cases["not in"]), capsys.readouterr().err)[1]
+    # a driver's clock reset: the IMU's stamps jump back 30 s
+    reset = write_bag(tmp_path / "reset", sim_mission, BagSpec(storage="mcap", stamp_shift=(3000, -30.0)))
+    assert bag.main([str(reset), *out, *TOPICS]) == 2
+    assert "clock jumps back" in capsys.readouterr().err
+    # a truncated bag
+    data = next(path.glob("*.mcap"))
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])
+    assert bag.main([str(path), *out, *TOPICS]) == 2
+    assert "truncated" in capsys.readouterr().err
+
+
+def test_a_mission_without_gt_is_navigated(sim_root, sim_mission, tmp_path):
+    """The same simulated mission imported with and without GT (its IMU's orientation, depth and
+    fixes in the bag): navigated, not scored, to within 1 m of the run with GT; the solution as CSV
+    and GeoJSON."""
+    path = write_bag(tmp_path / "m", sim_mission, BagSpec(storage="mcap", streams=("gt", "depth", "fix"), orientation=True))
+    log = tmp_path / "log"
+    common = [str(path), "--out", str(log), *TOPICS, "--topic", "depth=/pressure", "--topic", "fix=/fix", *ORIGIN]
+    assert bag.main([*common, "--mission", "with_gt", "--topic", "gt=/odom"]) == 0
+    assert bag.main([*common, "--mission", "no_gt"]) == 0
+    finals = {}
+    for mission, other in (("with_gt", "no_gt"), ("no_gt", "with_gt")):  # LS trains nothing: either trains
+        r = run_app("data=log", f"data.root={log}", f"data.train=[{other}]", f"data.test=[{mission}]",
+                    "estimator=ls_honest", *RUN, f"hydra.run.dir={tmp_path / mission}")
+        assert r.returncode == 0, r.stderr
+        m = json.loads((tmp_path / mission / "metrics.json").read_text())["trajectories"]
+        (n, result), = m.items()
+        finals[mission] = result
+        ekf = tmp_path / mission / f"ekf_traj{n}.csv"
+        assert ekf.is_file() and (tmp_path / mission / f"ekf_traj{n}.geojson").is_file()
+    assert finals["no_gt"]["scored"] is False and "without GT" in finals["no_gt"]["reason"]
+    assert "ekf_rmse" not in finals["no_gt"] and "ekf_rmse" in finals["with_gt"]
+    import pandas as pd
+
+    from dvlprob.earth import ned_displacement
+
+    a = pd.read_csv(tmp_path / "with_gt" / "ekf_traj1.csv").iloc[-1]
+    b = pd.read_csv(tmp_path / "no_gt" / "ekf_traj2.csv").iloc[-1]
+    d = ned_displacement(a.lat, a.lon, a.alt, np.array([b.lat]), np.array([b.lon]), np.array([b.alt]))
+    assert np.linalg.norm(d[0, :2]) < 1.0
+    track = json.loads((tmp_path / "no_gt" / "ekf_traj2.geojson").read_text())
+    assert track["geometry"]["type"] == "LineString" and len(track["geometry"]["coordinates"]) > 10
