@@ -49,7 +49,7 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path, dvlprob):
     client = mlflow.MlflowClient()
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"metrics.json", "config_resolved.json", "ekf", "R"} <= artifacts
-    assert {a.path for a in client.list_artifacts(run.info.run_id, "ekf")} == {"ekf/ekf_traj3.csv", "ekf/ekf_traj3.png"}
+    assert {a.path for a in client.list_artifacts(run.info.run_id, "ekf")} == {"ekf/ekf_traj3.csv", "ekf/ekf_traj3.png", "ekf/ekf_traj3.geojson"}
     ekf = metrics["trajectories"]["3"]
     assert set(ekf["ekf_rmse"]) == {"v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg"}
     assert run.data.metrics["traj3/ekf_rmse_v_north"] == pytest.approx(ekf["ekf_rmse"]["v_north"])

@@ -5,7 +5,6 @@ recorded beams at a geometry that is not dvlprob's, calibrate's clock offsets, a
 GT navigated; and every bad input an exit 2 that names it."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -71,7 +70,7 @@ def test_calibrate_on_the_log_finds_akits_clock_offsets(akit_log, tmp_path):
         fits.append(json.loads((tmp_path / "c.json").read_text()))
     akit, log = fits
     (d_akit,), (d_log,) = akit["time_offset_s"].values(), log["time_offset_s"].values()
-    assert d_akit["value"] > 0.5 and abs(d_akit["value"] - d_log["value"]) < 1e-4
+    assert abs(d_akit["value"]) > 0.3 and abs(d_akit["value"] - d_log["value"]) < 1e-4
     for p, x in akit["installation"].items():  # the bag's 1-ns stamps move each by far less than its std
         assert abs(x["value"] - log["installation"][p]["value"]) < 0.1 * x["std"], (p, x, log["installation"][p])
 

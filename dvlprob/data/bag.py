@@ -10,11 +10,10 @@ with pymap3d. Times are header stamps as int64 ns since the epoch; each stream i
 (messages recorded slightly out of order), exact repeats are dropped and counted, and a stamp
 that jumps back by more than ``REORDER_WINDOW_S`` is a driver's clock reset: an error.
 
-The IMU stream, millions of messages in a long log, is decoded as arrays: a ``sensor_msgs/Imu``
-has one fixed layout for a given ``frame_id`` (37 float64 after the header, in CDR aligned to 8,
-in ROS 1 packed), so each run of messages of one length is one ``np.frombuffer``; the first
-message of each run is checked against rosbags' own deserialisation, and a run that disagrees
-is deserialised message by message. Every other stream is deserialised message by message.
+The IMU stream, millions of messages in a long log, is decoded as arrays
+(``rosmsg.decode_imu_block``): each run of messages of one length is one ``np.frombuffer``, its
+first message checked against rosbags' own deserialisation, and a run that disagrees is
+deserialised message by message. Every other stream is deserialised message by message.
 """
 
 from __future__ import annotations
@@ -31,9 +30,11 @@ import numpy as np
 
 from dvlprob.data.akit import DataError
 from dvlprob.data.logfolder import Vehicle, write_mission, write_vehicle
+from dvlprob.data.rosmsg import (NS, TYPES, Frames, block_agrees, decode_imu_block, decode_message, imu_values,
+                                 normalise_type, stacked, stamp_ns)
 from dvlprob.data.trajectory import Depth, DVLData, GroundTruth, IMUData, PositionFixes, Trajectory
 from dvlprob.dvl import N_BEAMS
-from dvlprob.rotations import dcm_to_euler, euler_to_dcm
+from dvlprob.rotations import euler_to_dcm
 
 log = logging.getLogger(__name__)
 
@@ -48,27 +49,6 @@ REORDER_WINDOW_S = 1.0
 SEAWATER_DENSITY, STANDARD_ATMOSPHERE_PA, STANDARD_GRAVITY = 1025.0, 101325.0, 9.80665
 #: An interval longer than this many median intervals counts as a gap in the summary.
 GAP_FACTOR = 1.5
-NS = 1_000_000_000
-#: sensor_msgs/Imu after its header: orientation (4), its covariance (9), angular velocity (3),
-#: covariance (9), linear acceleration (3), covariance (9), all float64.
-IMU_DOUBLES = 37
-#: The accepted message types of each stream.
-TYPES = {
-    "imu": ("sensor_msgs/msg/Imu",),
-    "dvl": ("marine_acoustic_msgs/msg/Dvl", "dvl_msgs/msg/DVL", "geometry_msgs/msg/TwistWithCovarianceStamped"),
-    "gt": ("nav_msgs/msg/Odometry",),
-    "depth": ("sensor_msgs/msg/FluidPressure",),
-    "fix": ("geometry_msgs/msg/PoseWithCovarianceStamped", "sensor_msgs/msg/NavSatFix"),
-}
-#: FLU <-> FRD (body) and ENU <-> NED (world): each its own inverse.
-FLU_FRD = np.diag([1.0, -1.0, -1.0])
-ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-def normalise_type(msgtype: str) -> str:
-    """ROS 1 spells ``pkg/Name``, ROS 2 ``pkg/msg/Name``; rosbags gives ROS 2 spelling for both."""
-    parts = msgtype.split("/")
-    return "/".join([parts[0], "msg", parts[-1]]) if len(parts) == 2 else msgtype
 
 
 @dataclass
@@ -85,121 +65,6 @@ class Stream:
     reordered: int = 0
     invalid_beams: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-def quaternion_dcm(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (K, 3, 3) of unit quaternions q (K, 4) as ROS orders them (x, y, z, w)."""
-    x, y, z, w = (q[:, i] for i in range(4))
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-@dataclass(frozen=True)
-class Frames:
-    """A stream's conventions: the body frame (``flu`` or ``frd``) and the world frame (``enu`` or ``ned``)."""
-
-    body: str = "flu"
-    world: str = "enu"
-
-    def vector(self, v: np.ndarray) -> np.ndarray:
-        """Body-frame vectors (K, 3) into FRD."""
-        return v @ FLU_FRD if self.body == "flu" else v
-
-    def attitude(self, q: np.ndarray) -> np.ndarray:
-        """Roll, pitch, yaw (K, 3) [rad] of FRD in NED from the quaternions (K, 4) of the body in the world."""
-        C = quaternion_dcm(q / np.linalg.norm(q, axis=1, keepdims=True))
-        if self.world == "enu":
-            C = ENU_NED @ C
-        if self.body == "flu":
-            C = C @ FLU_FRD
-        return dcm_to_euler(C)
-
-    def position(self, p: np.ndarray, origin: tuple[float, float, float] | None, topic: str) -> np.ndarray:
-        """Local positions (K, 3) [m] in the world frame about ``origin`` (lat, lon [deg], alt [m]) into
-        geodetic latitude, longitude [rad] and altitude [m] (pymap3d, WGS-84)."""
-        import pymap3d
-
-        if origin is None:
-            raise DataError(f"{topic}: local positions need the frame's geodetic origin: --origin LAT_DEG,LON_DEG,ALT_M")
-        enu = p if self.world == "enu" else p @ ENU_NED
-        lat, lon, alt = pymap3d.enu2geodetic(enu[:, 0], enu[:, 1], enu[:, 2], *origin)
-        return np.column_stack([np.deg2rad(lat), np.deg2rad(lon), alt])
-
-
-def decode_imu_block(raw: list[bytes], cdr: bool) -> tuple[np.ndarray, np.ndarray] | None:
-    """Stamps (K,) [ns] and the 37 float64 (K, 37) of Imu messages of one length, or None when
-    the layout is not the fixed one (a big-endian CDR message, say)."""
-    first = raw[0]
-    if cdr:
-        if first[1] != 1:  # CDR_LE
-            return None
-        length = int.from_bytes(first[12:16], "little")  # frame_id's length with its NUL, after the header
-        start = 4 + ((12 + length + 7) // 8) * 8  # float64 aligned to 8 from the data's start
-    else:
-        length = int.from_bytes(first[12:16], "little")
-        start = 16 + length
-    if start + 8 * IMU_DOUBLES != len(first):
-        return None
-    block = np.frombuffer(b"".join(raw), dtype=np.uint8).reshape(len(raw), len(first))
-    sec = block[:, 4:8].copy().view("<i4" if cdr else "<u4")[:, 0].astype(np.int64)
-    nsec = block[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
-    doubles = block[:, start:].copy().view("<f8")
-    return sec * NS + nsec, doubles
-
-
-def imu_values(doubles: np.ndarray) -> dict[str, np.ndarray]:
-    """An Imu's orientation (x, y, z, w), its covariance's first entry, angular velocity and linear
-    acceleration from its 37 float64 (K, 37)."""
-    return {"q": doubles[:, 0:4], "q_cov0": doubles[:, 4], "gyro": doubles[:, 13:16], "acc": doubles[:, 25:28]}
-
-
-def decode_message(kind: str, msgtype: str, msg: Any) -> dict[str, Any]:
-    """One message's values for ``kind``."""
-    if kind == "imu":
-        return {"q": [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w],
-                "q_cov0": msg.orientation_covariance[0], "gyro": xyz(msg.angular_velocity),
-                "acc": xyz(msg.linear_acceleration)}
-    if kind == "dvl":
-        return decode_dvl(msgtype, msg)
-    if kind == "gt":
-        p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        return {"p": xyz(p), "q": [o.x, o.y, o.z, o.w], "v": xyz(msg.twist.twist.linear)}
-    if kind == "depth":
-        return {"pressure": msg.fluid_pressure}
-    if msgtype.endswith("NavSatFix"):
-        cov = np.asarray(msg.position_covariance, dtype=float)
-        return {"geodetic": [msg.latitude, msg.longitude, msg.altitude],
-                "std": float(np.sqrt(0.5 * (cov[0] + cov[4]))) if msg.position_covariance_type else np.nan}
-    cov = np.asarray(msg.pose.covariance, dtype=float)
-    return {"p": xyz(msg.pose.pose.position), "std": float(np.sqrt(0.5 * (cov[0] + cov[7]))) if cov.any() else np.nan}
-
-
-def xyz(v: Any) -> list[float]:
-    return [v.x, v.y, v.z]
-
-
-def decode_dvl(msgtype: str, msg: Any) -> dict[str, Any]:
-    """A DVL message's velocity (NaN when the DVL says it is invalid), beam velocities (NaN where a
-    beam is invalid) and beam unit vectors (NaN where the message has none)."""
-    nan4 = [np.nan] * N_BEAMS
-    if msgtype.endswith("TwistWithCovarianceStamped"):
-        return {"v": xyz(msg.twist.twist.linear), "beams": nan4, "units": [nan4[:3]] * N_BEAMS}
-    if msgtype.endswith("DVL"):  # Water Linked: beams[] with velocity and valid
-        beams = [b.velocity if b.valid else np.nan for b in msg.beams[:N_BEAMS]]
-        v = xyz(msg.velocity) if msg.velocity_valid else [np.nan] * 3
-        return {"v": v, "beams": beams + nan4[len(beams):], "units": [nan4[:3]] * N_BEAMS,
-                "altitude": msg.altitude}
-    velocity = np.asarray(msg.beam_velocity, dtype=float)[:N_BEAMS]
-    valid = np.isfinite(velocity)
-    if hasattr(msg, "beam_velocity_covar") and len(msg.beam_velocity_covar):
-        valid &= np.asarray(msg.beam_velocity_covar, dtype=float)[:N_BEAMS] >= 0  # -1: invalid, the convention
-    if hasattr(msg, "beam_velocities_valid"):
-        valid &= bool(msg.beam_velocities_valid)
-    covar = np.asarray(msg.velocity_covar, dtype=float)
-    v = xyz(msg.velocity) if not (covar[0] < 0) else [np.nan] * 3
-    return {"v": v, "beams": np.where(valid, velocity, np.nan).tolist(),
-            "units": [xyz(u) for u in msg.beam_unit_vec[:N_BEAMS]], "altitude": msg.altitude}
 
 
 def read_streams(bag: Path, topics: dict[str, str]) -> dict[str, Stream]:
@@ -263,23 +128,6 @@ def decode_stream(reader: Any, kind: str, topic: str, msgtype: str, raw: list[by
         t = np.array([stamp_ns(m) for m in messages], dtype=np.int64)
         v = stacked([decode_message(kind, msgtype, m) for m in messages])
     return ordered(kind, topic, msgtype, t, v, raw)
-
-
-def block_agrees(block: tuple[np.ndarray, np.ndarray], msg: Any) -> bool:
-    """Whether the array decoding of a block's first message is rosbags' to the bit."""
-    expected = decode_message("imu", "", msg)
-    got = imu_values(block[1][:1])
-    return block[0][0] == stamp_ns(msg) and all(np.array_equal(np.asarray(expected[k], dtype=float).ravel(),
-                                                               got[k].ravel()) for k in expected)
-
-
-def stamp_ns(msg: Any) -> int:
-    """A message's header stamp [ns since the epoch] (ROS 1's ``secs/nsecs`` as rosbags names ROS 2's)."""
-    return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
-
-
-def stacked(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    return {k: np.asarray([r[k] for r in rows], dtype=float) for k in rows[0]}
 
 
 def ordered(kind: str, topic: str, msgtype: str, t: np.ndarray, values: dict[str, np.ndarray], raw: list[bytes]) -> Stream:
