@@ -90,13 +90,18 @@ def sweep_label(hc) -> str | None:
 
 def main() -> None:
     """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate``, ``dvlprob check-data``
-    and ``dvlprob labels`` take Hydra overrides; anything else is a Hydra job."""
-    from dvlprob import commands
-
+    and ``dvlprob labels`` take Hydra overrides, ``dvlprob import-log`` its own options (no
+    config: ``dvlprob.data.bag``); anything else is a Hydra job."""
     if len(sys.argv) > 1 and sys.argv[1] == "report":
         from dvlprob import report
 
         sys.exit(report.main(sys.argv[2:]))
+    if len(sys.argv) > 1 and sys.argv[1] == "import-log":  # no config, no Hydra: a bag in, a mission out
+        from dvlprob.data import bag
+
+        sys.exit(bag.main(sys.argv[2:]))
+    from dvlprob import commands
+
     if len(sys.argv) > 1 and sys.argv[1] in commands.COMMANDS:
         try:
             sys.exit(commands.COMMANDS[sys.argv[1]](sys.argv[2:]))

@@ -9,8 +9,9 @@
                                                    training on them
     dvlprob export-log [overrides] --out DIR       the train and test trajectories of A-KIT or
                                                    the simulator as a log folder (data=log)
-    dvlprob import-log BAG --out DIR --mission NAME --topic imu=/a --topic dvl=/b [...]
-                                                   one ROS bag as one mission of a log folder
+
+``dvlprob import-log BAG ...`` (one ROS bag as one mission of a log folder) takes no config: the
+app runs ``dvlprob.data.bag`` for it.
 """
 
 from __future__ import annotations
@@ -184,13 +185,5 @@ def export_log_command(args: list[str]) -> int:
     return 0
 
 
-def import_log_command(args: list[str]) -> int:
-    """``dvlprob import-log BAG --out DIR --mission NAME --topic KIND=TOPIC ...``: ``dvlprob.data.bag``."""
-    from dvlprob.data import bag
-
-    return bag.main(args)
-
-
 COMMANDS: dict[str, Callable[[list[str]], int]] = {"calibrate": calibrate_command, "check-data": check_data_command,
-                                                   "labels": labels_command, "export-log": export_log_command,
-                                                   "import-log": import_log_command}
+                                                   "labels": labels_command, "export-log": export_log_command}

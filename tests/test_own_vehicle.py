@@ -192,3 +192,18 @@ def test_a_mission_without_gt_is_navigated(sim_root, sim_mission, tmp_path):
     assert np.linalg.norm(d[0, :2]) < 1.0
     track = json.loads((tmp_path / "no_gt" / "ekf_traj2.geojson").read_text())
     assert track["geometry"]["type"] == "LineString" and len(track["geometry"]["coordinates"]) > 10
+
+
+def test_the_mcap_walk_gives_rosbags_own_messages(sim_mission, tmp_path):
+    """dvlprob.data.mcap against rosbags' reader on the same MCAP bag: the same bytes per topic, in order."""
+    from rosbags.highlevel import AnyReader
+
+    from dvlprob.data import mcap
+
+    path = write_bag(tmp_path / "m", sim_mission, BagSpec(storage="mcap", streams=("gt", "fix")))
+    ours = mcap.raw_messages(path, {"/imu", "/dvl", "/odom", "/fix"})
+    with AnyReader([path]) as reader:
+        theirs = {t: [] for t in ours}
+        for c, _, data in reader.messages():
+            theirs[c.topic].append(bytes(data))
+    assert {t: [bytes(m) for m in v] for t, v in ours.items()} == theirs and len(theirs["/imu"]) == 6000

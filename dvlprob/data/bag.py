@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from dvlprob.data import mcap
 from dvlprob.data.akit import DataError
 from dvlprob.data.logfolder import Vehicle, write_mission, write_vehicle
 from dvlprob.data.rosmsg import (NS, TYPES, Frames, block_agrees, decode_imu_block, decode_message, imu_values,
@@ -90,9 +91,16 @@ def read_streams(bag: Path, topics: dict[str, str]) -> dict[str, Stream]:
         raw: dict[str, list[bytes]] = {kind: [] for kind in topics}
         kind_of = {topic: kind for kind, topic in topics.items()}
         connections = [c for c in reader.connections if c.topic in kind_of]
+        # one ROS 2 folder, or one ROS 1 file, is one reader: its own stream, without AnyReader's merge
+        source = reader.readers[0] if len(reader.readers) == 1 else reader
+        lists = {c.id: raw[kind_of[c.topic]] for c in connections}
         try:
-            for connection, _, data in reader.messages(connections=connections):
-                raw[kind_of[connection.topic]].append(bytes(data))
+            if mcap.files(bag):  # MCAP storage: its records walked directly (dvlprob.data.mcap)
+                for topic, messages in mcap.raw_messages(bag, set(kind_of)).items():
+                    raw[kind_of[topic]] = messages
+            else:
+                for connection, _, data in source.messages(connections=connections):
+                    lists[connection.id].append(data)
         except (sqlite3.DatabaseError, EOFError) as e:
             raise DataError(f"{bag}: truncated or corrupt ({e})") from e
         except Exception as e:
@@ -108,7 +116,7 @@ def decode_stream(reader: Any, kind: str, topic: str, msgtype: str, raw: list[by
     """One topic's raw messages decoded (the IMU as arrays, ``decode_imu_block``), in stamp order."""
     if not raw:
         raise DataError(f"--topic {kind}={topic}: no messages in the bag")
-    deserialise: Callable[[bytes], Any] = lambda data: reader.deserialize(data, msgtype)  # noqa: E731
+    deserialise: Callable[[bytes], Any] = lambda data: reader.deserialize(bytes(data), msgtype)  # noqa: E731
     stamps, values = [], []
     if kind == "imu":
         lengths = np.fromiter((len(r) for r in raw), dtype=np.int64, count=len(raw))
