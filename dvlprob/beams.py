@@ -23,8 +23,8 @@ def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndar
     v = traj.velocity(cfg.data.truth)
     if cfg.data.beams == "recorded":
         if traj.dvl.beams is None:
-            raise DataError(f"data.beams=recorded: trajectory {traj.number} of {cfg.data.root} records no beams (A-KIT and "
-                            "the simulator's folders do not; dvlprob export-log writes a log folder that does)")
+            raise DataError(f"data.beams=recorded: trajectory {traj.number} of {cfg.data.root} records no beams (A-KIT's "
+                            "DVL files do not; a log folder of import-log or export-log, or data=sim, does)")
         beams = drop_beams(traj.dvl.beams, traj.dvl.t, cfg.dvl.missing_beam_prob, cfg.dvl.dead_beams, cfg.dvl.outages,
                            stream(MISSING_BEAMS, cfg.seed, traj.number))
         return beams, v, build_context(traj, beams)

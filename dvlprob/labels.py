@@ -6,7 +6,8 @@ filter run on that trajectory's own beams and IMU: LS with its honest R through 
 (``ls_selfcal``), with the DVL error states of ``data.labels.dvl_states`` and the aiding a survey
 has in post-processing (``data.labels.aiding``: depth, and a position fix every
 ``ekf.fix_interval_s`` at ``ekf.fix_std_m``, as from a USBL). GT gives only the initial state and
-the simulated aids, as at a surface start with GNSS. The label is what the DVL should have read:
+the simulated aids, as at a surface start with GNSS; a log's mission without GT starts at its
+first fix and is aided by its own depth and fixes (``nav.mission``). The label is what the DVL should have read:
 the smoothed velocity at the DVL's point in its configured frame,
 ``C_b^d (C_hat^T v_hat^n + (w_ib - b_g) x l)`` (``dvlprob.dvl.velocity_at_dvl``).
 ``data.labels.source=gt`` gives GT there instead: what a perfect post-processing would give, the
@@ -46,9 +47,17 @@ def select(train: list[Trajectory], cfg: Config, source: str | None = None) -> t
     are the recorded DVL's, the label is GT's); ``source`` (default ``data.labels.source``) says
     which. Raises when none is left, naming the key."""
     gt = (source or cfg.data.labels.source) == "gt"  # GT labels need no IMU
-    lever_arm = check_lever_arm(cfg, train)
+    with_gt = [t for t in train if t.gt is not None]
+    lever_arm = check_lever_arm(cfg, with_gt) if with_gt else np.asarray(cfg.dvl.lever_arm_m, dtype=float)
     used, left_out = [], {}
     for traj in train:
+        if traj.gt is None:  # a mission of a log without GT: nothing to check it against, labelled as it is
+            if gt:
+                left_out[traj.number] = ["no GT: GT labels need GT"]
+                continue
+            log.info("trajectory %d has no GT: labelled from its own depth and fixes, unchecked", traj.number)
+            used.append(traj)
+            continue
         flags = check_trajectory(traj, lever_arm, imu=not gt)["flags"]
         if flags and traj.number not in cfg.data.labels.include_flagged:
             left_out[traj.number] = flags
@@ -91,7 +100,7 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
                               aiding=list(cfg.data.labels.aiding), smoother="rts")
     if sensor is None:
         sensor = LeastSquares(covariance=LSCovariance.propagated, beam_noise_std=cfg.dvl.noise_std,
-                              beam_pitch_deg=cfg.dvl.beam_pitch_deg)
+                              beam_pitch_deg=cfg.dvl.beam_pitch_deg, beam_unit_vectors=cfg.dvl.beam_unit_vectors)
     corrected, variance = sensor.predict_beams(beams)
     mount = DVLMount.from_config(cfg.dvl)
     aids = simulate_aiding(traj, ekf, stream(LABEL_AIDING, cfg.seed, traj.number))
@@ -107,11 +116,16 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
 def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list[np.ndarray], cfg: Config
                   ) -> dict[str, Any]:
     """The labels' error against GT at the DVL (``velocity_at_dvl`` of GT, the configured mount),
-    pooled over the labelled pings: ``{rmse, mean}`` per axis, and the same for raw LS on the
-    same beams (what the labels improve on)."""
+    pooled over the labelled pings of the trajectories with GT: ``{rmse, mean}`` per axis, and the
+    same for raw LS on the same beams (what the labels improve on); ``pings`` counts them all.
+    Without GT anywhere, only ``pings`` and the reason."""
     T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
+    pings = int(sum(np.isfinite(x).all(1).sum() for x in labels))
+    judged = [(t, label, b) for t, label, b in zip(trajs, labels, beams) if t.gt is not None]
+    if not judged:
+        return {"pings": pings, "reason": "no GT on the labelled trajectories: their quality is not known"}
     label_err, ls_err = [], []
-    for traj, label, b in zip(trajs, labels, beams):
+    for traj, label, b in judged:
         u = gt_labels(traj, cfg)
         ok = np.isfinite(label).all(1)
         label_err.append(label[ok] - u[ok])
@@ -123,7 +137,7 @@ def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list
         return {"rmse": dict(zip("xyz", map(float, np.sqrt(np.mean(e**2, 0))))),
                 "mean": dict(zip("xyz", map(float, e.mean(0))))}
 
-    return {**stats(label_err), "raw_ls": stats(ls_err), "pings": int(sum(np.isfinite(x).all(1).sum() for x in labels))}
+    return {**stats(label_err), "raw_ls": stats(ls_err), "pings": pings}
 
 
 def quality_table(rows: dict[Any, dict[str, Any]]) -> str:
@@ -135,5 +149,6 @@ def quality_table(rows: dict[Any, dict[str, Any]]) -> str:
 
     out = [f"{'traj':>5} {'labels RMSE x/y/z':>22} {'labels mean x/y/z':>24}   {'raw LS RMSE x/y/z':>22} "
            f"{'raw LS mean x/y/z':>24}  [m/s]"]
-    out += [f"{n!s:>5} {cells(q)}   {cells(q['raw_ls'])}" for n, q in rows.items()]
+    out += [f"{n!s:>5} {cells(q)}   {cells(q['raw_ls'])}" if "rmse" in q else f"{n!s:>5} {q['reason']}"
+            for n, q in rows.items()]
     return "\n".join(out)

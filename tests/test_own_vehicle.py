@@ -207,3 +207,49 @@ def test_the_mcap_walk_gives_rosbags_own_messages(sim_mission, tmp_path):
         for c, _, data in reader.messages():
             theirs[c.topic].append(bytes(data))
     assert {t: [bytes(m) for m in v] for t, v in ours.items()} == theirs and len(theirs["/imu"]) == 6000
+
+
+def test_the_simulator_records_eq7_beams(sim_root):
+    """data=sim with data.beams=recorded: the simulated DVL's own beams carry eq. (7)'s error (a
+    common beam bias b reads as b / cos(20 deg) on LS's z, noise 0.02 per beam), in a simulated set
+    of its own; the default set records none."""
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.data import resolve_root
+    from dvlprob.dvl import janus_matrix
+
+    cfg = config.load(composed([*SMALL_SIM, f"data.root={sim_root}", "data.beams=recorded", "dvl.bias=0.05"]))
+    root = resolve_root(cfg.data)
+    traj = load_trajectory(root, 1)
+    error = least_squares(traj.dvl.beams, janus_matrix()).velocity - traj.dvl.v
+    se = 0.02 / np.sqrt(len(error))  # LS's z noise std is 0.02 / (2 cos 20 deg) per ping; x, y's 0.02 / (2 sin 20 deg)
+    assert abs(error[:, 2].mean() - 0.05 / np.cos(np.deg2rad(20))) < 3 * se
+    assert np.abs(error[:, :2].mean(0)).max() < 3 * 0.02 / (2 * np.sin(np.deg2rad(20))) / np.sqrt(len(error))
+    default = resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data)
+    assert default != root and load_trajectory(default, 1).dvl.beams is None
+
+
+def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tmp_path):
+    """Simulated missions 1 and 2 without GT (their IMU's orientation, depth and fixes) label
+    themselves through the smoother from their first fix; MOGPRSensor trains on those labels and
+    is scored on mission 3, which has GT. The recorded beams are exact (the bag's T v), so the
+    learned model's per-ping error is the labels' alone."""
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.data import resolve_root
+
+    root = resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data)
+    log = tmp_path / "log"
+    for n in (1, 2, 3):
+        path = write_bag(tmp_path / f"m{n}", load_trajectory(root, n),
+                         BagSpec(storage="mcap", streams=("gt", "depth", "fix"), orientation=True))
+        gt = ["--topic", "gt=/odom"] if n == 3 else []
+        assert bag.main([str(path), "--out", str(log), "--mission", f"m{n}", *TOPICS, "--topic", "depth=/pressure",
+                         "--topic", "fix=/fix", *ORIGIN, *gt]) == 0
+    r = run_app("data=log", f"data.root={log}", "data.truth=smoothed", "data.train=[m1,m2]", "data.test=[m3]",
+                "estimator=mogpr_sensor_smoothed", *RUN, f"hydra.run.dir={tmp_path / 'run'}")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["labels"]["pings"] == 2 * 59 and "no GT" in m["labels"]["reason"]  # each mission's first epoch is its start
+    result = m["trajectories"]["3"]
+    assert result["velocity_rmse"]["norm"] < 0.01 and "ekf_rmse" in result

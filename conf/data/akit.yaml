@@ -4,6 +4,7 @@ root: ${oc.env:DVLPROB_DATA,../shared/data/A-KIT}
 train: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
 test: [12, 13]
 truth: dvl
+beams: synthesized # A-KIT records no beams: eq. (7) on the truth velocity (the paper's)
 reference: dvl     # what per-ping scores judge against: dvl (the recorded DVL, the paper's) | gt (GT at the DVL)
 # GT's velocity disagrees with GT's positions by -0.8% to +0.5% in scale per trajectory: put on its
 # track (docs/data.md), against which the DVL has one error on every trajectory. recorded: as the file.

@@ -9,6 +9,7 @@ reference: dvl     # what per-ping scores judge against: dvl (the recorded DVL, 
 dvl_time_offsets: none   # none | gt | imu: each trajectory's DVL clock offset (dvlprob.installation)
 installation: configured # configured (dvl.lever_arm_m) | calibrated (dvlprob calibrate on data.train)
 gt_velocity: recorded    # recorded | track (GT's velocity scaled and turned onto GT's positions)
+beams: synthesized       # synthesized (eq. 7 on the truth velocity) | recorded (the simulated DVL's own beams)
 imu_rate_hz: 100.0
 dvl_rate_hz: 1.0
 sim:
@@ -25,6 +26,7 @@ sim:
   lever_arm_m: ${dvl.lever_arm_m}
   mounting_deg: ${dvl.mounting_deg}
   seed: 0
+  beams: null         # the DVL's recorded beams: set from dvl.* when data.beams=recorded (config.load)
   imu_errors:
     enabled: true
     gyro_bias_dph: 0.01

@@ -62,6 +62,19 @@ class IMUErrorConfig:
 
 
 @dataclass
+class SimBeamsConfig:
+    """What the simulated DVL records as its beams (``data.beams=recorded`` on ``data=sim``): eq.
+    (eqn:7) on its recorded velocity at its geometry, with the run's ``dvl`` error (``config.load``
+    copies it here, so that only such a run has a simulated set of its own)."""
+
+    bias: float = 0.0
+    scale_factor: float = 0.0
+    noise_std: float = 0.0
+    beam_pitch_deg: float = 20.0
+    beam_unit_vectors: Optional[List[Any]] = None
+
+
+@dataclass
 class SimConfig:
     """Snapir-like mission simulator (``dvlprob.data.sim``)."""
 
@@ -97,6 +110,8 @@ class SimConfig:
     #: Seed of the missions' plans and IMU errors (mission n uses the stream (seed, n)).
     seed: int = 0
     imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
+    #: The DVL's recorded beams (null: it records its velocity only, as A-KIT's DVL files).
+    beams: Optional[SimBeamsConfig] = None
 
 
 @dataclass

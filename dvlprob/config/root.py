@@ -9,7 +9,7 @@ from typing import Any, Optional
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from dvlprob.config import data, dvl, ekf, error_model, estimator, tracking
-from dvlprob.config.data import DataConfig
+from dvlprob.config.data import DataConfig, SimBeamsConfig
 from dvlprob.config.dvl import DVLConfig
 from dvlprob.config.ekf import EKFConfig
 from dvlprob.config.error_model import ErrorModelConfig
@@ -53,7 +53,11 @@ def check(cfg: Config) -> None:
 
 def load(node: DictConfig) -> Config:
     """The typed config of a composed one: each group's dataclass, and the estimator's keys as a
-    plain dict (resolved), whatever its schema."""
+    plain dict (resolved), whatever its schema; with ``data.beams=recorded`` on the simulator,
+    the beams its DVL records (``SimConfig.beams``, from ``dvl``)."""
     cfg = OmegaConf.to_object(node)
+    if cfg.data.sim is not None and cfg.data.beams == "recorded":  # the simulated DVL records eq. (7)'s beams
+        d = cfg.dvl
+        cfg.data.sim.beams = SimBeamsConfig(d.bias, d.scale_factor, d.noise_std, d.beam_pitch_deg, d.beam_unit_vectors)
     cfg.estimator = OmegaConf.to_container(node.estimator, resolve=True)
     return cfg

@@ -19,6 +19,8 @@ GT_COLUMNS = ["Time [s]", "Longitude [rad]", "Latitude [rad]", "Altitude [m]",
               "V North [m/s]", "V East [m/s]", "V Down [m/s]",
               "Roll [rad]", "Pitch [rad]", "Yaw [rad]"]
 DVL_COLUMNS = ["Time [s]", "DVL X [m/s]", "DVL Y [m/s]", "DVL Z [m/s]"]
+#: The DVL file's beam velocities, where its DVL recorded them (the simulator's with ``data.beams=recorded``).
+BEAM_COLUMNS = [f"Beam {i} [m/s]" for i in range(1, 5)]
 #: Accepted deviation of the median sampling interval from the nominal one.
 RATE_TOLERANCE = 0.05
 #: An interval longer than this many nominal intervals is a gap.
@@ -105,6 +107,14 @@ def impossible_missing(t: np.ndarray, v: np.ndarray, max_speed_mps: float | None
     return v, tuple(float(x) for x in t[invalid])
 
 
+def has_beams(path: Path) -> bool:
+    """Whether a DVL file's header names the beam columns."""
+    if not path.is_file():
+        return False
+    with open(path) as f:
+        return BEAM_COLUMNS[0] in f.readline()
+
+
 def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
                     max_speed_mps: float | None = None) -> Trajectory:
     """Load and check trajectory ``n`` from an A-KIT root: GT and the DVL share their stamps, and
@@ -115,7 +125,7 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
     files = trajectory_files(Path(root), n)
     imu = read_table(files["IMU"], IMU_COLUMNS, imu_rate_hz)
     gt = read_table(files["GT"], GT_COLUMNS, dvl_rate_hz)
-    dvl = read_table(files["DVL"], DVL_COLUMNS, dvl_rate_hz)
+    dvl = read_table(files["DVL"], DVL_COLUMNS + (BEAM_COLUMNS if has_beams(files["DVL"]) else []), dvl_rate_hz)
     if gt.shape[0] != dvl.shape[0] or np.max(np.abs(gt[:, 0] - dvl[:, 0])) > EPOCH_TOLERANCE_S:
         raise DataError(f"{files['DVL']}: timestamps differ from {files['GT'].name} "
                         f"({dvl.shape[0]} vs {gt.shape[0]} rows); GT and DVL must share epochs")
@@ -128,19 +138,21 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
         number=n,
         imu=IMUData(t=imu[:, 0], acc=imu[:, 1:4], gyro=imu[:, 4:7]),
         gt=GroundTruth(t=gt[:, 0], lon=gt[:, 1], lat=gt[:, 2], alt=gt[:, 3], v_ned=gt[:, 4:7], euler=gt[:, 7:10]),
-        dvl=DVLData(t=dvl[:, 0], v=v),
+        dvl=DVLData(t=dvl[:, 0], v=v, beams=dvl[:, 4:8] if dvl.shape[1] > 4 else None),
         invalid_dvl=invalid,
     )
 
 
 def write_trajectory(root: Path, traj: Trajectory) -> None:
-    """Write a trajectory in the A-KIT layout (what the simulator produces)."""
+    """Write a trajectory in the A-KIT layout (what the simulator produces), with the DVL's beams
+    as extra columns of its DVL file where it has them."""
     files = trajectory_files(root, traj.number)
     files["IMU"].parent.mkdir(parents=True, exist_ok=True)
     tables = {
         "IMU": (IMU_COLUMNS, np.column_stack([traj.imu.t, traj.imu.acc, traj.imu.gyro])),
         "GT": (GT_COLUMNS, np.column_stack([traj.gt.t, traj.gt.lon, traj.gt.lat, traj.gt.alt, traj.gt.v_ned, traj.gt.euler])),
-        "DVL": (DVL_COLUMNS, np.column_stack([traj.dvl.t, traj.dvl.v])),
+        "DVL": (DVL_COLUMNS + (BEAM_COLUMNS if traj.dvl.beams is not None else []),
+                np.column_stack([traj.dvl.t, traj.dvl.v] + ([traj.dvl.beams] if traj.dvl.beams is not None else []))),
     }
     for kind, (columns, values) in tables.items():
         pd.DataFrame(values, columns=columns).to_csv(files[kind], index=False, float_format="%.12g")

@@ -25,7 +25,7 @@ from dvlprob import earth
 from dvlprob.config.data import MANOEUVRES, SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
-from dvlprob.dvl import mounting_dcm, velocity_at_dvl
+from dvlprob.dvl import beam_matrix, mounting_dcm, simulate_beams, velocity_at_dvl
 from dvlprob.files import digest
 from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
@@ -55,7 +55,7 @@ MANOEUVRE_WEIGHTS = dict(zip(MANOEUVRES, (0.5, 0.25, 0.25)))
 #: Hex digits of a simulated mission set's folder name (``config_key``), and the keys left out of
 #: it at the value that reproduces the missions simulated before them.
 SIM_KEY_LENGTH = 10
-NEUTRAL = {"straight": [], "dvl_time_offset_s": 0.0}
+NEUTRAL = {"straight": [], "dvl_time_offset_s": 0.0, "beams": None}
 
 
 @dataclass
@@ -213,12 +213,16 @@ def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
     measured = navigation_truth(mission, t_gt + cfg.dvl_time_offset_s) if cfg.dvl_time_offset_s else exact
     v_dvl = velocity_at_dvl(measured["v_body"], measured["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
     v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((samples, 3))
+    beams = None
+    if cfg.beams is not None:  # eq. (7) on the recorded velocity, its noise the mission's own stream
+        b = cfg.beams
+        beams = simulate_beams(v_dvl, b.bias, b.scale_factor, b.noise_std, rng, beam_matrix(b.beam_pitch_deg, b.beam_unit_vectors))
     return Trajectory(
         number=number,
         imu=IMUData(t=t_half[2::2], acc=acc, gyro=gyro),
         gt=GroundTruth(t=t_gt, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2],
                        v_ned=exact["v_ned"], euler=euler),
-        dvl=DVLData(t=t_gt, v=v_dvl),
+        dvl=DVLData(t=t_gt, v=v_dvl, beams=beams),
     )
 
 

@@ -47,7 +47,7 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded", ("estimator", "noise_level"): "likelihood",
            # issue 29: a vehicle's own logs (the recorded DVL's beams and geometry)
            ("dvl", "beam_unit_vectors"): None, ("estimator", "beam_unit_vectors"): None, ("data", "beams"): "synthesized",
-           ("data", "start"): None, ("data", "start_heading_deg"): None}
+           ("data", "start"): None, ("data", "start_heading_deg"): None, ("data", "sim", "beams"): None}
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
