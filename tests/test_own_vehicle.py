@@ -231,7 +231,7 @@ def test_the_simulator_records_eq7_beams(sim_root):
 
 def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tmp_path):
     """Simulated missions 1 and 2 without GT (their IMU's orientation, depth and fixes) label
-    themselves through the smoother from their first fix; MOGPRSensor trains on those labels and
+    themselves through the smoother from their first fix; LS with a fitted correction (ls_corrected) trains on those labels and
     is scored on mission 3, which has GT. The recorded beams are exact (the bag's T v), so the
     learned model's per-ping error is the labels' alone."""
     from dvlprob import config
@@ -247,7 +247,7 @@ def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tm
         assert bag.main([str(path), "--out", str(log), "--mission", f"m{n}", *TOPICS, "--topic", "depth=/pressure",
                          "--topic", "fix=/fix", *ORIGIN, *gt]) == 0
     r = run_app("data=log", f"data.root={log}", "data.truth=smoothed", "data.train=[m1,m2]", "data.test=[m3]",
-                "estimator=mogpr_sensor_smoothed", *RUN, f"hydra.run.dir={tmp_path / 'run'}")
+                "estimator=ls_corrected", *RUN, f"hydra.run.dir={tmp_path / 'run'}")
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["labels"]["pings"] == 2 * 59 and "no GT" in m["labels"]["reason"]  # each mission's first epoch is its start
