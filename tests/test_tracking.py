@@ -53,14 +53,15 @@ def rest(uri, path, body=None):
 
 
 def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
-    """hydra/launcher=submitit_local, 2 LS configurations as 2 processes (the same plugin and
-    code path as submitit_slurm): a parent and 2 FINISHED children in the server, with their
+    """An experiment of conf/experiment (scenarios_sim, narrowed to LS and eq. (7)) through
+    hydra/launcher=submitit_local, 2 biases as 2 processes (the same plugin and code path as
+    submitit_slurm): a parent and 2 FINISHED children in the server, with their
     metrics and artifacts read back over HTTP; the experiment's kind tag, the runs' names
     (estimator and the sweep's values) and descriptions (headline figures beside the oracle's)
     through the REST API."""
     uri = mlflow_server.uri
-    proc = popen(*dvlprob_args(tmp_path, uri, "estimator=ls", "dvl.bias=0.001,0.011", "hydra/launcher=submitit_local",
-                               experiment="sub"))
+    proc = popen(*dvlprob_args(tmp_path, uri, "+experiment=scenarios_sim", "hydra.sweeper.params={estimator:ls,+dvl_error:eqn7}",
+                               "dvl.bias=0.001,0.011", "hydra/launcher=submitit_local", experiment="sub"))
     out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, out
     runs = children(uri, "sub", "FINISHED")
@@ -79,7 +80,7 @@ def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     assert tags[tracking.EXPERIMENT_KIND_TAG] == tracking.EXPERIMENT_KIND
     found = rest(uri, "runs/search", {"experiment_ids": [exp["experiment"]["experiment_id"]]})["runs"]
     names = sorted(r["info"]["run_name"] for r in found if r["info"]["run_name"].startswith("ls"))
-    assert names == [f"ls dvl.bias={b}" for b in ("0.001", "0.011")]
+    assert names == [f"ls dvl.bias={b} +dvl_error=eqn7 estimator=ls" for b in ("0.001", "0.011")]  # the sweep's keys
     note = next(t["value"] for t in found[0]["data"]["tags"] if t["key"] == tracking.NOTE_TAG)
     assert "v RMSE norm" in note and "oracle" in note and "| 3 |" in note
 

@@ -6,7 +6,7 @@
 #   python -m dvlprob +experiment=calibration && dvlprob report --experiment calibration
 defaults:
   - override /data: akit
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml
 
 dvl:
   noise_std: 0.02
@@ -20,5 +20,3 @@ hydra:
       estimator: ls_honest,ls_selfcal,mogpr_sweep,mogpr_sensor_sweep,beamsnet
       dvl.scale_factor: 0.0,0.005,0.01
       dvl.bias: 0.001,0.011
-  launcher:
-    n_jobs: 2

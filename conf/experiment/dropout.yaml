@@ -4,7 +4,7 @@
 #   python -m dvlprob +experiment=dropout && dvlprob report --experiment dropout
 defaults:
   - override /data: akit
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml
 
 dvl:
   bias: 0.011
@@ -19,5 +19,3 @@ hydra:
       +dropout: none,p10,p25,dead3,dead12,outage30,p25_outage30
       estimator: ls_honest,mogpr_sensor_sweep
       ekf.update: velocity,beams
-  launcher:
-    n_jobs: 2

@@ -4,7 +4,7 @@
 defaults:
   - override /data: akit
   - override /estimator: mogpr_sweep
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml
 
 dvl:
   bias: 0.011
@@ -18,5 +18,3 @@ hydra:
     params:
       estimator.kernels: "[rbf],[matern32],[rq],[rbf,matern32],[rbf,rq],[matern32,rq],[rbf,matern32,rq]"
       estimator.ard: true,false
-  launcher:
-    n_jobs: 2

@@ -3,11 +3,11 @@
 # zero scale factor, LS / BeamsNet / MOGPR (the paper's rows) and MOGPRSensor with LS at the same
 # honest R policy beside it, train 1-11, test 12 and 13.
 #   make reproduce        (= python -m dvlprob +experiment=paper)
-# On a SLURM cluster, the same sweep with no code change (pip install hydra-submitit-launcher):
-#   python -m dvlprob +experiment=paper hydra/launcher=submitit_slurm hydra.launcher.partition=<p>
+# On a SLURM cluster, the same sweep with no code change (the cluster extra, which make install installs):
+#   python -m dvlprob +experiment=paper hydra/launcher=slurm hydra.launcher.partition=<p>
 defaults:
   - override /data: akit
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml
 
 data:
   # the paper's own setup: one clock for the DVL, GT and the IMU, GT at its own point and its
@@ -28,5 +28,3 @@ hydra:
     params:
       estimator: ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest
       dvl.bias: 0.001,0.003,0.005,0.007,0.009,0.011
-  launcher:
-    n_jobs: 2

@@ -8,7 +8,7 @@
 #   python -m dvlprob +experiment=scenarios && dvlprob report --experiment scenarios
 defaults:
   - override /data: akit
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml
 
 dvl:
   bias: 0.011
@@ -24,5 +24,3 @@ hydra:
     params:
       +dvl_error: eqn7,misalignment,beam_scale,speed_noise
       estimator: ls_honest,ls_selfcal,mogpr_sensor_sweep,mogpr_sensor_mounting,mogpr_sensor_speed,mogpr_sensor_smoothed,beamsnet,mogpr_sweep
-  launcher:
-    n_jobs: 2
