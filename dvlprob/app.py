@@ -103,6 +103,9 @@ def main() -> None:
     from dvlprob import commands
 
     if len(sys.argv) > 1 and sys.argv[1] in commands.COMMANDS:
+        if {"--help", "-h"} & set(sys.argv[2:]):
+            print(commands.usage(sys.argv[1]))
+            sys.exit(0)
         try:
             sys.exit(commands.COMMANDS[sys.argv[1]](sys.argv[2:]))
         except (DataError, ValueError) as e:

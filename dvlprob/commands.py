@@ -53,6 +53,14 @@ def options(args: list[str], flags: tuple[str, ...] = (), values: tuple[str, ...
     return overrides, found
 
 
+def usage(name: str) -> str:
+    """A command's ``--help``: its docstring, and where its Hydra overrides come from."""
+    doc = " ".join((COMMANDS[name].__doc__ or "").split())
+    return (f"usage: python -m dvlprob {name} [OVERRIDES] [OPTIONS]\n\n{doc}\n\n"
+            "OVERRIDES are Hydra overrides of the config tree in conf/ (e.g. data=akit \"data.train=[1,2]\"): every key "
+            "is in docs/configuration.md, and `python -m dvlprob --help` lists the groups.")
+
+
 def write_json(path: str | None, tree: dict[str, Any]) -> None:
     """A command's results as JSON in ``path`` (when given)."""
     if path:
