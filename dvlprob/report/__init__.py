@@ -94,11 +94,16 @@ def setup(runs) -> str:
             f"{', '.join(velocities)} (`data.dvl_time_offsets`, `data.installation`, `data.gt_velocity`; docs/data.md).")
 
 
+def parser() -> argparse.ArgumentParser:
+    """``dvlprob report``'s options."""
+    p = argparse.ArgumentParser(prog="dvlprob report", description=__doc__.splitlines()[0])
+    p.add_argument("--experiment", default="paper")
+    p.add_argument("--uri", default="sqlite:///runs/mlflow.db")
+    p.add_argument("--out", default="runs/report", type=Path)
+    return p
+
+
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="dvlprob report", description=__doc__.splitlines()[0])
-    parser.add_argument("--experiment", default="paper")
-    parser.add_argument("--uri", default="sqlite:///runs/mlflow.db")
-    parser.add_argument("--out", default="runs/report", type=Path)
-    args = parser.parse_args(argv)
+    args = parser().parse_args(argv)
     print(write(args.uri, args.experiment, args.out))
     return 0
