@@ -36,11 +36,12 @@ PREFIX = {config.SimConfig: "data.sim.", config.IMUErrorConfig: "data.sim.imu_er
           config.LabelsConfig: "data.labels.", config.TrainerConfig: "estimator.trainer."}
 
 
-def field_comments(cls: type) -> dict[str, str]:
-    """The ``#:`` comment lines above each field of a dataclass, joined: ``{name: text}``. Fields
-    on consecutive lines under one comment share it."""
+def field_comments(cls: type) -> tuple[dict[str, str], dict[str, str]]:
+    """The ``#:`` comment lines directly above each field of a dataclass, joined (``{name: text}``),
+    and the comments that fields on the consecutive lines below a commented one share with it."""
     lines = inspect.getsourcelines(cls)[0]
-    comments: dict[str, str] = {}
+    own: dict[str, str] = {}
+    shared: dict[str, str] = {}
     previous = None
     for node in ast.parse("".join(lines)).body[0].body:
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
@@ -49,11 +50,32 @@ def field_comments(cls: type) -> dict[str, str]:
                 above.insert(0, lines[k].strip()[2:].strip())
                 k -= 1
             if above:
-                comments[node.target.id] = " ".join(above)
-            elif previous is not None and previous.end_lineno == node.lineno - 1 and previous.target.id in comments:
-                comments[node.target.id] = comments[previous.target.id]
+                own[node.target.id] = " ".join(above)
+            elif previous is not None and previous.end_lineno == node.lineno - 1:
+                text = own.get(previous.target.id) or shared.get(previous.target.id)
+                if text:
+                    shared[node.target.id] = text
             previous = node
-    return comments
+    return own, shared
+
+
+def key_comments(cls: type) -> dict[str, str]:
+    """Each key's meaning in a schema and its bases: the comment directly above it in the most
+    derived class that has one; else, for a key a subclass overrides without a comment, its base's;
+    else the comment its run of consecutive fields shares."""
+    own: dict[str, str] = {}
+    shared: dict[str, str] = {}
+    for c in reversed(cls.__mro__):  # the base first, the subclass last
+        if dataclasses.is_dataclass(c):
+            o, s = field_comments(c)
+            own.update(o)
+            shared.update({k: v for k, v in s.items() if k not in own})
+    return {**shared, **own}
+
+
+def cell(text: str) -> str:
+    """Text in a Markdown table cell: its pipes escaped (``|v|`` stays ``|v|``)."""
+    return text.replace("|", "\\|")
 
 
 def default_of(f: dataclasses.Field) -> str:
@@ -93,10 +115,7 @@ def own_fields(cls: type) -> list[dataclasses.Field]:
 
 def schema_table(cls: type, prefix: str) -> list[str]:
     """One schema as a Markdown table of key, type, default and meaning."""
-    comments: dict[str, str] = {}
-    for c in reversed(cls.__mro__):
-        if dataclasses.is_dataclass(c):
-            comments.update(field_comments(c))
+    comments = key_comments(cls)
     base = next((b for b in cls.__mro__[1:] if dataclasses.is_dataclass(b)), None)
     doc = " ".join(inspect.getdoc(cls).split())
     rows = [f"`{cls.__name__}`" + (f" (the keys of `{base.__name__}` and these)" if base else "") + f": {doc}", "",
@@ -104,7 +123,7 @@ def schema_table(cls: type, prefix: str) -> list[str]:
     for f in own_fields(cls):
         owner = next(c for c in cls.__mro__ if f.name in getattr(c, "__annotations__", {}))
         rows.append(f"| `{prefix}{f.name}` | `{annotation_of(owner, f.name)}` | `{default_of(f)}` | "
-                    f"{comments.get(f.name, '').replace('|', '/')} |")
+                    f"{cell(comments.get(f.name, ''))} |")
     return rows + [""]
 
 
@@ -120,7 +139,7 @@ def yaml_header(path: Path) -> str:
         if not line and text:
             break
         text.append(line)
-    return " ".join(text).replace("|", "/")
+    return cell(" ".join(text))
 
 
 def group_options(group: str) -> list[str]:

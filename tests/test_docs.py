@@ -66,3 +66,33 @@ def test_configuration_reference_is_up_to_date():
 def test_readme_python_example_runs():
     (code,) = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     exec(compile(code, "README.md", "exec"), {"print": lambda *a: None})
+
+
+def test_the_reference_attaches_each_comment_to_its_own_key():
+    """Every field with a ``#:`` comment directly above it shows that comment in its row, a field
+    a subclass overrides without one shows its base's, and a table cell keeps ``|v|`` (issue 32:
+    dvl.beam_scale showed the clock offset's text, CalibratedLSConfig's covariance name's, |v| read /v/)."""
+    import dataclasses
+
+    from dvlprob import config
+    from dvlprob.config_reference import GROUP_SCHEMAS, field_comments, key_comments
+
+    schemas = [config.Config, *(c for group in GROUP_SCHEMAS.values() for c in group)]
+    checked = 0
+    for cls in schemas:
+        meaning = key_comments(cls)
+        for c in cls.__mro__:
+            if dataclasses.is_dataclass(c):
+                own, _ = field_comments(c)
+                for name, text in own.items():
+                    if c is cls or name not in field_comments(cls)[0]:
+                        assert meaning[name] == (field_comments(cls)[0].get(name) or text), (cls.__name__, name)
+                        checked += 1
+    assert checked > 100
+    page = (ROOT / "docs" / "configuration.md").read_text()
+    row = lambda key: next(line for line in page.splitlines() if line.startswith(f"| `{key}` |"))  # noqa: E731
+    assert "scale error per beam" in row("dvl.beam_scale") and "clock" not in row("dvl.beam_scale")
+    assert "clock" not in row("dvl.noise_speed_coeff") and "\\|v\\|" in row("dvl.noise_speed_coeff")
+    calibrated = page[page.index("`CalibratedLSConfig`"):]
+    assert "propagated" in calibrated[calibrated.index("| `estimator.covariance` |"):].splitlines()[0]
+    assert "option family" not in calibrated[calibrated.index("| `estimator.covariance` |"):].splitlines()[0]

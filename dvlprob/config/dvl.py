@@ -56,11 +56,11 @@ class DVLConfig:
     #: error per beam [-] (transducer beam-angle errors); the growth c of the beam noise std
     #: with the speed, ``noise_std + c |v|`` [m/s per m/s].
     true_mounting_deg: Optional[List[float]] = None
+    beam_scale: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    noise_speed_coeff: float = 0.0
     #: The simulated DVL's true clock offset [s] (``data=sim``: its sample stamped t is the velocity
     #: at t + d; the oracle and the floor are told it).
     true_time_offset_s: float = 0.0
-    beam_scale: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
-    noise_speed_coeff: float = 0.0
 
 
 def check(dvl: DVLConfig) -> None:
