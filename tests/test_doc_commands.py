@@ -187,3 +187,9 @@ def test_the_docs_show_commands():
 @pytest.mark.parametrize("where, command", COMMANDS, ids=[f"{w}:{c[:60]}" for w, c in COMMANDS])
 def test_every_command_in_the_docs_composes(where, command):
     check_command(command)
+
+
+def test_the_docs_call_the_tool_one_way():
+    """One way to call the tool in every doc (the README says how): ``python -m dvlprob``."""
+    odd = [(w, c) for w, c in COMMANDS if not c.startswith(("python -m dvlprob", "make "))]
+    assert not odd

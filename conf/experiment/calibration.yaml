@@ -3,7 +3,7 @@
 # the systematic beam errors. Scale factor 0, 0.005, 0.01 x bias 0.001, 0.011 x {LS (honest R),
 # LS self-calibrating (ls_selfcal: DVL states in the filter, no training data), MOGPR, MOGPRSensor,
 # BeamsNet}, noise 0.02, train 1-11, test 12 and 13 (30 configurations).
-#   python -m dvlprob +experiment=calibration && dvlprob report --experiment calibration
+#   python -m dvlprob +experiment=calibration && python -m dvlprob report --experiment calibration
 defaults:
   - override /data: akit
   - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml

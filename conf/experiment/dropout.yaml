@@ -1,7 +1,7 @@
 # @package _global_
 # Missing beams and outages (issue 9): each scenario of conf/dropout x {LS (honest R), MOGPRSensor}
 # x {velocity, beams} update, A-KIT, bias 0.011, noise 0.02 (28 configurations).
-#   python -m dvlprob +experiment=dropout && dvlprob report --experiment dropout
+#   python -m dvlprob +experiment=dropout && python -m dvlprob report --experiment dropout
 defaults:
   - override /data: akit
   - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml

@@ -8,7 +8,7 @@
 # and offset), MOGPRSensor on GT labels and on smoothed labels (the learned ones), train 1-11, test
 # 12 and 13; the report adds the floor and the floor of the DVL corrected by the linear fit. Five
 # jobs one after the other (each GP fit uses both cores): about 3 min on 2 cores.
-#   python -m dvlprob +experiment=real_dvl && dvlprob report --experiment real_dvl
+#   python -m dvlprob +experiment=real_dvl && python -m dvlprob report --experiment real_dvl
 #   python -m dvlprob +experiment=real_dvl hydra.mode=RUN estimator=ls_calibrated   (one run of it)
 defaults:
   - override /data: akit

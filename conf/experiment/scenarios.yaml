@@ -5,7 +5,7 @@
 # the misalignment in its mean), BeamsNet, MOGPR}, A-KIT, bias 0.011, scale 0.01, noise 0.02
 # (32 configurations; the oracle removes each scenario's true error, so "x% of the oracle" keeps its
 # meaning). On the simulator, with a straight constant-speed test mission: +experiment=scenarios_sim.
-#   python -m dvlprob +experiment=scenarios && dvlprob report --experiment scenarios
+#   python -m dvlprob +experiment=scenarios && python -m dvlprob report --experiment scenarios
 defaults:
   - override /data: akit
   - override /hydra/launcher: local   # joblib on 2 cores: conf/hydra/launcher/local.yaml

@@ -4,7 +4,7 @@ allowed values and check, so that every option is checked before any data is loa
     data.py  dvl.py  estimator.py  ekf.py  error_model.py  tracking.py   the groups
     root.py       ``Config`` (one section per group), ``check`` (each group's), ``load``
     rules.py      the checks the groups share
-    store.py      the ConfigStore registration (the only Hydra import)
+    store.py      the ConfigStore registration (the config package's only Hydra import)
 
 The YAML files under ``conf/`` hold the values; these classes hold the schema and defaults.
 """

@@ -167,7 +167,7 @@ class DataConfig:
     #: GT's reference point relative to the IMU, body frame [m]: GT is moved to the IMU's point
     #: before anything uses it (a reference INS reports its own point, not the IMU's).
     gt_lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    #: ``configured`` (``gt_lever_arm_m`` as given) or ``calibrated``: GT's point from ``dvlprob
+    #: ``configured`` (``gt_lever_arm_m`` as given) or ``calibrated``: GT's point from ``python -m dvlprob
     #: calibrate`` on the training trajectories (eq. (1) sees the DVL against GT, ``dvl.lever_arm_m``
     #: minus GT's point; fitted jointly with the clock offsets unless ``dvl_time_offsets=none``;
     #: ``dvlprob.installation``).
@@ -179,7 +179,7 @@ class DataConfig:
     gt_velocity: str = "recorded"
     #: Each trajectory's DVL clock offset d (its sample stamped t measures at t + d; ``dvlprob.installation``):
     #: ``none`` (d = 0, one clock), ``gt`` (fitted against GT jointly with the installation,
-    #: ``dvlprob calibrate``: a data-preparation step like the IMU files' clock fix) or ``imu`` (from
+    #: ``python -m dvlprob calibrate``: a data-preparation step like the IMU files' clock fix) or ``imu`` (from
     #: the DVL and the IMU alone, no GT: the filter's clock-offset state, iterated). ``dvl.time_offset_s``
     #: is added to each.
     dvl_time_offsets: str = "none"

@@ -63,8 +63,10 @@ class EKFConfig:
     #: beams leave unobserved does not drift like pure INS. Off: such pings propagate only.
     motion_constraint: bool = True
     #: Std [m/s] and correlation time [s] of the body velocity's y and z on the Snapir's training
-    #: trajectories 1-11 (GT; ``python -m dvlprob calibrate data=akit`` prints them): RMS 0.234 /
-    #: 0.051 m/s, tau 28.6 / 3.8 s (integral of the autocorrelation to its first zero).
+    #: trajectories 1-11, GT's velocity as recorded (``python -m dvlprob calibrate data=akit
+    #: data.gt_velocity=recorded`` prints them): RMS 0.234 / 0.051 m/s, tau 28.6 / 3.8 s (integral of
+    #: the autocorrelation to its first zero); with GT on its track (data=akit's default) 0.234 /
+    #: 0.050 m/s, 28.7 / 0.8 s (docs/data.md), which these defaults do not follow.
     constraint_std_mps: List[float] = field(default_factory=lambda: [0.234, 0.051])
     constraint_time_s: List[float] = field(default_factory=lambda: [28.6, 3.8])
     #: DVL error states estimated online, closed loop, with both updates (``dvlprob.nav.states``):
