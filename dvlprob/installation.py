@@ -67,7 +67,7 @@ from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.dvl import beam_matrix, ls_covariance
 from dvlprob.nav.measurements import DVLMount, velocity_updates
-from dvlprob.nav.mission import navigate
+from dvlprob.nav.mission import navigate, start_state
 from dvlprob.rotations import cross, euler_to_dcm
 
 log = logging.getLogger(__name__)
@@ -183,7 +183,8 @@ def imu_time_offset(traj: Trajectory, cfg: Config) -> tuple[float, float]:
     mount = DVLMount.from_config(cfg.dvl)
     R = ls_covariance(np.ones((len(traj.dvl.v), 4)), beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), cfg.dvl.noise_std)
     _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount),
-                      dataclasses.replace(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"))
+                      dataclasses.replace(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"),
+                      start=start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
     solution = GroundTruth(t=nav.t, lat=nav.pos[:, 0], lon=nav.pos[:, 1], alt=nav.pos[:, 2], v_ned=nav.v_ned,
                            euler=nav.euler)
     fit = AccelerationFit(traj, solution, nav.b_a[-1], nav.b_g[-1], mount)

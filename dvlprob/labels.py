@@ -33,7 +33,7 @@ from dvlprob.dvl import beam_matrix, least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.nav.measurements import DVLMount, beam_updates
-from dvlprob.nav.mission import navigate, simulate_aiding
+from dvlprob.nav.mission import navigate, simulate_aiding, start_state
 from dvlprob.streams import LABEL_AIDING, stream
 
 log = logging.getLogger(__name__)
@@ -104,7 +104,9 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     corrected, variance = sensor.predict_beams(beams)
     mount = DVLMount.from_config(cfg.dvl)
     aids = simulate_aiding(traj, ekf, stream(LABEL_AIDING, cfg.seed, traj.number))
-    _, sm = navigate(traj, beam_updates(corrected, variance, beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), mount), ekf, aids)
+    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
+    _, sm = navigate(traj, beam_updates(corrected, variance, T, mount), ekf, aids,
+                     start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)

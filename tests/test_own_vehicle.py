@@ -194,6 +194,32 @@ def test_a_mission_without_gt_is_navigated(sim_root, sim_mission, tmp_path):
     assert track["geometry"]["type"] == "LineString" and len(track["geometry"]["coordinates"]) > 10
 
 
+def test_static_alignment_without_an_imu_orientation(sim_mission, tmp_path):
+    """An IMU that gives no orientation: roll and pitch from the specific force over the first 10 s
+    (the simulated mission's straight, level lead-in), the heading from data.start_heading_deg;
+    without it the run exits 2 naming the key. The start attitude against the simulator's truth."""
+    from dvlprob.nav.mission import start_without_gt
+
+    path = write_bag(tmp_path / "m", sim_mission, BagSpec(storage="mcap", streams=("gt", "fix")))
+    log = tmp_path / "log"
+    assert bag.main([str(path), "--out", str(log), "--mission", "m", *TOPICS, "--topic", "fix=/fix"]) == 0
+    traj = logfolder.load_mission(log, 1)
+    assert traj.imu.euler is None
+    yaw = float(np.rad2deg(sim_mission.gt.euler[0, 2]))
+    start = start_without_gt(traj, heading_deg=yaw)
+    truth = sim_mission.gt.euler[0]
+    from dvlprob.rotations import dcm_to_euler
+
+    assert np.abs(dcm_to_euler(start.C[None])[0, :2] - truth[:2]).max() < np.deg2rad(0.05)  # navigation-grade IMU
+    assert np.linalg.norm(start.v - sim_mission.gt.v_ned[0]) < 0.01
+    assert bag.main([str(path), "--out", str(log), "--mission", "m2", *TOPICS, "--topic", "fix=/fix"]) == 0
+    run = ["data=log", f"data.root={log}", "data.train=[m]", "data.test=[m2]", "estimator=ls_honest", *RUN]
+    r = run_app(*run, f"hydra.run.dir={tmp_path / 'no_heading'}")
+    assert r.returncode == 2 and "data.start_heading_deg" in r.stderr
+    r = run_app(*run, f"data.start_heading_deg={yaw}", f"hydra.run.dir={tmp_path / 'aligned'}")
+    assert r.returncode == 0, r.stderr
+
+
 def test_the_mcap_walk_gives_rosbags_own_messages(sim_mission, tmp_path):
     """dvlprob.data.mcap against rosbags' reader on the same MCAP bag: the same bytes per topic, in order."""
     from rosbags.highlevel import AnyReader

@@ -48,17 +48,17 @@ def data_files(root: Path, n: int) -> list[Path]:
 
 
 def resolve_missions(cfg: DataConfig) -> None:
-    """``data.train`` and ``data.test`` as trajectory numbers, in place: a log folder's missions may
-    be named (``log.mission_number``); elsewhere a name is a DataError naming the key."""
+    """``data.train`` and ``data.test`` as trajectory numbers, in place: a log folder's missions by
+    name or number (``logfolder.mission_number``, a DataError naming the key for one it lacks);
+    elsewhere a name is a DataError naming the key."""
+    log_folder = cfg.sim is None and vehicle_log.is_log(Path(cfg.root))
     for key in ("train", "test"):
-        names = list(getattr(cfg, key))
-        if all(isinstance(n, int) for n in names):
-            if cfg.sim is not None or not vehicle_log.is_log(Path(cfg.root)):
-                continue
-        elif cfg.sim is not None or not vehicle_log.is_log(Path(cfg.root)):
-            bad = next(n for n in names if not isinstance(n, int))
+        given = list(getattr(cfg, key))
+        if log_folder:
+            setattr(cfg, key, [vehicle_log.mission_number(cfg.root, n, f"data.{key}") for n in given])
+        elif not all(isinstance(n, int) for n in given):
+            bad = next(n for n in given if not isinstance(n, int))
             raise DataError(f"data.{key}: {bad!r} is not a trajectory number ({cfg.root} names its trajectories by number)")
-        setattr(cfg, key, [vehicle_log.mission_number(cfg.root, n, f"data.{key}") for n in names])
 
 
 def load_split(cfg: DataConfig, root: Path, max_speed_mps: float | None = None, progress: bool = False

@@ -33,13 +33,25 @@ def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) 
 STATIC_ALIGNMENT_S = 10.0
 
 
-def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading_deg: float | None = None) -> NavState:
+def start_state(traj: Trajectory, start: list[float] | None = None, heading_deg: float | None = None,
+                C_bd: np.ndarray | None = None) -> NavState:
+    """Where the filter starts: GT's state at the first epoch the IMU covers, or for a mission
+    without GT ``start_without_gt`` (``data.start``, ``data.start_heading_deg``, the DVL's C_b^d)."""
+    if traj.gt is not None:
+        return NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
+    return start_without_gt(traj, start, heading_deg, C_bd)
+
+
+def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading_deg: float | None = None,
+                     C_bd: np.ndarray | None = None) -> NavState:
     """A mission without GT starts at its first DVL epoch the IMU covers (as ``ins.first_epoch``
     for GT; sample 0 covers one interval before its stamp): at its first
     position fix (else ``start``, [lat_deg, lon_deg, alt_m], ``data.start``), at its depth there
     when it has a depth sensor, with the IMU's own attitude (else a static alignment over the first
     ``STATIC_ALIGNMENT_S``, heading ``heading_deg``, ``data.start_heading_deg``) and the velocity of
-    the first DVL sample that has one, turned into NED. A ValueError names the key it lacks."""
+    the first DVL sample that has one, from the DVL frame (``C_bd``, C_b^d; default the body's) into
+    NED (its lever-arm term, w x l, left out: the start's velocity std covers it). A ValueError
+    names the key it lacks."""
     epochs = traj.dvl.epochs
     covered = np.flatnonzero(epochs >= traj.imu.t[0] - np.median(np.diff(traj.imu.t[:100])))
     if not covered.size:
@@ -64,20 +76,18 @@ def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading
                          "(static alignment)")
     C = euler_to_dcm(euler)
     finite = covered[np.isfinite(traj.dvl.v[covered]).all(1)]
-    v_body = traj.dvl.v[finite[0]] if finite.size else np.zeros(3)
+    v_body = traj.dvl.v[finite[0]] @ (np.eye(3) if C_bd is None else C_bd) if finite.size else np.zeros(3)
     return NavState(t0, pos, C @ v_body, C)
 
 
 def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
              aids: list[list[Measurement]] | None = None, start: NavState | None = None
              ) -> tuple[EKFResult, Solution | None]:
-    """``INSDVLFilter(cfg).run`` over the trajectory from ``start`` (default: its GT state at the
-    first epoch the IMU covers; a mission without GT: ``start_without_gt``), with
+    """``INSDVLFilter(cfg).run`` over the trajectory from ``start`` (default ``start_state``), with
     ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams and each epoch's
     aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts`` (else None)."""
     if start is None:
-        start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt)) if traj.gt is not None \
-            else start_without_gt(traj)
+        start = start_state(traj)
     if cfg.motion_constraint:
         constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
                                                       float(np.median(np.diff(traj.dvl.t))))

@@ -28,7 +28,7 @@ from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed,
 from dvlprob.nav.ekf import EKFResult, Measurement, Solution
 from dvlprob.nav.ins import dead_reckon
 from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
-from dvlprob.nav.mission import navigate, simulate_aiding, start_without_gt
+from dvlprob.nav.mission import navigate, simulate_aiding, start_state
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
 from dvlprob.streams import AIDING, stream
@@ -114,12 +114,12 @@ NO_GT = "a mission without GT: navigated, not scored (every score needs GT)"
 def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Scored:
     """A test mission without GT: its beams through the trained ``estimator`` and the EKF (and
     smoother) with the log's own depth and fixes as aiding, from ``nav.mission.start_without_gt``
-    (``data.start``, ``data.start_heading_deg``). Its ``result`` has no score, the reason, the
+    (``data.start``, ``data.start_heading_deg``; ``nav.mission.start_state``). Its ``result`` has no score, the reason, the
     final position and its std where the filter has position states, and the mean NIS."""
     beams, v, context = synthesize_beams(traj, cfg)
     v_hat, cov = estimator.predict(beams, context)
     aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
-    start = start_without_gt(traj, cfg.data.start, cfg.data.start_heading_deg)
+    start = start_state(traj, cfg.data.start, cfg.data.start_heading_deg, DVLMount.from_config(cfg.dvl).C_bd)
     filtered, smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf, aids,
                                   start)
     final = smoothed if smoothed is not None else filtered
