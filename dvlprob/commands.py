@@ -75,33 +75,41 @@ def load(cfg: Config, numbers: list[int]) -> list:
     return [load_trajectory(root, n, cfg.data.imu_rate_hz, cfg.data.dvl_rate_hz, cfg.dvl.max_speed_mps) for n in numbers]
 
 
-def compose_config(overrides: list[str]) -> Config:
-    """The typed config of ``conf/`` with Hydra overrides, outside a Hydra job, checked."""
+def compose_config(overrides: list[str], test_set: bool = True) -> Config:
+    """The typed config of ``conf/`` with Hydra overrides, outside a Hydra job, checked; without
+    ``test_set``, ``data.test`` emptied and not checked (a command that does not use it)."""
     cfg = config.load(composed(overrides))
-    config.check(cfg)
+    if not test_set:
+        cfg.data.test = []
+    config.check(cfg, test_set)
     resolve_missions(cfg.data)
     return cfg
 
 
 def calibrate_command(args: list[str]) -> int:
-    """``dvlprob calibrate [overrides] [--json FILE]``: scale factor, mounting, lever arm and each
-    trajectory's DVL clock offset from the training trajectories (``data.train``) with GT (its
-    velocity on its track with ``data.gt_velocity=track``), with
-    standard errors (clock offsets unless ``data.dvl_time_offsets=none``), the epochs rejected as
-    outliers, and the statistics of the EKF's motion constraint."""
-    overrides, opts = options(args)
-    cfg = compose_config(overrides)
+    """``dvlprob calibrate [overrides] [--json FILE] [--fix-time-offsets]``: scale factor, mounting,
+    lever arm and each trajectory's DVL clock offset from the trajectories of ``data.train`` with
+    GT (its velocity on its track with ``data.gt_velocity=track``; ``data.test`` is not used, so not
+    checked), with standard errors, the epochs rejected as outliers, a warning for a lever arm the
+    data's motion does not support (``calibrate.lever_arm_warnings``), and the statistics of the
+    EKF's motion constraint. The clock offsets are always fitted (``data.dvl_time_offsets`` says what a
+    run applies, not what calibrate may see); ``--fix-time-offsets`` holds them at 0."""
+    overrides, opts = options(args, flags=("--fix-time-offsets",))
+    cfg = compose_config(overrides, test_set=False)
     trajs = load(cfg, list(cfg.data.train))
     track = installation.track_factors(cfg, trajs)  # against GT as a run uses it
     trajs = [installation.on_track(t, track) for t in trajs]
-    cal = calibrate.cached_calibration(cfg.cache_dir, trajs, cfg.data.dvl_time_offsets != "none")
+    cal = calibrate.cached_calibration(cfg.cache_dir, trajs, not opts["--fix-time-offsets"])
     std, tau = calibrate.motion_statistics(trajs)
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
           f"(eq. (1) of dvlprob.calibrate):")
     print(cal.table())
+    warnings = calibrate.lever_arm_warnings(cal)
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
     print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
           f"ekf.constraint_time_s=[{tau[0]:.1f},{tau[1]:.1f}]")
-    write_json(opts["--json"], {**cal.as_json(), "trajectories": list(cfg.data.train),
+    write_json(opts["--json"], {**cal.as_json(), "trajectories": list(cfg.data.train), "warnings": warnings,
                                 "motion_constraint": {"constraint_std_mps": std.tolist(), "constraint_time_s": tau.tolist()}})
     return 0
 

@@ -1,6 +1,7 @@
 """DVL installation calibration and the data checks, on simulator ground truth and on A-KIT."""
 
 import dataclasses
+import json
 
 import numpy as np
 
@@ -84,3 +85,24 @@ def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_ro
     rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
     assert rows["12"].rstrip().endswith("ok") and rows["13"].rstrip().endswith("ok")
     assert "pure-INS attitude drift" in rows["4"]  # PROVENANCE.md: the rebuilt IMU of 4 disagrees with GT
+
+
+def test_calibrate_is_a_tool_it_fits_what_it_is_given_and_always_the_clock(tmp_path):
+    """Issue 30: calibrate fits data.train whatever data.test says (here the default test set, which
+    overlaps it), fits the DVL's clock offsets whatever data.dvl_time_offsets says (data=sim runs
+    with none), finds the simulator's 0.7 s within 0.05 s on every mission, and with the offsets
+    held at 0 (--fix-time-offsets) the 0.7 s turns into a vertical lever arm beyond any vehicle's,
+    of which it warns."""
+    from tests.conftest import run_app
+
+    sim = ["data=sim", "dvl.true_time_offset_s=0.7", f"data.root={tmp_path}/sim", "data.sim.n_trajectories=2",
+           "data.train=[1,2]", "cache_dir=null"]
+    fits = []
+    for extra in ([], ["--fix-time-offsets"]):
+        r = run_app("calibrate", *sim, "--json", str(tmp_path / "c.json"), *extra)
+        assert r.returncode == 0, r.stderr
+        fits.append((json.loads((tmp_path / "c.json").read_text()), r.stderr))
+    (fitted, err), (fixed, fixed_err) = fits
+    assert all(abs(o["value"] - 0.7) < 0.05 for o in fitted["time_offset_s"].values()) and not fitted["warnings"]
+    assert all(o["value"] == 0.0 for o in fixed["time_offset_s"].values())
+    assert fixed["installation"]["lever_z_m"]["value"] > 2.0 and "lever arm z" in fixed_err and fixed["warnings"]

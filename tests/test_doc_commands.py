@@ -23,7 +23,7 @@ CALLS = (".venv/bin/python -m dvlprob", "python -m dvlprob", "dvlprob")
 #: A command line: one of the calls (then a space or the end), or make.
 COMMAND = re.compile(r"^(?:(?:\.venv/bin/python -m dvlprob|python -m dvlprob|dvlprob)(?: |$)|make )")
 #: A subcommand's own options: flags, and options that take a value.
-OWN = {"calibrate": ((), ("--json",)), "check-data": (("--warn-only",), ("--json",)), "labels": ((), ("--json",)),
+OWN = {"calibrate": (("--fix-time-offsets",), ("--json",)), "check-data": (("--warn-only",), ("--json",)), "labels": ((), ("--json",)),
        "export-log": ((), ("--out",))}
 
 
@@ -99,7 +99,7 @@ def sweep(overrides: list[str], hydra_params: dict[str, str]) -> list[list[str]]
 
 #: Jobs already checked (many docs show the same command), and Hydra's composition of each set of
 #: group choices (0.3 s each): a job's plain values are merged onto it with the schema's types.
-CHECKED: set[tuple[str, ...]] = set()
+CHECKED: set[tuple[tuple[str, ...], bool]] = set()
 COMPOSED: dict[tuple[str, ...], object] = {}
 GROUPS = {p.relative_to(ROOT / "conf").as_posix() for p in (ROOT / "conf").rglob("*") if p.is_dir()}
 
@@ -122,9 +122,10 @@ def job_config(job: list[str]):
     return node
 
 
-def check_job(overrides: list[str]) -> int:
+def check_job(overrides: list[str], test_set: bool = True) -> int:
     """Compose a job's overrides (hydra config too), then each job of its sweep through the
-    config's checks and the estimator's constructor; the number of jobs."""
+    config's checks (``data.test`` only with ``test_set``: calibrate does not use it) and the
+    estimator's constructor; the number of jobs."""
     from dvlprob import config
     from dvlprob.config.store import CONF_DIR, register
     from dvlprob.run.job import build_estimator
@@ -139,12 +140,14 @@ def check_job(overrides: list[str]) -> int:
         params = first.hydra.sweeper.get("params")
         jobs = sweep(overrides, OmegaConf.to_container(params) if params else {})
         for job in jobs:
-            if tuple(job) in CHECKED:
+            if (tuple(job), test_set) in CHECKED:
                 continue
             cfg = config.load(job_config(job))
-            config.check(cfg)
+            if not test_set:
+                cfg.data.test = []
+            config.check(cfg, test_set)
             build_estimator(cfg)
-            CHECKED.add(tuple(job))
+            CHECKED.add((tuple(job), test_set))
     return len(jobs)
 
 
@@ -171,7 +174,7 @@ def check_command(command: str) -> None:
         from dvlprob.commands import options
 
         overrides, _ = options(rest, *OWN[name])
-        check_job(overrides)
+        check_job(overrides, test_set=name != "calibrate")
     else:
         check_job(args)
 

@@ -192,13 +192,14 @@ class DataConfig:
     labels: LabelsConfig = field(default_factory=LabelsConfig)
 
 
-def check(data: DataConfig) -> None:
-    """The split, the rates, the labels' options and the simulator's: a ValueError naming the key."""
-    for key in ("train", "test"):
+def check(data: DataConfig, test_set: bool = True) -> None:
+    """The split (``data.test`` only where it is used: ``test_set``), the rates, the labels' options
+    and the simulator's: a ValueError naming the key."""
+    for key in ("train", "test") if test_set else ("train",):
         if not getattr(data, key):
             raise ValueError(f"data.{key} is empty: name the trajectories to {key} on, e.g. data.{key}=[1,2]")
     overlap = set(data.train) & set(data.test)
-    if overlap:
+    if overlap and test_set:
         raise ValueError(f"data.train and data.test share trajectories {sorted(overlap)}")
     at_least("data.imu_rate_hz", data.imu_rate_hz, 0.0, strict=True)
     at_least("data.dvl_rate_hz", data.dvl_rate_hz, 0.0, strict=True)

@@ -37,10 +37,10 @@ class Config:
     figures: bool = True
 
 
-def check(cfg: Config) -> None:
+def check(cfg: Config, test_set: bool = True) -> None:
     """Every group's options (a ValueError naming the key), before any data is loaded or model
-    trained."""
-    data.check(cfg.data)
+    trained; ``data.test`` only where it is used (``test_set``; ``calibrate`` fits ``data.train``)."""
+    data.check(cfg.data, test_set)
     dvl.check(cfg.dvl)
     estimator.check(cfg.estimator)
     error_model.check(cfg.error_model, list(cfg.data.train))
