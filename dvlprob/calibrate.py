@@ -316,30 +316,6 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
                        by_traj)
 
 
-#: A lever arm calibrate warns of: a component whose standard error exceeds LEVER_ARM_STD_M (the
-#: motion does not observe it: straight legs, no turn), or one longer than PLAUSIBLE_LEVER_ARM_M:
-#: just beyond the largest offset found on the Snapir (GT's point 1.9 m ahead of the IMU,
-#: docs/data.md); a longer one is a sign of something else, such as a clock offset held fixed
-#: (0.7 s reads as 2.6 m of vertical lever arm on the simulator, issue 30).
-LEVER_ARM_STD_M = 0.3
-PLAUSIBLE_LEVER_ARM_M = 2.0
-
-
-def lever_arm_warnings(calibration: Calibration) -> list[str]:
-    """What the fitted lever arm's components say against ``LEVER_ARM_STD_M`` and
-    ``PLAUSIBLE_LEVER_ARM_M``: one sentence per component out of bounds."""
-    out = []
-    for axis, value, se in zip("xyz", calibration.lever_arm, calibration.se[4:]):
-        if se > LEVER_ARM_STD_M:
-            out.append(f"lever arm {axis} = {value:+.2f} +- {se:.2f} m: the motion does not observe it (std > "
-                       f"{LEVER_ARM_STD_M} m); set dvl.lever_arm_m from the installation drawing")
-        elif abs(value) > PLAUSIBLE_LEVER_ARM_M:
-            out.append(f"lever arm {axis} = {value:+.2f} +- {se:.2f} m: beyond {PLAUSIBLE_LEVER_ARM_M} m from the IMU, "
-                       "more than a vehicle's geometry gives; a clock offset held fixed (--fix-time-offsets) or GT at "
-                       "another point reads as one")
-    return out
-
-
 def offsets_given(calibration: Calibration, trajectories: list[Trajectory]) -> dict[int, tuple[float, float]]:
     """Each trajectory's DVL clock offset and its standard error under a calibration's theta: the
     calibration's own for the trajectories it was fitted on, a fit of d alone (``fit_offset``,

@@ -1,5 +1,6 @@
 """``dvlprob check-data``: the per-trajectory consistency checks that say which trajectories to
-trust: the recorded DVL against GT at the DVL, pure INS against GT, the IMU's rate against GT's.
+trust: the recorded DVL against GT at the DVL, pure INS against GT, the IMU's rate against GT's;
+and ``calibrate``'s warnings of a lever arm the data do not support.
 
     python -m dvlprob check-data data=akit       (every train and test trajectory)
 """
@@ -10,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from dvlprob.calibrate import cached_calibration
+from dvlprob.calibrate import Calibration, cached_calibration
 from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.metrics import attitude_error
@@ -99,3 +100,27 @@ def check_json(results: dict[int, dict[str, object]], lever_arm: np.ndarray) -> 
     return {"lever_arm_m": [float(x) for x in lever_arm],
             "trajectories": {str(n): {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                              for n, r in results.items()}}
+
+
+#: A lever arm calibrate warns of: a component whose standard error exceeds LEVER_ARM_STD_M (the
+#: motion does not observe it: straight legs, no turn), or one longer than PLAUSIBLE_LEVER_ARM_M:
+#: just beyond the largest offset found on the Snapir (GT's point 1.9 m ahead of the IMU,
+#: docs/data.md); a longer one is a sign of something else, such as a clock offset held fixed
+#: (0.7 s reads as 2.6 m of vertical lever arm on the simulator, issue 30).
+LEVER_ARM_STD_M = 0.3
+PLAUSIBLE_LEVER_ARM_M = 2.0
+
+
+def lever_arm_warnings(calibration: Calibration) -> list[str]:
+    """What the fitted lever arm's components say against ``LEVER_ARM_STD_M`` and
+    ``PLAUSIBLE_LEVER_ARM_M``: one sentence per component out of bounds."""
+    out = []
+    for axis, value, se in zip("xyz", calibration.lever_arm, calibration.se[4:]):
+        if se > LEVER_ARM_STD_M:
+            out.append(f"lever arm {axis} = {value:+.2f} +- {se:.2f} m: the motion does not observe it (std > "
+                       f"{LEVER_ARM_STD_M} m); set dvl.lever_arm_m from the installation drawing")
+        elif abs(value) > PLAUSIBLE_LEVER_ARM_M:
+            out.append(f"lever arm {axis} = {value:+.2f} +- {se:.2f} m: beyond {PLAUSIBLE_LEVER_ARM_M} m from the IMU, "
+                       "more than a vehicle's geometry gives; a clock offset held fixed (--fix-time-offsets) or GT at "
+                       "another point reads as one")
+    return out

@@ -91,7 +91,7 @@ def calibrate_command(args: list[str]) -> int:
     lever arm and each trajectory's DVL clock offset from the trajectories of ``data.train`` with
     GT (its velocity on its track with ``data.gt_velocity=track``; ``data.test`` is not used, so not
     checked), with standard errors, the epochs rejected as outliers, a warning for a lever arm the
-    data's motion does not support (``calibrate.lever_arm_warnings``), and the statistics of the
+    data's motion does not support (``checks.lever_arm_warnings``), and the statistics of the
     EKF's motion constraint. The clock offsets are always fitted (``data.dvl_time_offsets`` says what a
     run applies, not what calibrate may see); ``--fix-time-offsets`` holds them at 0."""
     overrides, opts = options(args, flags=("--fix-time-offsets",))
@@ -104,7 +104,7 @@ def calibrate_command(args: list[str]) -> int:
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
           f"(eq. (1) of dvlprob.calibrate):")
     print(cal.table())
-    warnings = calibrate.lever_arm_warnings(cal)
+    warnings = checks.lever_arm_warnings(cal)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
