@@ -22,14 +22,14 @@ import argparse
 import logging
 import sqlite3
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from dvlprob.data import mcap
-from dvlprob.data.akit import DataError
+from dvlprob.data.akit import GAP_FACTOR, DataError
 from dvlprob.data.logfolder import Vehicle, write_mission, write_vehicle
 from dvlprob.data.rosmsg import (NS, TYPES, Frames, block_agrees, decode_imu_block, decode_message, imu_values,
                                  normalise_type, stacked, stamp_ns)
@@ -48,8 +48,6 @@ REORDER_WINDOW_S = 1.0
 #: Seawater density [kg/m^3] and the standard atmosphere [Pa] (defaults of --water-density,
 #: --air-pressure), standard gravity [m/s^2] (CGPM 1901): depth = (p - p_air) / (rho g).
 SEAWATER_DENSITY, STANDARD_ATMOSPHERE_PA, STANDARD_GRAVITY = 1025.0, 101325.0, 9.80665
-#: An interval longer than this many median intervals counts as a gap in the summary.
-GAP_FACTOR = 1.5
 
 
 @dataclass
@@ -65,7 +63,6 @@ class Stream:
     repeats: int = 0
     reordered: int = 0
     invalid_beams: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def read_streams(bag: Path, topics: dict[str, str]) -> dict[str, Stream]:
@@ -127,8 +124,9 @@ def decode_stream(reader: Any, kind: str, topic: str, msgtype: str, raw: list[by
                 stamps.append(block[0])
                 values.append(imu_values(block[1]))
             else:
-                stamps.append(np.array([stamp_ns(deserialise(r)) for r in raw[lo:hi]], dtype=np.int64))
-                values.append(stacked([decode_message(kind, msgtype, deserialise(r)) for r in raw[lo:hi]]))
+                messages = [deserialise(r) for r in raw[lo:hi]]
+                stamps.append(np.array([stamp_ns(m) for m in messages], dtype=np.int64))
+                values.append(stacked([decode_message(kind, msgtype, m) for m in messages]))
         t = np.concatenate(stamps)
         v = {k: np.concatenate([x[k] for x in values]) for k in values[0]}
     else:
@@ -239,7 +237,7 @@ def summary(streams: dict[str, Stream]) -> dict[str, dict[str, Any]]:
     """Per stream: count, rate, span, gaps, repeats, reordered messages, invalid beams."""
     out = {}
     for kind, s in streams.items():
-        dt = np.diff(s.stamps)
+        dt = np.diff(s.stamps)  # a gap: an interval longer than GAP_FACTOR median ones (as A-KIT's reader)
         gaps = int(np.count_nonzero(dt > GAP_FACTOR * np.median(dt))) if len(dt) else 0
         out[kind] = {"topic": s.topic, "type": s.msgtype, "count": int(len(s.stamps)), "rate_hz": rate(s.stamps),
                      "span_s": float((s.stamps[-1] - s.stamps[0]) / NS), "gaps": gaps, "repeats": s.repeats,

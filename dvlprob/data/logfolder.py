@@ -8,7 +8,7 @@ One folder holds one vehicle's missions::
                                           geodetic origin of the vehicle's local frame
     DIR/missions/NAME/mission.json        its number, absolute start [ns since the epoch], source
     DIR/missions/NAME/imu.parquet         t, acc_x..z [m/s^2], gyro_x..z [rad/s], [roll, pitch, yaw]
-    DIR/missions/NAME/dvl.parquet         t, v_x..z [m/s], [beam_1..4 [m/s], NaN: invalid], [altitude_m]
+    DIR/missions/NAME/dvl.parquet         t, v_x..z [m/s], [beam_1..4 [m/s], NaN: invalid]
     DIR/missions/NAME/gt.parquet          (optional) t, lat, lon [rad], alt [m], v_n..d [m/s], roll, pitch, yaw [rad]
     DIR/missions/NAME/depth.parquet       (optional) t, depth_m
     DIR/missions/NAME/fix.parquet         (optional) t, lat, lon [rad], alt [m], std_m
@@ -49,8 +49,8 @@ COLUMNS = {
 }
 #: Streams a mission must have; the others may be absent (a mission without GT is navigated, not scored).
 REQUIRED = ("imu", "dvl")
-#: Columns that may hold NaN: a missing ping or an invalid beam, an unreported fix std, an altitude.
-MAY_BE_NAN = {"dvl": ["v_x", "v_y", "v_z", *BEAM_COLUMNS, "altitude_m"], "fix": ["std_m"]}
+#: Columns that may hold NaN: a missing ping or an invalid beam, an unreported fix std.
+MAY_BE_NAN = {"dvl": ["v_x", "v_y", "v_z", *BEAM_COLUMNS], "fix": ["std_m"]}
 #: Streams whose gaps are data (a DVL that lost bottom lock, a fix now and then); the IMU's are errors.
 GAPS_ALLOWED = ("dvl", "depth", "fix")
 

@@ -139,8 +139,7 @@ def decode_dvl(msgtype: str, msg: Any) -> dict[str, Any]:
     if msgtype.endswith("DVL"):  # Water Linked: beams[] with velocity and valid
         beams = [b.velocity if b.valid else np.nan for b in msg.beams[:N_BEAMS]]
         v = xyz(msg.velocity) if msg.velocity_valid else [np.nan] * 3
-        return {"v": v, "beams": beams + nan4[len(beams):], "units": [nan4[:3]] * N_BEAMS,
-                "altitude": msg.altitude}
+        return {"v": v, "beams": beams + nan4[len(beams):], "units": [nan4[:3]] * N_BEAMS}
     velocity = np.asarray(msg.beam_velocity, dtype=float)[:N_BEAMS]
     valid = np.isfinite(velocity)
     if hasattr(msg, "beam_velocity_covar") and len(msg.beam_velocity_covar):
@@ -150,7 +149,7 @@ def decode_dvl(msgtype: str, msg: Any) -> dict[str, Any]:
     covar = np.asarray(msg.velocity_covar, dtype=float)
     v = xyz(msg.velocity) if not (covar[0] < 0) else [np.nan] * 3
     return {"v": v, "beams": np.where(valid, velocity, np.nan).tolist(),
-            "units": [xyz(u) for u in msg.beam_unit_vec[:N_BEAMS]], "altitude": msg.altitude}
+            "units": [xyz(u) for u in msg.beam_unit_vec[:N_BEAMS]]}
 
 
 def block_agrees(block: tuple[np.ndarray, np.ndarray], msg: Any) -> bool:
