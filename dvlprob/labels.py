@@ -110,8 +110,7 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)
-    label[np.searchsorted(traj.dvl.epochs, sm.t)] = velocity_at_dvl(v_body, traj.imu.gyro[imu] - sm.b_g, mount.lever_arm,
-                                                               mount.C_bd)
+    label[sm.ping] = velocity_at_dvl(v_body, traj.imu.gyro[imu] - sm.b_g, mount.lever_arm, mount.C_bd)
     return label
 
 

@@ -19,7 +19,7 @@ from dvlprob.nav.measurements import (BeamUpdate, DVLMount, MotionConstraint, Ve
                                      velocity_updates)
 from dvlprob.nav.states import DVLCalibration, FilterState, IMUSample, StateLayout
 from dvlprob.nav.ins import NavState, mechanize
-from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
+from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm, skew
 
 SIM = SimConfig()
 #: The EKF's noise model matched to the simulator's IMU (constant biases, white noise), GT start.
@@ -84,11 +84,12 @@ def with_error(x: FilterState, dx: np.ndarray) -> FilterState:
 @pytest.mark.parametrize("lever_arm,mounting_deg", [([0, 0, 0], [0, 0, 0]), ([-1.5, 0.2, -0.3], [0.5, -1.0, 45.0])])
 def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     """H of every measurement model against central differences of its h over all 24 error
-    states, at a DVL calibration away from zero (a clock offset of 0.3 s among it): the velocity
-    and the beams (eq. (2) of dvlprob.nav.measurements), the motion constraint, depth and a
-    position fix."""
+    states, at a DVL calibration away from zero: the velocity and the beams (eq. (2) of
+    dvlprob.nav.measurements), the motion constraint, depth and a position fix. The clock offset
+    enters h through the epoch (``INSDVLFilter.run``), so its column is the DVL's rate of change,
+    (1 + s) (I - [phi x]) C_b^d a^b, by rows of T for the beams, and zero for the other models."""
     C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
-    w, f = np.array([0.01, -0.02, 0.05]), np.array([0.3, -0.2, -9.7])  # true body rate and specific force
+    w, a = np.array([0.01, -0.02, 0.05]), np.array([0.03, -0.02, 0.01])  # true body rate and dv^b/dt
     layout = StateLayout.from_config(FULL)
     x = FilterState(NavState(0.0, np.array([0.57, 0.61, -20.0]), v, C), layout, np.zeros(6),
                     DVLCalibration(0.01, np.deg2rad([0.3, -0.2, 1.0]), np.array([0.01, -0.01, 0.005, 0.0]), 0.3))
@@ -99,20 +100,25 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
               "constraint": MotionConstraint.from_statistics([0.2, 0.05], [30.0, 4.0], 1.0),
               "depth": DepthMeasurement(np.array([20.0]), np.eye(1)),
               "position_fix": PositionFix(0.57, 0.61, np.eye(2))}
-    b_a, b_g = layout["b_a"], layout["b_g"]
+    b_g = layout["b_g"]
     for name, m in models.items():
-        def z_hat(dx):  # w_hat = w~ - b_hat = w - db_g, likewise f
-            return m.h(with_error(x, dx), IMUSample(w - dx[b_g], f - dx[b_a]))
+        def z_hat(dx):  # w_hat = w~ - b_hat = w - db_g
+            return m.h(with_error(x, dx), IMUSample(w - dx[b_g], a))
 
         step = np.full(layout.n, 1e-7)
         step[layout["p"]] = 1e-3  # metres: 1e-7 m of latitude is below float64's resolution of it
         J = np.column_stack([(z_hat(e) - z_hat(-e)) / (2 * h) for e, h in zip(np.diag(step), step)])
-        np.testing.assert_allclose(m.H(x, IMUSample(w, f)), J, atol=2e-6, err_msg=name)
+        H = m.H(x, IMUSample(w, a))
+        rate = {"velocity": np.eye(3), "beams": T[[0, 2, 3]]}.get(name, np.zeros((len(J), 3))) @ (
+            (1.01 * (np.eye(3) - skew(x.dvl.misalignment))) @ mount.C_bd @ a)
+        np.testing.assert_allclose(H[:, layout["time_offset"]][:, 0], rate, atol=1e-12, err_msg=name)
+        J[:, layout["time_offset"]] = rate[:, None]
+        np.testing.assert_allclose(H, J, atol=2e-6, err_msg=name)
     if not any(lever_arm):  # at the IMU, unrotated, no calibration: the body velocity C^T v
         plain = FilterState(NavState(0.0, np.zeros(3), v, C), layout)
-        np.testing.assert_allclose(mount.velocity(plain, IMUSample(w, f)), C.T @ v)
+        np.testing.assert_allclose(mount.velocity(plain, IMUSample(w, a)), C.T @ v)
         constraint = models["constraint"]
-        np.testing.assert_allclose(constraint.h(plain, IMUSample(w, f)), (C.T @ v)[1:])  # the body velocity's y and z
+        np.testing.assert_allclose(constraint.h(plain, IMUSample(w, a)), (C.T @ v)[1:])  # the body velocity's y and z
         np.testing.assert_allclose(np.diag(constraint.R), [2 * 0.2**2 * 30.0, 2 * 0.05**2 * 4.0])
 
 

@@ -45,14 +45,28 @@ from dvlprob import earth
 from dvlprob.config import EKFConfig
 from dvlprob.data.akit import GAP_FACTOR
 from dvlprob.data.trajectory import IMUData
-from dvlprob.nav.ins import NavState, Window, mechanize, step_grid
+from dvlprob.nav.ins import NavState, Window, mechanize, window_steps
 from dvlprob.nav.states import FilterState, IMUSample, StateLayout
 from dvlprob.rotations import dcm_to_euler, skew
+from dvlprob.units import UG
 
 #: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
 #: (``partial``), used with no DVL beam (``constraint``: the motion constraint alone), nothing
 #: usable (``nan``), an invalid R, rejected by the gate.
 STATUSES = ("updated", "partial", "constraint", "nan", "bad_R", "gated")
+#: Span [s] over which the INS's body acceleration at an epoch is taken (``IMUSample.a``,
+#: ``Window.body_acceleration``): what the clock-offset state's H is made of. One 100 Hz
+#: accelerometer sample carries 3e-3 m/s^2 of white noise (30 ug/sqrt(Hz)), not much less than a
+#: speed change's 0.02-0.06 m/s^2, and H would count that noise as information about the offset
+#: (on the simulator the offset then ends up to 5 sigma off); over 0.2 s it is 4.5x smaller, and the
+#: acceleration lags 0.1 s. The body velocity's difference keeps gravity and the turn's
+#: centripetal term consistent, which a mean of the specific force does not.
+ACCELERATION_SPAN_S = 0.2
+#: A component of that acceleration below this many sigma of its own noise over the span (the
+#: accelerometer's ``ekf.accel_vrw_ug_rthz`` / sqrt(span): 7e-4 m/s^2 at 30 ug/sqrt(Hz)) is no
+#: evidence of the offset, and H takes it as 0. Without it, a straight lead-in (true acceleration
+#: 1e-3 m/s^2) let the 1 s prior wander seconds on 2 of 48 simulated missions, 7 and 17 sigma off.
+ACCELERATION_SIGMAS = 3.0
 #: Relative asymmetry above which a measurement covariance R is rejected.
 SYMMETRY_TOLERANCE = 1e-9
 
@@ -126,12 +140,14 @@ def joseph_update(P: np.ndarray, H: np.ndarray, R: np.ndarray, dz: np.ndarray) -
 
 @dataclass
 class Solution:
-    """A navigation solution at the measurement epochs: t (E,), pos (E, 3), v_ned (E, 3), euler
+    """A navigation solution at the measurement epochs: t (E,), which measurement each epoch
+    updated with ``ping`` (E,) (its index in the filter's input, the DVL sample), pos (E, 3), v_ned (E, 3), euler
     (E, 3) [rad] and C (E, 3, 3), b_a (E, 3), b_g (E, 3), the DVL calibration estimates ``dvl``
     (E, 9) = [s, phi (3) [rad], beta (4) [m/s], tau [s]] (zero where not estimated) and P (E, n, n): the
     filter's (``EKFResult``) or the smoother's (``dvlprob.nav.smoother``)."""
 
     t: np.ndarray
+    ping: np.ndarray
     pos: np.ndarray
     v_ned: np.ndarray
     euler: np.ndarray
@@ -226,45 +242,51 @@ class INSDVLFilter:
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement],
             aiding: list[list[Measurement]] | None = None) -> EKFResult:
         """Filter from ``start`` through one DVL measurement model per epoch at times t_meas (E,),
-        which must lie after ``start.t`` and inside the IMU's coverage (others are dropped), each
-        followed by that epoch's aiding measurements (``aiding[j]``, default none)."""
+        each followed by that epoch's aiding measurements (``aiding[j]``, default none). With a
+        clock-offset state, measurement j updates at ``t_meas[j] + tau_hat``, the offset estimated
+        so far (the state's nominal value enters through the epoch, as Li & Mourikis 2014 process
+        a camera frame at its estimated time), not by extrapolating the velocity over tau_hat.
+        Epochs that do not lie after the previous one and inside the IMU's coverage are dropped
+        (``EKFResult.ping`` keeps the index of each one kept)."""
         check_imu(imu)
-        grid = step_grid(imu.t, start.t, t_meas)
-        t_meas = t_meas[grid.keep]
-        measurements = [m for m, keep in zip(measurements, grid.keep) if keep]
-        aiding = [a for a, keep in zip(aiding, grid.keep) if keep] if aiding is not None else [[]] * len(t_meas)
+        a_noise = ACCELERATION_SIGMAS * self.cfg.accel_vrw_ug_rthz * UG / np.sqrt(ACCELERATION_SPAN_S)
+        aiding = aiding if aiding is not None else [[]] * len(t_meas)
         L = self.layout
         x, P = FilterState(start, L), L.P0
-        keys = ("pos", "v_ned", "C", "b", "dvl", "P", "status", "beams", "nis", "dof", "P_prior", "Phi", "dx")
+        keys = ("t", "ping", "pos", "v_ned", "C", "b", "dvl", "P", "status", "beams", "nis", "dof", "P_prior", "Phi", "dx")
         out: dict[str, list] = {k: [] for k in keys}
         aids: dict[str, int] = {}
-        lo = 0
-        for j, hi in enumerate(grid.epoch_step):
-            s, idx = slice(lo, hi + 1), grid.sample[lo:hi + 1]
+        for j, (t_j, m) in enumerate(zip(t_meas, measurements)):
+            epoch = float(t_j) + x.dvl.time_offset
+            if not x.nav.t < epoch <= imu.t[-1]:
+                continue
+            t, sample = window_steps(imu.t, x.nav.t, epoch)
             b = x.imu_bias
-            w = mechanize(x.nav, grid.t[s], imu.acc[idx] - b[:3], imu.gyro[idx] - b[3:])
+            w = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
             P, Phi = self.propagate(P, *self.discretize(x.nav, w))
             x.nav, P_prior = w.state(), P
-            m, last = measurements[j], idx[-1]
-            P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], imu.acc[last]))
+            last = sample[-1]
+            a_body = w.body_acceleration(ACCELERATION_SPAN_S)
+            a_body = np.where(np.abs(a_body) > a_noise, a_body, 0.0)
+            P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], a_body))
             dx_total = np.zeros(L.n) if dx is None else dx
             for aid in aiding[j]:
-                P, _, _, dx = self.update(x, P, aid, x.corrected(imu.gyro[last], imu.acc[last]))
+                P, _, _, dx = self.update(x, P, aid, x.corrected(imu.gyro[last], a_body))
                 if dx is not None:
                     dx_total = dx_total + dx
                     aids[aid.name] = aids.get(aid.name, 0) + 1
             used = m.beams if status in ("updated", "partial") else 0
-            for key, val in (("pos", x.nav.pos), ("v_ned", x.nav.v), ("C", x.nav.C), ("b", x.imu_bias.copy()),
-                             ("dvl", x.dvl.vector()), ("P", P), ("status", status), ("beams", used), ("nis", nis),
-                             ("dof", len(m.z)), ("P_prior", P_prior), ("Phi", Phi), ("dx", dx_total)):
+            for key, val in (("t", epoch), ("ping", j), ("pos", x.nav.pos), ("v_ned", x.nav.v), ("C", x.nav.C),
+                             ("b", x.imu_bias.copy()), ("dvl", x.dvl.vector()), ("P", P), ("status", status),
+                             ("beams", used), ("nis", nis), ("dof", len(m.z)), ("P_prior", P_prior), ("Phi", Phi),
+                             ("dx", dx_total)):
                 out[key].append(val)
-            lo = hi + 1
-        status = np.array(out["status"])
-        bias, C = np.array(out["b"]), np.array(out["C"])
-        return EKFResult(t=t_meas, pos=np.array(out["pos"]), v_ned=np.array(out["v_ned"]), euler=dcm_to_euler(C), C=C,
-                         b_a=bias[:, :3], b_g=bias[:, 3:], dvl=np.array(out["dvl"]), P=np.array(out["P"]), status=status,
-                         beams=np.array(out["beams"]), nis=np.array(out["nis"]), dof=np.array(out["dof"]), layout=L,
-                         start=start, P_prior=np.array(out["P_prior"]), Phi=np.array(out["Phi"]), dx=np.array(out["dx"]),
+        status = np.array(out["status"], dtype=str)
+        bias, C = np.array(out["b"]).reshape(-1, 6), np.array(out["C"]).reshape(-1, 3, 3)
+        arrays = {k: np.array(out[k]) for k in ("t", "ping", "pos", "v_ned", "dvl", "P", "beams", "nis", "dof",
+                                                "P_prior", "Phi", "dx")}
+        return EKFResult(**arrays, euler=dcm_to_euler(C), C=C, b_a=bias[:, :3], b_g=bias[:, 3:], status=status,
+                         layout=L, start=start,
                          counts={**{s: int((status == s).sum()) for s in STATUSES},
                                  "beams_used": int(np.sum(out["beams"])), **aids})
 

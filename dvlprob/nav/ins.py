@@ -62,6 +62,15 @@ class Window:
     def state(self, k: int = -1) -> NavState:
         return NavState(float(self.t[k]), self.pos[k].copy(), self.v[k].copy(), self.attitude(k))
 
+    def body_acceleration(self, span: float) -> np.ndarray:
+        """dv^b/dt at the window's end, the body velocity's difference over the window's last
+        ``span`` seconds (or all of it, when shorter), (3,) [m/s^2]."""
+        k = max(0, int(np.searchsorted(self.t, self.t[-1] - span, side="right")) - 1)
+        if k == len(self.t) - 1:
+            k = max(0, k - 1)
+        v_body = [self.attitude(i).T @ self.v[i] for i in (k, -1)]
+        return (v_body[1] - v_body[0]) / (self.t[-1] - self.t[k])
+
 
 def cumulative_matmul(M: np.ndarray) -> np.ndarray:
     """Inclusive scan ``P_k = M_1 M_2 ... M_k`` in log2(K) batched products. ``(K, n, n)``."""
@@ -110,27 +119,12 @@ def mechanize(state: NavState, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray)
     return Window(t=t, dt=dt[:, 0], pos=pos, v=v, f_n=f_n, C0=state.C, body=body, nav=nav_end)
 
 
-@dataclass
-class StepGrid:
-    """IMU samples re-cut so that every epoch is a step end: step ends t (S,), the IMU sample
-    index of each step (S,), which of the given epochs lie inside the IMU's coverage ``keep``,
-    and the step index of each kept epoch (E,)."""
-
-    t: np.ndarray
-    sample: np.ndarray
-    keep: np.ndarray
-    epoch_step: np.ndarray
-
-
-def step_grid(imu_t: np.ndarray, t0: float, epochs: np.ndarray) -> StepGrid:
-    """Step ends from ``t0``: the IMU sample times and the epochs, inside the IMU's coverage.
-
-    A sample that straddles an epoch is split there; both parts take that sample's mean rate.
-    """
-    keep = (epochs > t0) & (epochs <= imu_t[-1])
-    ends = np.union1d(imu_t[imu_t > t0], epochs[keep])
-    return StepGrid(t=ends, sample=np.searchsorted(imu_t, ends, side="left"), keep=keep,
-                    epoch_step=np.searchsorted(ends, epochs[keep]))
+def window_steps(imu_t: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The IMU steps of one window (t0, t1]: their ends, the IMU sample times inside it and t1
+    itself (K,), and the IMU sample of each step (K,). A sample that straddles t1 is split there;
+    both parts take that sample's mean rate."""
+    lo, hi = np.searchsorted(imu_t, t0, side="right"), np.searchsorted(imu_t, t1, side="left")
+    return np.append(imu_t[lo:hi], t1), np.arange(lo, hi + 1)
 
 
 def first_epoch(imu: IMUData, gt: GroundTruth) -> int:
@@ -145,12 +139,8 @@ def first_epoch(imu: IMUData, gt: GroundTruth) -> int:
 def dead_reckon(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavState]]:
     """Pure INS from GT at the first covered epoch; returns the GT indices and the INS state there."""
     i0 = first_epoch(imu, gt)
-    state = NavState.from_ground_truth(gt, i0)
-    grid = step_grid(imu.t, state.t, gt.t)
-    states, start = [state], 0
-    for end in grid.epoch_step:
-        s = slice(start, end + 1)
-        state = mechanize(state, grid.t[s], imu.acc[grid.sample[s]], imu.gyro[grid.sample[s]]).state()
-        states.append(state)
-        start = end + 1
+    states = [NavState.from_ground_truth(gt, i0)]
+    for t1 in gt.t[(gt.t > gt.t[i0]) & (gt.t <= imu.t[-1])]:
+        t, sample = window_steps(imu.t, states[-1].t, t1)
+        states.append(mechanize(states[-1], t, imu.acc[sample], imu.gyro[sample]).state())
     return np.arange(i0, i0 + len(states)), states

@@ -5,26 +5,26 @@ EKF takes ``Hx`` and ``HJacobian``.
 The DVL sits at lever arm l from the IMU (body frame) and its frame is turned from the body
 frame by the configured mounting rotation C_b^d, less a small misalignment phi that the filter
 may estimate; it measures the velocity of its own point in its frame, with a scale factor s,
-tau later than the epoch of the update (the DVL's clock offset left after the epochs' own,
-``DVLData.epochs``):
+at the epoch of the update (the DVL sample stamped t measures at t + d, and the filter updates
+it at t + d0 + tau_hat: the epochs' own offset ``DVLData.epochs`` and the clock-offset state's
+estimate so far, ``INSDVLFilter.run``):
 
-    v_d = (1 + s) (I - [phi x]) (u + u' tau),     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)  (1)
+    v_d = (1 + s) (I - [phi x]) u,     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)           (1)
 
-with u' = C_b^d (f_ib^b + C_hat^T g^n - w_ib^b x v^b) the DVL frame's rate of change of the body
-velocity (Coriolis, 1e-4 of it, and the lever arm's angular acceleration left out). w_ib^b and
-f_ib^b are the IMU's corrected rate and specific force at the epoch (``IMUSample``; the earth-rate
-part of w is 7e-5 rad/s, 1e-4 m/s at 1.5 m). s, phi and tau are zero unless ``ekf.dvl_states``
-estimates them. With the error conventions of
-``dvlprob.nav.ekf`` (dx = estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and
--db_g x l = l x db_g), and M = (1 + s) (I - [phi x]) C_b^d, to first order
+w_ib^b and f_ib^b are the IMU's corrected rate and specific force at the epoch (``IMUSample``;
+the earth-rate part of w is 7e-5 rad/s, 1e-4 m/s at 1.5 m). s, phi and tau are zero unless
+``ekf.dvl_states`` estimates them. With the error conventions of ``dvlprob.nav.ekf`` (dx =
+estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and -db_g x l = l x db_g), and
+M = (1 + s) (I - [phi x]) C_b^d, to first order
 
     v_d_hat - v_d = M C_hat^T dv + M C_hat^T [v_hat x] psi + M [l x] db_g
                     + (I - [phi x]) u ds + (1 + s) [u x] dphi + (1 + s) (I - [phi x]) u' dtau  (2)
-                    + (1 + s) (I - [phi x]) tau (du'/d dx) dx
 
-with, from u' (the same conventions), du'/d dv = -C_b^d [w x] C_hat^T, du'/d psi =
-C_b^d (C_hat^T [g^n x] - [w x] C_hat^T [v_hat^n x]), du'/d db_a = -C_b^d and du'/d db_g =
--C_b^d [v^b x] (``acceleration_jacobian``).
+with u' = C_b^d (f_ib^b + C_hat^T g^n - w_ib^b x v^b) the DVL frame's rate of change of the body
+velocity (Coriolis, 1e-4 of it, and the lever arm's angular acceleration left out): an epoch
+dtau too late sees the velocity u' dtau ahead. u' is the INS's own body acceleration over the
+0.2 s before the epoch, its components within the accelerometer's noise set to 0
+(``dvlprob.nav.ekf.ACCELERATION_SPAN_S``, ``ACCELERATION_SIGMAS``).
 
 - ``VelocityUpdate``: z = v_d (3), the estimator's velocity (loosely coupled), H = eq. (2);
 - ``BeamUpdate``: z_i = b_i^T v_d + beta_i for each received beam i (eq. (eqn:6) with eq.
@@ -50,7 +50,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import block_diag
 
-from dvlprob import earth
 from dvlprob.config import DVLConfig
 from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
 from dvlprob.nav.states import FilterState, IMUSample
@@ -71,25 +70,12 @@ class DVLMount:
         return cls(np.asarray(dvl.lever_arm_m, dtype=float), mounting_dcm(dvl.mounting_deg))
 
     def acceleration(self, x: FilterState, imu: IMUSample) -> np.ndarray:
-        """u' of eq. (1): the DVL frame's rate of change of the body velocity, (3,) [m/s^2]."""
-        nav = x.nav
-        g_b = nav.C.T @ earth.gravity_ned(nav.pos[0], nav.pos[2])
-        return self.C_bd @ (imu.f + g_b - cross(imu.w, nav.C.T @ nav.v))
-
-    def acceleration_jacobian(self, x: FilterState, imu: IMUSample) -> dict[str, np.ndarray]:
-        """du'/d dx by block, each (3, 3): the part of eq. (2) that the nominal tau multiplies."""
-        nav = x.nav
-        g_n = earth.gravity_ned(nav.pos[0], nav.pos[2])
-        C_T = nav.C.T
-        return {"v": -self.C_bd @ skew(imu.w) @ C_T,
-                "psi": self.C_bd @ (C_T @ skew(g_n) - skew(imu.w) @ C_T @ skew(nav.v)),
-                "b_a": -self.C_bd, "b_g": -self.C_bd @ skew(C_T @ nav.v)}
+        """u' of eq. (2): the DVL frame's rate of change of the body velocity, (3,) [m/s^2]."""
+        return self.C_bd @ imu.a
 
     def velocity(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         """Eq. (1): the DVL's velocity in its frame, (3,)."""
         u = velocity_at_dvl(x.nav.C.T @ x.nav.v, imu.w, self.lever_arm, self.C_bd)
-        if x.dvl.time_offset:
-            u = u + self.acceleration(x, imu) * x.dvl.time_offset
         return (1.0 + x.dvl.scale) * (u - cross(x.dvl.misalignment, u))
 
     def jacobian(self, x: FilterState, imu: IMUSample) -> dict[str, np.ndarray]:
@@ -99,15 +85,11 @@ class DVLMount:
         M = (1.0 + cal.scale) * (turned @ self.C_bd)
         u = velocity_at_dvl(nav.C.T @ nav.v, imu.w, self.lever_arm, self.C_bd)
         H_v = M @ nav.C.T
-        blocks = {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm)}
+        blocks = {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm),
+                  "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(u)}
         if "time_offset" in x.layout:
-            a = self.acceleration(x, imu)
-            blocks["time_offset"] = (1.0 + cal.scale) * (turned @ a)[:, None]
-            if cal.time_offset:
-                for name, J in self.acceleration_jacobian(x, imu).items():
-                    blocks[name] = blocks.get(name, 0.0) + (1.0 + cal.scale) * cal.time_offset * (turned @ J)
-            u = u + a * cal.time_offset
-        return {**blocks, "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(u)}
+            blocks["time_offset"] = (1.0 + cal.scale) * (turned @ self.acceleration(x, imu))[:, None]
+        return blocks
 
 
 @dataclass

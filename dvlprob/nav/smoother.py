@@ -60,7 +60,7 @@ def smooth(res: EKFResult) -> Solution:
     pos = np.array([x.nav.pos for x in states]) if "p" in res.layout else integrate_position(res.start, res.t, v)
     C = np.array([x.nav.C for x in states])
     bias = np.array([x.imu_bias for x in states])
-    return Solution(t=res.t, pos=pos, v_ned=v, euler=dcm_to_euler(C), C=C, b_a=bias[:, :3], b_g=bias[:, 3:],
+    return Solution(t=res.t, ping=res.ping, pos=pos, v_ned=v, euler=dcm_to_euler(C), C=C, b_a=bias[:, :3], b_g=bias[:, 3:],
                     dvl=np.array([x.dvl.vector() for x in states]), P=Ps)
 
 

@@ -161,12 +161,12 @@ DVL_VECTOR = {"scale_factor": slice(0, 1), "misalignment": slice(1, 4), "beam_bi
 
 @dataclass(frozen=True)
 class IMUSample:
-    """The corrected IMU at an epoch: body rate w_ib^b (3,) [rad/s] and specific force f_ib^b
-    (3,) [m/s^2], less the filter's bias estimates; what the measurement models need besides
-    the state."""
+    """The corrected IMU at an epoch, what the measurement models need besides the state: body
+    rate w_ib^b (3,) [rad/s] less the filter's gyro bias estimate, and the body velocity's rate of
+    change dv^b/dt (3,) [m/s^2] from the INS just before the epoch (``Window.body_acceleration``)."""
 
     w: np.ndarray
-    f: np.ndarray
+    a: np.ndarray
 
 
 @dataclass
@@ -179,9 +179,9 @@ class FilterState:
     imu_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
     dvl: DVLCalibration = field(default_factory=DVLCalibration)
 
-    def corrected(self, gyro: np.ndarray, acc: np.ndarray) -> IMUSample:
-        """An IMU sample (3,), (3,) less the bias estimates."""
-        return IMUSample(gyro - self.imu_bias[3:], acc - self.imu_bias[:3])
+    def corrected(self, gyro: np.ndarray, a_body: np.ndarray) -> IMUSample:
+        """The epoch's IMU: a gyro sample (3,) less the bias estimate, and dv^b/dt (3,)."""
+        return IMUSample(gyro - self.imu_bias[3:], a_body)
 
     def correct(self, dx: np.ndarray) -> None:
         """Feed an error estimate dx (n,) back (estimate minus truth, so it is subtracted):

@@ -48,6 +48,10 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            # issue 29: a vehicle's own logs (the recorded DVL's beams and geometry)
            ("dvl", "beam_unit_vectors"): None, ("estimator", "beam_unit_vectors"): None, ("data", "beams"): "synthesized",
            ("data", "start"): None, ("data", "start_heading_deg"): None, ("data", "sim", "beams"): None}
+#: The version of the filter's clock-offset state (issue 30: the epoch moves with its estimate, H
+#: from the INS's body acceleration): in the key of every result, model and label made with it, so
+#: that those of the earlier model are not taken for its own.
+CLOCK_OFFSET_MODEL = 2
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
@@ -66,6 +70,9 @@ def keyed(params: dict[str, Any]) -> dict[str, Any]:
         section(out, path).pop(key, None)
     if "data" in out and out["data"].get("truth") != VelocityTruth.smoothed.value:
         out["data"].pop("labels", None)
+    offset_states = [*out.get("ekf", {}).get("dvl_states", []), *out.get("data", {}).get("labels", {}).get("dvl_states", [])]
+    if "time_offset" in offset_states:
+        out["clock_offset_model"] = CLOCK_OFFSET_MODEL
     return out
 
 
