@@ -1,6 +1,5 @@
 """DVL installation calibration from trajectories with GT: scale factor, mounting, lever arm and
-each trajectory's DVL clock offset; the recorded DVL's own error in the filter's terms; the
-statistics of the EKF's motion constraint.
+each trajectory's DVL clock offset; the recorded DVL's own error in the filter's terms.
 
 The DVL measures its own point's velocity in its frame (``dvlprob.dvl.velocity_at_dvl``),
 ``v_d = (1 + s) C_b^d (v^b + w x l)``, and its sample stamped t measures that velocity at t + d
@@ -69,7 +68,7 @@ MAX_ITERATIONS = 20
 OFFSET_STEP_S = 0.01
 #: Part of a cached calibration's key (``cached_calibration``): raised when ``calibrate`` fits
 #: differently, so that a calibration cached by the older fit is made again.
-CALIBRATION_VERSION = 1
+CALIBRATION_VERSION = 2
 
 
 def design(traj: Trajectory, offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -86,10 +85,12 @@ class Calibration:
     """theta (7,) in SI (PARAMETERS order, angles in rad) with its standard errors; per trajectory
     the DVL clock offset d [s] with its standard error and its correlation with lever_x, the
     epochs (DVL stamps [s]) rejected as outliers; the RMS of the DVL minus GT per axis [m/s]
-    ``before`` eq. (1) (at the stamps, no installation) and ``after`` it (over the kept epochs)."""
+    ``before`` eq. (1) (at the stamps, no installation) and ``after`` it (over the kept epochs);
+    ``cov`` (7, 7) is theta's covariance (``se`` its diagonal's root)."""
 
     theta: np.ndarray
     se: np.ndarray
+    cov: np.ndarray
     offsets: dict[int, float]
     offset_se: dict[int, float]
     offset_lever_x_corr: dict[int, float]
@@ -136,7 +137,7 @@ class Calibration:
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "Calibration":
-        arrays = ("theta", "se", "rms_before", "rms_after")
+        arrays = ("theta", "se", "cov", "rms_before", "rms_after")
         by_trajectory = lambda d, f: {int(k): f(v) for k, v in d.items()}  # noqa: E731
         return cls(**{k: np.asarray(v) for k, v in state.items() if k in arrays},
                    **{k: by_trajectory(state[k], float) for k in ("offsets", "offset_se", "offset_lever_x_corr")},
@@ -177,6 +178,20 @@ def fit_offset(traj: Trajectory, theta: np.ndarray, keep: np.ndarray | None = No
     return minimise_offset(cost, near)
 
 
+def profile_offset(traj: Trajectory) -> float:
+    """The d [s] that minimises the trajectory's own residual with theta fitted at each d (the
+    profile over theta): where the alternation starts. From theta fitted at the stamps instead,
+    trajectory 13 of A-KIT alone ends at d = 1.00 s, a local minimum (RMS 7.5/6.8/6.5 mm/s; at its
+    profile's d = 1.47 s, 4.8/5.8/2.6 mm/s)."""
+    keep = {traj.number: np.ones(len(traj.dvl.t), dtype=bool)}
+
+    def cost(d: float) -> float:
+        r, _ = residual(traj, fit_theta([traj], {traj.number: d}, keep), d)
+        return float(np.mean(r**2)) if len(r) else np.inf
+
+    return minimise_offset(cost)
+
+
 def minimise_offset(cost, near: float | None = None) -> float:
     """The clock offset [s] that minimises ``cost(d)``: the best point of a grid over
     ``OFFSET_RANGE_S``, or ``near`` an earlier estimate, then Brent's method between its
@@ -204,12 +219,16 @@ def calibrate(trajectories: list[Trajectory], time_offsets: bool = True) -> Cali
     (module docstring), alternated until the set of kept epochs repeats (epochs at the threshold
     may flip back and forth; the estimates then no longer move). ``time_offsets=False``: every d
     held at the trajectory's own ``dvl.time_offset``."""
-    offsets = {t.number: float(t.dvl.time_offset) for t in trajectories}
+    # one trajectory starts from its profile (``profile_offset``); several from their stamps, whose
+    # common theta is fitted over trajectories of different offsets (from the profiles the A-KIT
+    # fit of 1-11 ends 0.023 m (1 std) away in lever z and 0.05 s in trajectory 3's offset)
+    alone = time_offsets and len(trajectories) == 1
+    offsets = {t.number: profile_offset(t) if alone else float(t.dvl.time_offset) for t in trajectories}
     keep = {t.number: np.ones(len(t.dvl.t), dtype=bool) for t in trajectories}
     seen: set[bytes] = set()  # the kept sets so far: a set seen before ends the alternation
     for iteration in range(MAX_ITERATIONS):
         theta = fit_theta(trajectories, offsets, keep)
-        if time_offsets:  # the grid once, then about the last estimate
+        if time_offsets:  # the grid once (theta from the profiles' offsets), then about the last estimate
             offsets = {t.number: fit_offset(t, theta, keep[t.number], None if iteration == 0 else offsets[t.number])
                        for t in trajectories}
         seen.add(np.concatenate([keep[n] for n in sorted(keep)]).tobytes())
@@ -311,7 +330,7 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
         offset_se[n] = float(sd[k]) if time_offsets else 0.0
         corr[n] = float(cov[k, lever_x] / (sd[k] * sd[lever_x])) if time_offsets else 0.0
     rejected = {t.number: t.dvl.t[~keep[t.number]].tolist() for t in trajectories}
-    return Calibration(theta, sd[:len(PARAMETERS)], offsets, offset_se, corr, rejected,
+    return Calibration(theta, sd[:len(PARAMETERS)], cov[:len(PARAMETERS), :len(PARAMETERS)], offsets, offset_se, corr, rejected,
                        np.sqrt(np.mean(np.concatenate(before) ** 2, 0)), np.sqrt(np.mean(r.reshape(-1, 3) ** 2, 0)),
                        by_traj)
 
@@ -363,29 +382,3 @@ def recorded_dvl_error(traj: Trajectory, lever_arm: np.ndarray, C_bd: np.ndarray
     theta, *_ = np.linalg.lstsq(A, (traj.dvl.v - u)[ok].reshape(-1), rcond=None)
     sizes = np.cumsum([0] + [columns[k].shape[2] for k in fitted])
     return {k: theta[a:b] for k, a, b in zip(fitted, sizes, sizes[1:])}
-
-
-def correlation_time(series: list[np.ndarray], dt: float) -> float:
-    """Correlation time [s] of a zero-mean process from trajectories of it (each (M,)): the
-    integral of the pooled autocorrelation ``E[x_t x_t+k] / E[x^2]`` up to its first zero
-    (trapezoidal, so lag 0 counts half)."""
-    longest = max(len(x) for x in series)
-    lag_sum, count = np.zeros(longest), np.zeros(longest)
-    for x in series:
-        full = np.correlate(x, x, mode="full")[len(x) - 1:]
-        lag_sum[:len(x)] += full
-        count[:len(x)] += np.arange(len(x), 0, -1)
-    rho = lag_sum / np.maximum(count, 1) / (lag_sum[0] / count[0])
-    zero = np.flatnonzero(rho <= 0.0)
-    end = zero[0] if zero.size else longest
-    return float((rho[:end].sum() - 0.5) * dt)
-
-
-def motion_statistics(trajectories: list[Trajectory]) -> tuple[np.ndarray, np.ndarray]:
-    """What the EKF's motion constraint assumes (``ekf.constraint_std_mps``, ``ekf.constraint_time_s``):
-    the RMS [m/s] and correlation time [s] of the GT body velocity's lateral (y) and vertical
-    (z) components, pooled over the trajectories. ``(2,), (2,)``."""
-    v = [t.gt.v_body[:, 1:] for t in trajectories]
-    dt = float(np.median(np.concatenate([np.diff(t.gt.t) for t in trajectories])))
-    rms = np.sqrt(np.mean(np.concatenate(v) ** 2, 0))
-    return rms, np.array([correlation_time([x[:, j] for x in v], dt) for j in range(2)])

@@ -24,7 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dvlprob import calibrate, checks, config, installation
+from dvlprob import calibrate, checks, config, installation, installation_test, motion
 from dvlprob.config import Config
 from dvlprob.config.store import composed
 from dvlprob.dvl import beam_matrix
@@ -100,16 +100,22 @@ def calibrate_command(args: list[str]) -> int:
     track = installation.track_factors(cfg, trajs)  # against GT as a run uses it
     trajs = [installation.on_track(t, track) for t in trajs]
     cal = calibrate.cached_calibration(cfg.cache_dir, trajs, not opts["--fix-time-offsets"])
-    std, tau = calibrate.motion_statistics(trajs)
+    std, tau = motion.motion_statistics(trajs)
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
           f"(eq. (1) of dvlprob.calibrate):")
     print(cal.table())
+    tests = installation_test.installation_tests(cfg.cache_dir, trajs, cal, list(cfg.data.train),
+                                                 not opts["--fix-time-offsets"])
+    print(installation_test.table(tests))
     warnings = checks.lever_arm_warnings(cal)
+    warnings += [f"trajectory {n}'s own data reject the common lever arm (p = {r['p_value']:.2g})"
+                 for n, r in tests.items() if r["rejects_common"]]
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
           f"ekf.constraint_time_s=[{tau[0]:.1f},{tau[1]:.1f}]")
     write_json(opts["--json"], {**cal.as_json(), "trajectories": list(cfg.data.train), "warnings": warnings,
+                                "installation_test": {str(n): r for n, r in tests.items()},
                                 "motion_constraint": {"constraint_std_mps": std.tolist(), "constraint_time_s": tau.tolist()}})
     return 0
 
@@ -129,10 +135,15 @@ def check_data_command(args: list[str]) -> int:
     trajs = {t.number: t for t in mount.prepared(train + test)}
     lever = checks.check_lever_arm(cfg, [trajs[n] for n in cfg.data.train])
     results = {n: checks.check_trajectory(t, lever) for n, t in trajs.items()}
+    for n, test in mount.tests.items():  # data.installation=calibrated: each trajectory's test of it
+        results[n]["installation_test"] = test
     print(f"DVL lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}; GT's point from the IMU [m]: "
           f"{' '.join(f'{x:.3f}' for x in mount.gt_lever_arm)} ({mount.source}); DVL clock offsets: "
           f"{cfg.data.dvl_time_offsets}")
     print(checks.check_table(results))
+    if mount.tests:
+        print("each trajectory's own lever arm against the common one (dvlprob.installation_test):")
+        print(installation_test.table(mount.tests))
     write_json(opts["--json"], checks.check_json(results, np.asarray(lever)))
     flagged = sorted(n for n, r in results.items() if r["flags"])
     if flagged and not opts["--warn-only"]:

@@ -66,6 +66,7 @@ from dvlprob.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, mi
 from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.dvl import beam_matrix, ls_covariance
+from dvlprob.installation_test import REJECT_P, installation_tests
 from dvlprob.nav.measurements import DVLMount, velocity_updates
 from dvlprob.nav.mission import navigate, start_state
 from dvlprob.rotations import cross, euler_to_dcm
@@ -95,19 +96,33 @@ class Installation:
     source: str
     offsets: dict[int, TimeOffset]
     gt_velocity: dict[int, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    #: With ``data.installation=calibrated``: each trajectory's test of the common installation
+    #: (``dvlprob.installation_test``), and GT's configured point (``data.gt_lever_arm_m``), which
+    #: a trajectory that rejects it keeps.
+    tests: dict[int, dict[str, object]] = dataclasses.field(default_factory=dict)
+    configured_gt_lever_arm: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def not_moved(self) -> list[int]:
+        """The trajectories whose own data reject the common installation: GT stays at its configured point."""
+        return [n for n, r in self.tests.items() if r["rejects_common"]]
+
+    def gt_lever_arm_of(self, number: int) -> np.ndarray:
+        return self.configured_gt_lever_arm if number in self.not_moved else self.gt_lever_arm
 
     def as_json(self) -> dict[str, object]:
         track = {str(n): {"scale": s, "turn_deg": float(np.rad2deg(a))} for n, (s, a) in self.gt_velocity.items()}
+        tests = {"installation_test": {str(n): r for n, r in self.tests.items()}, "not_moved": self.not_moved}
         return {"gt_lever_arm_m": [float(x) for x in self.gt_lever_arm], "source": self.source,
-                **({"gt_velocity_on_track": track} if track else {})}
+                **({"gt_velocity_on_track": track} if track else {}), **(tests if self.tests else {})}
 
     def prepared(self, trajectories: list[Trajectory]) -> list[Trajectory]:
         """The trajectories as every part of the run uses them: GT's velocity on its track
-        (``on_track``, where there is a factor), GT at the IMU's point and the DVL at stamp + its offset
-        (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
+        (``on_track``, where there is a factor), GT at the IMU's point (``gt_lever_arm_of``) and the DVL
+        at stamp + its offset (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
         out = []
         for t in trajectories:
-            t = on_track(t, self.gt_velocity).with_gt_at_imu(self.gt_lever_arm)
+            t = on_track(t, self.gt_velocity).with_gt_at_imu(self.gt_lever_arm_of(t.number))
             d = self.offsets[t.number].value
             out.append(t.with_dvl_time_offset(d) if d else t)
         return out
@@ -131,6 +146,17 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
     gt_lever = dvl_lever - cal.lever_arm if calibrated else np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
     source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
               else "data.gt_lever_arm_m")
+    tests = {}
+    if calibrated:
+        log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
+        tests = installation_tests(cfg.cache_dir, [t for t in everyone if t.gt is not None], cal,
+                                   [t.number for t in train], mode != "none")
+        rejecting = [n for n, r in tests.items() if r["rejects_common"]]
+        if rejecting:
+            log.warning("trajectories %s reject the common installation at %g%% (their own lever arm): GT stays at "
+                        "data.gt_lever_arm_m there", rejecting, 100 * (1 - REJECT_P))
+    configured = np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
+    at = Installation(gt_lever, source, {}, track, tests, configured)
     no_gt = [t for t in everyone if t.gt is None]
     if mode == "gt":
         found = offsets_given(cal, [t for t in everyone if t.gt is not None])
@@ -139,17 +165,15 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
                         "(imu mode)", [t.number for t in no_gt])
             found |= {t.number: imu_time_offset(t, cfg) for t in no_gt}
     elif mode == "imu":
-        found = {t.number: imu_time_offset(t.with_gt_at_imu(gt_lever), cfg) for t in everyone}
+        found = {t.number: imu_time_offset(t.with_gt_at_imu(at.gt_lever_arm_of(t.number)), cfg) for t in everyone}
     else:
         found = {t.number: (0.0, 0.0) for t in everyone}
     origin = mode + (f" + dvl.time_offset_s={constant:g}" if constant else "")
     offsets = {n: TimeOffset(d + constant, sd, origin) for n, (d, sd) in found.items()}
-    if calibrated:
-        log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
     if mode != "none":
         log.info("DVL clock offsets (%s) [s]: %s", origin, ", ".join(f"{n}: {o.value:.3f} +- {o.std:.3f}"
                                                                    for n, o in offsets.items()))
-    return Installation(gt_lever, source, offsets, track)
+    return dataclasses.replace(at, offsets=offsets)
 
 
 def track_factors(cfg: Config, trajectories: list[Trajectory]) -> dict[int, tuple[float, float]]:

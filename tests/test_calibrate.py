@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from dvlprob import calibrate
+from dvlprob import calibrate, motion
 from dvlprob.config import SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.sim import simulate_trajectory
@@ -38,7 +38,7 @@ def test_correlation_time_of_a_gauss_markov_process():
         for k in range(1, len(x)):
             x[k] = a * x[k - 1] + rng.standard_normal()
         series.append(x)
-    assert abs(calibrate.correlation_time(series, dt) - (1 + a) / (2 * (1 - a))) < 0.15 * 20.0
+    assert abs(motion.correlation_time(series, dt) - (1 + a) / (2 * (1 - a))) < 0.15 * 20.0
 
 
 def test_log_so3_inverts_the_rotation_vector():
@@ -82,7 +82,10 @@ def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_ro
     assert "ekf.constraint_std_mps=[0.234,0.051] ekf.constraint_time_s=[28.6,3.8]" in proc.stdout
     proc = run_app("check-data", "data=akit", f"data.root={akit_root}", "data.train=[4]", "data.test=[12,13]",
                    "dvl.lever_arm_m=[-1.5,0,-0.3]", f"cache_dir={tmp_path}")
-    rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
+    rows = {}  # the check table's rows (the installation test's come after them)
+    for line in proc.stdout.splitlines():
+        if line.split() and line.split()[0].isdigit():
+            rows.setdefault(line.split()[0], line)
     assert rows["12"].rstrip().endswith("ok") and rows["13"].rstrip().endswith("ok")
     assert "pure-INS attitude drift" in rows["4"]  # PROVENANCE.md: the rebuilt IMU of 4 disagrees with GT
 
@@ -106,3 +109,29 @@ def test_calibrate_is_a_tool_it_fits_what_it_is_given_and_always_the_clock(tmp_p
     assert all(abs(o["value"] - 0.7) < 0.05 for o in fitted["time_offset_s"].values()) and not fitted["warnings"]
     assert all(o["value"] == 0.0 for o in fixed["time_offset_s"].values())
     assert fixed["installation"]["lever_z_m"]["value"] > 2.0 and "lever arm z" in fixed_err and fixed["warnings"]
+
+
+def test_a_trajectory_installed_elsewhere_rejects_the_common_installation_and_is_not_moved():
+    """Six simulated missions share a lever arm; a seventh has its DVL 1.2 m elsewhere. Against
+    the common fit of the six, the seventh's own lever arm is rejected at 99% and none of the six's
+    (the dispersion phi from the six themselves), and ``Installation.prepared`` moves GT of the
+    six to the IMU's point by the common lever arm but leaves the seventh's GT at its configured
+    point."""
+    from dvlprob.installation import Installation, TimeOffset
+    from dvlprob.installation_test import installation_tests
+
+    sim = SimConfig(duration_s=200.0, gt_samples=200, dvl_noise_std=0.01, lever_arm_m=[-1.5, 0.0, 0.3])
+    shared = [simulate_trajectory(n, sim) for n in range(1, 7)]
+    elsewhere = simulate_trajectory(7, dataclasses.replace(sim, lever_arm_m=[-0.5, 0.8, 0.3]))
+    common = calibrate.calibrate(shared, time_offsets=False)
+    tests = installation_tests(None, shared + [elsewhere], common, [1, 2, 3, 4, 5, 6], time_offsets=False)
+    assert [n for n, r in tests.items() if r["rejects_common"]] == [7], tests
+    assert tests[7]["p_value"] < 1e-6 and min(tests[n]["p_value"] for n in range(1, 7)) > 0.01
+    mount = Installation(np.array([1.0, 0.0, 0.0]), "test", {n: TimeOffset(0.0, 0.0, "none") for n in range(1, 8)},
+                         tests=tests, configured_gt_lever_arm=np.zeros(3))
+    assert mount.not_moved == [7]
+    few = installation_tests(None, shared[:3] + [elsewhere], common, [1, 2, 3], time_offsets=False)
+    assert all(r["rejects_common"] is None for r in few.values())  # too few to know phi: nothing decided
+    moved = mount.prepared(shared + [elsewhere])
+    np.testing.assert_array_equal(moved[-1].gt.lat, elsewhere.gt.lat)
+    assert np.abs(moved[0].gt.lat - shared[0].gt.lat).max() > 0
