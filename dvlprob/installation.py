@@ -42,10 +42,17 @@ The clock offsets:
   tail of the residuals; a DVL sample beyond ``dvl.max_speed_mps`` is missing); a constant
   velocity error (lever arm, misalignment, scale at constant speed) drops out of the
   difference, so d is told by the changes of the motion (speed changes, turn entries). The
-  filter's own clock-offset state (``ekf.dvl_states: time_offset``, H from the INS's body
-  acceleration) refines it online: a linearised offset state alone is fragile far from its
-  truth (Kelly et al. 2021: align offline first, refine online). Where the motion does not
-  observe d (a straight leg at constant speed) its std says so, and there d hardly matters.
+  filter's own clock-offset state (``ekf.dvl_states: time_offset``) refines it online, or finds it
+  alone from its 1 s prior: each ping updates at its stamp plus the offset estimated so far, H
+  from the INS's body acceleration (``dvlprob.nav.ekf.INSDVLFilter.run``); on 48 simulated
+  missions it ends within 3 sigma of the truth on every one, its std at the Cramer-Rao bound of
+  the motion (tests/test_dvl_states.py). Where the motion does not observe d (a straight leg at
+  constant speed) its std says so, and there d hardly matters.
+
+With ``calibrated``, each trajectory's own lever arm is tested against the common one
+(``dvlprob.installation_test``); a trajectory whose own data reject it at 99% keeps GT at its
+configured point (``data.gt_lever_arm_m``), and metrics.json's ``installation`` says so
+(``installation_test``, ``not_moved``): on A-KIT, trajectory 13.
 
 ``dvl.time_offset_s`` is added to each (a vehicle's installation value). The mounting stays
 ``dvl.mounting_deg``: the recorded DVL's misalignment is its own error, which estimators are judged

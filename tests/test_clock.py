@@ -71,13 +71,18 @@ def test_akit_offsets_make_the_dvl_agree_with_gt(tmp_path, akit_root):
     """A-KIT with its clock offsets fitted against GT on 2, 3 and 10 (and GT at the IMU's point):
     ``check-data --json`` passes 2, 3 and 10 on the DVL check (worst axis at t + d <= 0.02 m/s;
     before, 0.07-0.08 at the stamps), and ``calibrate --json`` gives every trajectory's d with its
-    std, from the calibration check-data made (the cache). The filter's consistency with them is
+    std, from the calibration check-data made (the cache), and each trajectory's installation
+    test. The filter's consistency with them is
     in test_real_dvl.py (NIS on 12), without them in test_app.py."""
     check = tmp_path / "check.json"
     common = ["data=akit", f"data.root={akit_root}", "data.train=[2,3,10]", "data.test=[13]", f"cache_dir={tmp_path}/cache"]
     proc = run_app("check-data", *common, "--json", str(check))
     assert proc.returncode == 0, proc.stdout + proc.stderr  # nothing flagged
     found = json.loads(check.read_text())["trajectories"]
+    # each trajectory's own lever arm tested against the common one; 3 training trajectories are
+    # too few for the dispersion, so nothing is decided (the rule: tests/test_calibrate.py)
+    assert all(0 <= t["installation_test"]["p_value"] <= 1 and t["installation_test"]["rejects_common"] is None
+               for t in found.values()), found
     for n in ("2", "3", "10"):
         t = found[n]
         assert max(t["dvl_gt_rms_after"]) <= 0.02 < max(t["dvl_gt_rms_lever_arm"]) and 1.4 < t["time_offset_s"] < 1.6, t
