@@ -13,7 +13,8 @@ decides nothing (``rejects_common`` null, ``p_value`` the AR(1) one). On A-KIT, 
 freedom on average (the residuals are correlated beyond AR(1), and GT's velocity disagrees with
 GT's positions per trajectory), so without phi a rigid vehicle would reject its own installation
 on 6 of 13 trajectories. The test neglects the common fit's own covariance (13x smaller on A-KIT),
-so it errs towards accepting. A trajectory with ``p < REJECT_P`` rejects the common installation.
+so it errs towards accepting. A trajectory with ``p < REJECT_P`` whose lever arm differs by more
+than ``LEVER_TOLERANCE_M`` rejects the common installation.
 """
 
 from __future__ import annotations
@@ -31,6 +32,11 @@ LEVER = slice(PARAMETERS.index("lever_x_m"), PARAMETERS.index("lever_z_m") + 1)
 DOF = LEVER.stop - LEVER.start
 #: A trajectory whose own data reject the common lever arm at 99% is not moved by it.
 REJECT_P = 0.01
+#: A lever arm closer than this to the common one (every axis) is the same installation whatever
+#: its p: 0.1 m in a 5 deg/s turn (A-KIT's fastest) moves the DVL's velocity 0.009 m/s, under its
+#: 0.02 m/s beam noise. The noise-free simulator's missions, one installation, differ by 1-2 cm at
+#: p < 1e-3 (interpolation errors are not noise).
+LEVER_TOLERANCE_M = 0.1
 #: Training trajectories the dispersion needs. A median of 3 says little: A-KIT's 2, 3 and 10
 #: give phi = 1 (chi2 1.1, 2.3, 23.1), against 5.7 from all of 1-11, and 3 would then reject it.
 MIN_SHARED = 6
@@ -53,7 +59,8 @@ def installation_tests(cache_dir: str | None, trajectories: list[Trajectory], co
     out = {}
     for n, (chi2, own) in raw.items():
         p = float(chdtrc(DOF, chi2 / (phi or 1.0)))
-        out[n] = {"p_value": p, "rejects_common": p < REJECT_P if phi else None, "chi2": chi2 / (phi or 1.0), "dof": DOF,
+        far = bool(np.abs(own.theta[LEVER] - common.theta[LEVER]).max() > LEVER_TOLERANCE_M)
+        out[n] = {"p_value": p, "rejects_common": (p < REJECT_P and far) if phi else None, "chi2": chi2 / (phi or 1.0), "dof": DOF,
                   "p_value_ar1": float(chdtrc(DOF, chi2)), "dispersion": phi,
                   "lever_arm_m": own.theta[LEVER].tolist(), "lever_arm_std_m": own.se[LEVER].tolist()}
     return out
