@@ -46,6 +46,8 @@ NOISE_LEVELS = ("likelihood", "error_velocity")
 CORRECTIONS = ("mounting", "linear")
 #: BeamsNet's ``version``.
 BEAMSNET_VERSIONS = ("v1", "v2")
+#: The training loop's optimisers (``estimator.trainer.optimizer``, ``dvlprob.estimators.training``).
+OPTIMIZERS = ("adam", "lbfgs")
 
 
 @dataclass
@@ -110,6 +112,12 @@ class CalibratedLSConfig(LSConfig):
 class TrainerConfig:
     """The shared torch training loop (``dvlprob.estimators.training``)."""
 
+    #: ``adam`` (a budget of ``iterations`` steps) or ``lbfgs`` (full batch, to convergence: the
+    #: largest gradient component below ``tolerance_grad`` or a change below ``tolerance_change``,
+    #: at most ``iterations`` iterations).
+    optimizer: str = "adam"
+    tolerance_grad: float = 1e-5
+    tolerance_change: float = 1e-9
     #: Adam's learning rate, betas and weight decay.
     lr: float = 0.1
     betas: List[float] = field(default_factory=lambda: [0.9, 0.999])
@@ -126,6 +134,9 @@ class TrainerConfig:
     seed: int = 0
 
     def check(self) -> None:
+        one_of("estimator.trainer.optimizer", self.optimizer, OPTIMIZERS)
+        at_least("estimator.trainer.tolerance_grad", self.tolerance_grad, 0.0)
+        at_least("estimator.trainer.tolerance_change", self.tolerance_change, 0.0)
         at_least("estimator.trainer.lr", self.lr, 0.0, strict=True)
         at_least("estimator.trainer.iterations", self.iterations, 1)
         at_least("estimator.trainer.weight_decay", self.weight_decay, 0.0)

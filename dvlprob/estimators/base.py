@@ -41,6 +41,9 @@ class Estimator(ABC):
     #: frame; None: the configured Janus matrix (every model but the oracle, which knows the
     #: DVL's true mounting).
     beam_matrix: np.ndarray | None = None
+    #: What the fit that made the trained model did (``dvlprob.estimators.training.History.record``),
+    #: saved with it: metrics.json's ``training``; None for a model without a training loop.
+    training: dict[str, Any] | None = None
 
     @abstractmethod
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":

@@ -27,7 +27,6 @@ so it must count in phi, not be removed as a mean.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np

@@ -166,6 +166,7 @@ class MOGPRSensor(Estimator):
                  "(estimator.inference=%s)", len(X), int((ok & ~complete).sum()), self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
+        self.training = self.history.record()
         groups = None if context is None else np.asarray(context.trajectory)[:: self.cfg.subsample][ok]
         self.kept = self.select_terms(groups)
         self.cache = self.posterior()
@@ -342,12 +343,13 @@ class MOGPRSensor(Estimator):
                 "kernels_kept": [k for k, keep in zip(self.cfg.kernels, self.kept) if keep]}
 
     def state_dict(self) -> dict[str, Any]:
-        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
+        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference, self.training),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS},
                 "noise_profile": torch.as_tensor(self.noise_profile)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
+        self.training = state.get("training")
         self.inference = state["inference"]
         self.T = beam_matrix(self.cfg.beam_pitch_deg, self.cfg.beam_unit_vectors)
         for k in STATS:

@@ -15,6 +15,7 @@ from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.smoother import smooth
 from dvlprob.rotations import euler_to_dcm
+from dvlprob.timings import phase
 
 
 def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) -> list[list[Measurement]] | None:
@@ -92,8 +93,10 @@ def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfi
         constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
                                                       float(np.median(np.diff(traj.dvl.t))))
         measurements = constrain(measurements, constraint)
-    res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids)
+    with phase("filter"):
+        res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids)
     if not len(res.t):
         raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
-    return res, smooth(res) if cfg.smoother == "rts" else None
+    with phase("smoother"):
+        return res, smooth(res) if cfg.smoother == "rts" else None

@@ -26,6 +26,7 @@ from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.files import file_lock
 from dvlprob.run import outputs, store
 from dvlprob.run.scores import corrected_dvl, navigate_mission, score_trajectory
+from dvlprob.timings import Timings, phase
 
 log = logging.getLogger(__name__)
 
@@ -171,36 +172,53 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
     trajectory its scores (``scores.score_trajectory``) and files, as metrics.json (``complete``
     once every trajectory is in), CSVs, PNGs, the model and the resolved config."""
     estimator = build_estimator(cfg)  # the estimator's own checks, before any data is loaded
+    timings = Timings()
+    with timings.active():
+        return timed_compute(cfg, out_dir, params, description, estimator, timings)
+
+
+def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
+                  timings: Timings) -> dict[str, Any]:
+    """``compute`` with every phase timed (``dvlprob.timings``), metrics.json's ``timings``."""
     root = resolve_root(cfg.data)
     log.info("data from %s", root)
-    train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
-    data = store.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
-    mount = installation.fit(cfg, train, test)
-    train, test = mount.prepared(train), mount.prepared(test)
+    with phase("load"):
+        train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
+        data = store.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
+    with phase("calibrate", absorb=True):
+        mount = installation.fit(cfg, train, test)
+        train, test = mount.prepared(train), mount.prepared(test)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
-    pairs, label_info = training_set(cfg, params, root, train, data)
-    estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator, data)
+    with phase("labels", absorb=True):
+        pairs, label_info = training_set(cfg, params, root, train, data)
+    with phase("train"):
+        estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator, data)
     metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
-                               "model": estimator.describe(),
+                               "model": estimator.describe(), "training": estimator.training,
                                "installation": mount.as_json(),
                                "dvl_time_offset": {str(n): o.as_json() for n, o in mount.offsets.items()},
                                "trajectories": {}}
     if label_info is not None:
         metrics["labels"] = label_info
-    correction = corrected_dvl(train, cfg) if cfg.data.reference == "gt" else None
+    with phase("calibrate"):
+        correction = corrected_dvl(train, cfg) if cfg.data.reference == "gt" else None
     if correction is not None:
         metrics["corrected_dvl"] = correction.as_json()
     if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
         gm = estimator.model
         metrics["gauss_markov"] = {k: dict(zip("xyz", map(float, getattr(gm, k))))
                                    for k in ("phi", "tau", "sigma", "inflation")}
-    estimator.save(out_dir / "model.pt")
+    with phase("outputs"):
+        estimator.save(out_dir / "model.pt")
     for traj in test:
         scored = (score_trajectory(traj, estimator, cfg, correction) if traj.gt is not None
                   else navigate_mission(traj, estimator, cfg))
-        outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
-        metrics["trajectories"][str(traj.number)] = scored.result
-        outputs.write_metrics(out_dir, metrics)
+        with phase("outputs"):
+            outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
+            metrics["trajectories"][str(traj.number)] = scored.result
+            outputs.write_metrics(out_dir, metrics)
+    metrics["timings"] = timings.as_json()
+    log.info("timings [s]: %s", timings.line())
     metrics["complete"] = True
     outputs.write_metrics(out_dir, metrics)
     return metrics

@@ -32,6 +32,7 @@ from dvlprob.nav.mission import navigate, simulate_aiding, start_state
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
 from dvlprob.streams import AIDING, stream
+from dvlprob.timings import phase
 
 log = logging.getLogger(__name__)
 #: R std of perfect aiding [m/s]: the EKF fed the target velocity itself (issue 8; the
@@ -83,7 +84,8 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
     if not np.isfinite(beams).any():
         raise ValueError(f"test trajectory {traj.number}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
                          "dvl.dead_beams, or every DVL sample missing): nothing to score")
-    v_hat, cov = estimator.predict(beams, context)
+    with phase("predict"):
+        v_hat, cov = estimator.predict(beams, context)
     reference = reference_velocity(traj, v, cfg)
     result = score_velocity(traj, v_hat, cov, reference)
     flags = check_trajectory(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]
@@ -93,9 +95,12 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
     aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
     scored = Scored(result, v_hat, cov, reference)
     if cfg.ekf.enabled:
-        scored.filtered, scored.smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg),
-                                                    cfg.ekf, aids)
-        result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=ins_rmse(traj))
+        with phase("predict"):
+            measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
+        scored.filtered, scored.smoothed = navigate(traj, measurements, cfg.ekf, aids)
+        with phase("ins"):
+            pure_ins = ins_rmse(traj)
+        result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=pure_ins)
         if cfg.ekf.dvl_states:
             result["dvl_calibration"] = dvl_calibration(scored.filtered, traj, cfg)
     told = installation.true_offset(traj, cfg)  # the oracle and the floor know the DVL's clock
@@ -117,11 +122,12 @@ def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
     (``data.start``, ``data.start_heading_deg``; ``nav.mission.start_state``). Its ``result`` has no score, the reason, the
     final position and its std where the filter has position states, and the mean NIS."""
     beams, v, context = synthesize_beams(traj, cfg)
-    v_hat, cov = estimator.predict(beams, context)
+    with phase("predict"):
+        v_hat, cov = estimator.predict(beams, context)
+        measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
     aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
     start = start_state(traj, cfg.data.start, cfg.data.start_heading_deg, DVLMount.from_config(cfg.dvl).C_bd)
-    filtered, smoothed = navigate(traj, measurements_for(estimator, beams, context, v_hat, cov, cfg), cfg.ekf, aids,
-                                  start)
+    filtered, smoothed = navigate(traj, measurements, cfg.ekf, aids, start)
     final = smoothed if smoothed is not None else filtered
     result: dict[str, Any] = {"scored": False, "reason": NO_GT, "pings": int(len(traj.dvl.t)),
                               "final_position": {"lat_deg": float(np.rad2deg(final.pos[-1, 0])),
@@ -249,16 +255,19 @@ def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndar
     target velocity v with R = FLOOR_R_STD^2 I, the same aiding); with ``correction``, also the
     ``floor_corrected`` (the same, v corrected by it). They know the DVL's errors (the floor: those
     of its velocity), so their filter estimates no DVL state."""
-    oracle_model = OracleLS(cfg.dvl)
-    oracle_v, oracle_cov = oracle_model.predict(beams)
-    oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
-    out: dict[str, Any] = {"oracle": oracle, "floor": {}}
-    if cfg.ekf.enabled:
+    with phase("oracle", absorb=True):
+        oracle_model = OracleLS(cfg.dvl)
+        oracle_v, oracle_cov = oracle_model.predict(beams)
+        oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
+        out: dict[str, Any] = {"oracle": oracle, "floor": {}}
+        if not cfg.ekf.enabled:
+            return out
         ekf = dataclasses.replace(cfg.ekf, dvl_states=[])
         res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), ekf,
                                  aids)
         nav = filter_scores(traj, res, smoothed)
         oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
+    with phase("floor", absorb=True):
         floors = {"floor": v, **({"floor_corrected": correction.correct(v)} if correction is not None else {})}
         floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
         for name, aiding in floors.items():

@@ -81,6 +81,7 @@ class MOGPR(Estimator):
                  self.cfg.inference)
         self.model = self.build_model(X, Y)
         self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr")
+        self.training = self.history.record()
         self.build_cache()
         return self
 
@@ -107,11 +108,12 @@ class MOGPR(Estimator):
         return gp.describe(self.model, self.inference)
 
     def state_dict(self) -> dict[str, Any]:
-        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference),
+        return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference, self.training),
                 **{k: torch.as_tensor(getattr(self, k)) for k in STATS}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         gp.restore_config(self.cfg, state)
+        self.training = state.get("training")
         self.inference = state["inference"]
         for k in STATS:
             setattr(self, k, state[k].numpy())

@@ -266,12 +266,15 @@ def posterior(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", basis_
     return cache
 
 
-def model_state(model: MOGPRModel, cfg: GPConfig, prediction_settings: tuple[str, ...], inference: str) -> dict:
+def model_state(model: MOGPRModel, cfg: GPConfig, prediction_settings: tuple[str, ...], inference: str,
+                training: dict | None = None) -> dict:
     """What a trained model is: its trained config fields, the inference it was trained with,
-    training data and gpytorch state (with the inducing points of a sparse model)."""
+    training data and gpytorch state (with the inducing points of a sparse model), and the record
+    of its fit (``History.record``) when there is one."""
     trained = {k: v for k, v in vars(cfg).items() if k != "trainer" and k not in prediction_settings}
     return {"config": {k: (list(v) if k == "kernels" else v) for k, v in trained.items()}, "inference": inference,
-            "X": model.train_inputs[0], "Y": model.train_targets, "model": model.state_dict()}
+            "X": model.train_inputs[0], "Y": model.train_targets, "model": model.state_dict(),
+            **({"training": training} if training is not None else {})}
 
 
 def describe(model: MOGPRModel, inference: str) -> dict:
