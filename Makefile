@@ -36,6 +36,8 @@ report: $(STAMP)
 	$(PY) -m dvlprob report --experiment $(or $(EXPERIMENT),paper) $(if $(URI),--uri $(URI))
 
 ui: $(STAMP)
+	@$(PY) -c 'from dvlprob.config import TrackingConfig; from dvlprob.tracking import ui_addresses; \
+	print("\n".join(f"runs of {n}: {a}" for n, a in ui_addresses(TrackingConfig(), "http://127.0.0.1:5000").items()))'
 	.venv/bin/mlflow ui --backend-store-uri sqlite:///runs/mlflow.db --default-artifact-root runs/mlartifacts --host 127.0.0.1 --port 5000
 
 # The shared store for sweeps on many processes or machines: jobs log with tracking.uri=http://127.0.0.1:$(PORT)

@@ -1,6 +1,7 @@
 """MOGPR training and prediction speed at n = 4400 (A-KIT trajectories 1-11), side by side.
 
     .venv/bin/python benchmarks/mogpr_train.py [--plain-iterations 1] [--noise shared per_task]
+    .venv/bin/python benchmarks/mogpr_train.py --optimizers [--lbfgs-iterations 100]
 
 For each noise model it prints: plain gpytorch (exact, Cholesky on the 3n x 3n Kronecker
 system) time per iteration, measured over ``--plain-iterations`` and scaled to 50; the fast
@@ -8,6 +9,12 @@ exact path's time for 50 iterations; their ratio; the bound, 50 x (one n x n Cho
 inverse per distinct noise level), timed in the same run; and the fast path's ratio to it.
 Then the per-ping predict latency (one beam vector, mean + covariance) and how far the cached
 variance is from the exact one on trajectories 12 and 13.
+
+``--optimizers``: the paper's MOGPR (per_task noise, fast exact path) trained by Adam (50
+iterations, lr 0.1, the default) and by L-BFGS (strong-Wolfe, to its convergence criterion or
+``--lbfgs-iterations``), side by side: factorisations (loss evaluations), seconds, final loss,
+whether L-BFGS converged, and the evaluations and seconds it took to reach Adam's final loss
+(goal: at most ``GOAL_LBFGS_TIME_RATIO`` of Adam's time).
 """
 
 from __future__ import annotations
@@ -29,6 +36,31 @@ from dvlprob.estimators import MOGPR
 
 ITERATIONS = 50
 GOAL_SPEEDUP, GOAL_BOUND_RATIO, GOAL_LATENCY_MS = 10.0, 2.0, 1.0
+GOAL_LBFGS_TIME_RATIO = 0.5
+
+
+def compare_optimizers(beams: np.ndarray, v: np.ndarray, lbfgs_iterations: int) -> None:
+    """Adam (50) and L-BFGS on the same data, from the same documented init."""
+    fits = {}
+    for name, trainer in (("adam", TrainerConfig(iterations=ITERATIONS)),
+                          ("lbfgs", TrainerConfig(optimizer="lbfgs", iterations=lbfgs_iterations))):
+        model = MOGPR(trainer=trainer)
+        model.fit(beams, v)
+        fits[name] = model.history
+        rec = model.history.record()
+        print(f"{name:>6}: {rec['factorisations']} factorisations, {rec['iterations']} iterations, "
+              f"{rec['seconds']:.1f} s, final loss {rec['loss']:.6f}, converged {rec['converged']}", flush=True)
+    adam, lbfgs = fits["adam"], fits["lbfgs"]
+    per_eval = lbfgs.seconds / lbfgs.evaluations
+    reached = next((k + 1 for k, x in enumerate(lbfgs.loss) if x <= adam.loss[-1]), None)
+    if reached is None:
+        print(f"L-BFGS did not reach Adam's loss {adam.loss[-1]:.6f} in {lbfgs.evaluations} evaluations")
+    else:
+        ratio = reached * per_eval / adam.seconds
+        print(f"L-BFGS reached Adam's final loss after {reached} evaluations, {reached * per_eval:.1f} s: "
+              f"{ratio:.2f}x Adam's time (goal <= {GOAL_LBFGS_TIME_RATIO})")
+    print(f"L-BFGS final loss - Adam's: {min(lbfgs.loss) - adam.loss[-1]:+.6f} (per target; x {3 * len(beams)} "
+          f"targets = {(min(lbfgs.loss) - adam.loss[-1]) * 3 * len(beams):+.1f} nats)")
 
 
 def pings(root: str, numbers) -> tuple[np.ndarray, np.ndarray]:
@@ -58,8 +90,14 @@ def main() -> None:
     parser.add_argument("--data", default=os.environ.get("DVLPROB_DATA", "../shared/data/A-KIT"))
     parser.add_argument("--plain-iterations", type=int, default=1)
     parser.add_argument("--noise", nargs="+", default=["shared", "per_task"])
+    parser.add_argument("--optimizers", action="store_true", help="Adam against L-BFGS (and nothing else)")
+    parser.add_argument("--lbfgs-iterations", type=int, default=100)
     args = parser.parse_args()
     beams, v = pings(args.data, range(1, 12))
+    if args.optimizers:
+        print(f"n = {len(beams)} training pings, float64, {torch.get_num_threads()} threads")
+        compare_optimizers(beams, v, args.lbfgs_iterations)
+        return
     test_beams, _ = pings(args.data, [12, 13])
     n = len(beams)
     print(f"n = {n} training pings, float64, {torch.get_num_threads()} threads")

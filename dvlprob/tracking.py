@@ -205,6 +205,21 @@ def experiment_id(cfg: TrackingConfig, c: MlflowClient | None = None) -> str:
     return exp_id
 
 
+#: The MLflow 3 UI's route to an experiment's runs table (a fresh browser at the store's plain
+#: address lands on the GenAI overview, "Send your first trace").
+RUNS_ROUTE = "#/experiments/{id}/runs"
+
+
+def ui_addresses(cfg: TrackingConfig, base: str) -> dict[str, str]:
+    """The address of each experiment's runs table on the UI served at ``base``
+    (``http://127.0.0.1:5000``), by name; ``tracking.experiment`` is made when the store has none."""
+    c = client(cfg.uri)
+    found = {e.name: e.experiment_id for e in retrying(cfg.uri, c.search_experiments) if e.name != "Default"}
+    if not found:
+        found = {cfg.experiment: experiment_id(cfg, c)}
+    return {name: f"{base.rstrip('/')}/{RUNS_ROUTE.format(id=i)}" for name, i in sorted(found.items())}
+
+
 def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

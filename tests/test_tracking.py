@@ -256,3 +256,22 @@ def test_a_parent_run_left_by_a_dead_sweep_is_marked_killed(tmp_path, store):
     live = c.create_run(exp, tags={**tags, tracking.PID_TAG: str(os.getpid()), tracking.SWEEP_DIR_TAG: "/sweeps/a"}).info.run_id
     sweep.reap_stale_sweeps(c, cfg, exp, "/sweeps/a")
     assert [c.get_run(r).info.status for r in (mine, other_folder, live)] == ["KILLED", "RUNNING", "RUNNING"]
+
+
+def test_ui_address_opens_the_experiments_runs_table(tmp_path, store):
+    """``make ui``'s address per experiment: the MLflow 3 UI's route to its runs table (a route
+    the installed UI bundle has), with the id the store gave it; an empty store gets
+    ``tracking.experiment``, made with its experiment-kind tag."""
+    from pathlib import Path
+    from dvlprob.config import TrackingConfig
+
+    cfg = TrackingConfig(uri=store, artifact_root=str(tmp_path / "artifacts"))
+    (only,) = tracking.ui_addresses(cfg, "http://127.0.0.1:5000/").items()
+    exp = MlflowClient(cfg.uri).get_experiment_by_name("dvlprob")
+    assert only == ("dvlprob", f"http://127.0.0.1:5000/#/experiments/{exp.experiment_id}/runs")
+    assert exp.tags[tracking.EXPERIMENT_KIND_TAG] == tracking.EXPERIMENT_KIND
+    sweep_id = MlflowClient(cfg.uri).create_experiment("paper")
+    assert tracking.ui_addresses(cfg, "http://h:1")["paper"] == f"http://h:1/#/experiments/{sweep_id}/runs"
+    bundle = Path(mlflow.__file__).parent / "server" / "js" / "build" / "static" / "js"
+    route = tracking.RUNS_ROUTE.format(id=":experimentId").lstrip("#/")
+    assert any(route in f.read_text(errors="ignore") for f in bundle.glob("main.*.js")), route
