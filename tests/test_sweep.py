@@ -1,6 +1,7 @@
 """Tiny sweeps into a temporary MLflow store, then the report, in this process with Hydra's basic
 launcher (the joblib and submitit launchers' process boundaries are in test_tracking.py)."""
 
+import json
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -169,3 +170,24 @@ def test_report_labels_name_the_update_and_a_disabled_motion_constraint():
     assert report.label("ls", "propagated", "white", "beams") == "LS (honest R) [beams]"
     assert report.label("mogpr_sensor", None, "white", "velocity", "False") == "MOGPRSensor [no MC]"
     assert report.label("mogpr_sensor", None, "white", "velocity", None) == "MOGPRSensor"  # runs from before the key
+
+
+def test_a_bias_sweep_warm_starts_each_fit_from_the_previous_one(tmp_path, sweep):
+    """Three biases, one after another (the basic launcher), MOGPR by L-BFGS to convergence: the
+    first fit starts from the documented init, the second and third from the cached model of the
+    nearest bias already trained (its file named in ``training.warm_start``), in at most 1/4 of
+    the first's factorisations, to the same loss within 1e-6 relative (input standardisation
+    makes a common beam bias the same problem at every bias)."""
+    sweep("estimator=mogpr", "estimator.trainer.optimizer=lbfgs", "estimator.trainer.iterations=200",
+          "estimator.cache_rank=32", "ekf.enabled=false", "dvl.bias=0.0,0.01,0.03")
+    runs = sorted((tmp_path / "sweep").glob("*/metrics.json"), key=lambda p: int(p.parent.name))
+    fits = [json.loads(p.read_text())["training"] for p in runs]
+    assert [f["warm_start"] is None for f in fits] == [True, False, False], fits
+    assert all(f["converged"] for f in fits), fits
+    cold = fits[0]
+    for warm in fits[1:]:
+        assert warm["warm_start"].startswith("mogpr-") and warm["factorisations"] <= cold["factorisations"] / 4, fits
+        assert abs(warm["loss"] - cold["loss"]) <= 1e-6 * abs(cold["loss"]), fits
+    # the third started from the second (bias 0.01 is nearer 0.03 than 0.0 is)
+    second_model = {p.name for p in (tmp_path / "cache").glob("mogpr-*.pt")} - {fits[1]["warm_start"]}
+    assert fits[2]["warm_start"] in second_model, (fits, second_model)

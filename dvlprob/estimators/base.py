@@ -44,6 +44,14 @@ class Estimator(ABC):
     #: What the fit that made the trained model did (``dvlprob.estimators.training.History.record``),
     #: saved with it: metrics.json's ``training``; None for a model without a training loop.
     training: dict[str, Any] | None = None
+    #: A trained model's saved state and its file name that the next ``fit`` starts from
+    #: (``store.cached_model``, when ``can_warm_start``); None: the documented init.
+    warm: tuple[dict[str, Any], str] | None = None
+
+    def can_warm_start(self) -> bool:
+        """Whether ``fit`` from another model's state ends where it ends from its own init (a fit
+        to convergence), so that a warm start changes its time, not its result."""
+        return False
 
     @abstractmethod
     def fit(self, beams: np.ndarray, velocity: np.ndarray, context: Any = None) -> "Estimator":

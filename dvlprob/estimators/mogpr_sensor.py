@@ -165,7 +165,8 @@ class MOGPRSensor(Estimator):
         log.info("mogpr_sensor: n = %d training pings (%d of them without every trained beam) -> %s inference "
                  "(estimator.inference=%s)", len(X), int((ok & ~complete).sum()), self.inference, self.cfg.inference)
         self.model = self.build_model(X, Y)
-        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor")
+        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr_sensor",
+                                warm=self.warm)
         self.training = self.history.record()
         groups = None if context is None else np.asarray(context.trajectory)[:: self.cfg.subsample][ok]
         self.kept = self.select_terms(groups)
@@ -341,6 +342,9 @@ class MOGPRSensor(Estimator):
     def describe(self) -> dict[str, Any]:
         return {**gp.describe(self.model, self.inference),
                 "kernels_kept": [k for k, keep in zip(self.cfg.kernels, self.kept) if keep]}
+
+    def can_warm_start(self) -> bool:
+        return gp.converges(self.cfg)
 
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference, self.training),

@@ -91,10 +91,11 @@ def fit(estimator: Estimator, pairs: Pairs) -> float:
 def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs, estimator: Estimator,
                       data: str) -> tuple[Estimator, float]:
     """``estimator`` (``build_estimator``) trained on ``pairs``, or loaded from the model cache
-    (``store.cached_model``; ``data``: the training files' content); and its training time (0 when
-    cached)."""
+    (``store.cached_model``; ``data``: the training files' content; a warm start from the nearest
+    cached model of a sweep's other DVL errors, ``store.WarmSpot``); and its training time (0 when cached)."""
     return store.cached_model(cfg.cache_dir, store.model_key(params, root, estimator), estimator,
-                              lambda: build_estimator(cfg), lambda e: fit(e, pairs), data)
+                              lambda: build_estimator(cfg), lambda e: fit(e, pairs), data,
+                              store.WarmSpot.of(params, root, estimator))
 
 
 @contextmanager

@@ -17,9 +17,11 @@ import copy
 import json
 import logging
 from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
+import torch
 
 from dvlprob.config import VelocityTruth
 from dvlprob.data import data_files
@@ -94,16 +96,81 @@ def result_key(params: dict[str, Any], training_version: int) -> str:
     return versioned_key({k: v for k, v in keyed(params).items() if k not in NOT_IN_KEY}, training_version)
 
 
-def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
-    """What a trained model depends on: estimator (less its prediction-only settings, with its
-    training version), beams, training split, seed and the data."""
+def model_parts(params: dict[str, Any], root: Path, estimator: Estimator) -> dict[str, Any]:
+    """What a trained model depends on: estimator (less its prediction-only settings), beams,
+    training split, seed and the data (``model_key`` hashes it with the training version)."""
     params = keyed(params)
     data = {k: params["data"][k] for k in ("train", "truth", "sim", "labels") if k in params["data"]}
     settings = {k: v for k, v in params["estimator"].items() if k not in estimator.prediction_settings}
     labelling = {"ekf": params["ekf"]} if "labels" in data else {}  # the smoother's settings make the labels
-    return versioned_key({"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"],
-                          "data": data, "root": str(root.resolve()), "seed": params["seed"], **labelling},
-                         estimator.training_version)
+    return {"estimator": settings, "error_model": params["error_model"], "dvl": params["dvl"], "data": data,
+            "root": str(root.resolve()), "seed": params["seed"], **labelling}
+
+
+def model_key(params: dict[str, Any], root: Path, estimator: Estimator) -> str:
+    """The hash of ``model_parts`` and the estimator's training version."""
+    return versioned_key(model_parts(params, root, estimator), estimator.training_version)
+
+
+#: What a sweep of the DVL's error changes of a model's parts (``model_parts``): a warm start may
+#: come from a model that differs in these alone (``WarmSpot``).
+SWEPT = ("dvl", "error_model")
+
+
+@dataclass(frozen=True)
+class WarmSpot:
+    """Where a model sits among those a warm start may come from: the hash of its parts less the
+    ``SWEPT`` ones (the same estimator, training trajectories, data and seed) and those swept parts."""
+
+    key: str
+    position: dict[str, Any]
+
+    @classmethod
+    def of(cls, params: dict[str, Any], root: Path, estimator: Estimator) -> "WarmSpot":
+        parts = model_parts(params, root, estimator)
+        fixed = {k: v for k, v in parts.items() if k not in SWEPT}
+        swept = json.loads(json.dumps({k: parts[k] for k in SWEPT}, default=str))  # as its record reads back
+        return cls(versioned_key(fixed, estimator.training_version), swept)
+
+    def distance(self, other: dict[str, Any]) -> float:
+        """The summed absolute difference of the swept numbers; inf when anything else differs."""
+        a, b = flatten_numbers(self.position), flatten_numbers(other)
+        if a.keys() != b.keys():
+            return float("inf")
+        total = 0.0
+        for k, x in a.items():
+            y = b[k]
+            if isinstance(x, float) and isinstance(y, float):
+                total += abs(x - y)
+            elif x != y:
+                return float("inf")
+        return total
+
+
+def flatten_numbers(tree: Any, prefix: str = "") -> dict[str, Any]:
+    """Leaves of a JSON tree by dotted path, numbers (not booleans) as floats."""
+    if isinstance(tree, dict):
+        return {k: v for key, sub in tree.items() for k, v in flatten_numbers(sub, f"{prefix}{key}.").items()}
+    if isinstance(tree, list):
+        return {k: v for i, sub in enumerate(tree) for k, v in flatten_numbers(sub, f"{prefix}{i}.").items()}
+    number = isinstance(tree, (int, float)) and not isinstance(tree, bool)
+    return {prefix.rstrip("."): float(tree) if number else tree}
+
+
+def nearest_model(cache_dir: str, name: str, spot: WarmSpot, data: str, own: Path) -> Path | None:
+    """The cached model of estimator ``name`` at ``spot.key`` made from ``data`` whose swept parts
+    are nearest to ``spot``'s (``WarmSpot.distance``), read without its lock (its file is written
+    atomically, before its ``.warm.json``): a warm start never waits on another job."""
+    best, best_distance = None, float("inf")
+    for record in sorted(Path(cache_dir).glob(f"{name}-*.pt.warm.json")):
+        path = record.with_name(record.name.removesuffix(".warm.json"))
+        if path == own or not path.is_file() or made_from(path) != data:
+            continue
+        entry = json.loads(record.read_text())
+        distance = spot.distance(entry["position"]) if entry["key"] == spot.key else float("inf")
+        if distance < best_distance:
+            best, best_distance = path, distance
+    return best
 
 
 def labels_key(params: dict[str, Any], root: Path, labelled: list[int]) -> str:
@@ -134,11 +201,14 @@ def record_data(path: Path, data: str) -> None:
 
 
 def cached_model(cache_dir: str | None, key: str, estimator: Estimator, make: Callable[[], Estimator],
-                 train: Callable[[Estimator], float], data: str) -> tuple[Estimator, float]:
+                 train: Callable[[Estimator], float], data: str, spot: WarmSpot | None = None
+                 ) -> tuple[Estimator, float]:
     """``estimator`` trained by ``train`` (which returns its training time [s]), or loaded from
     ``cache_dir/<name>-<key>.pt`` when the same config trained it before on the same data (``data``,
     ``data_key``; 0 s). A cached file of other data, or that does not load (saved by an older
-    version of the model), is replaced by a fresh model from ``make()``, trained."""
+    version of the model), is replaced by a fresh model from ``make()``, trained. A model trained
+    here starts from the nearest cached one at ``spot`` (``nearest_model``) when the estimator
+    fits to convergence (``Estimator.can_warm_start``), and is recorded at ``spot`` for others."""
     if not cache_dir:
         return estimator, train(estimator)
     path = Path(cache_dir) / f"{estimator.name}-{key}.pt"
@@ -153,10 +223,17 @@ def cached_model(cache_dir: str | None, key: str, estimator: Estimator, make: Ca
             except (KeyError, RuntimeError, ValueError) as e:
                 log.warning("cached model %s does not load (%r): training again", path, e)
                 estimator = make()
+        start = nearest_model(cache_dir, estimator.name, spot, data, path) if spot and estimator.can_warm_start() else None
+        if start is not None:
+            log.info("warm start from %s", start)
+            estimator.warm = (torch.load(start, weights_only=True), start.name)
         seconds = train(estimator)
         with atomic_write(path) as tmp:
             estimator.save(tmp)
         record_data(path, data)
+        if spot is not None:
+            with atomic_write(path.with_name(path.name + ".warm.json")) as tmp:
+                tmp.write_text(json.dumps({"key": spot.key, "position": spot.position}, default=str))
     return estimator, seconds
 
 

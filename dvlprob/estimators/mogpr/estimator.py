@@ -80,7 +80,8 @@ class MOGPR(Estimator):
         log.info("mogpr: n = %d training pings -> %s inference (estimator.inference=%s)", len(X), self.inference,
                  self.cfg.inference)
         self.model = self.build_model(X, Y)
-        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr")
+        self.history = gp.train(self.model, self.cfg, self.inference, progress=self.progress, desc="mogpr",
+                                warm=self.warm)
         self.training = self.history.record()
         self.build_cache()
         return self
@@ -106,6 +107,9 @@ class MOGPR(Estimator):
 
     def describe(self) -> dict[str, Any]:
         return gp.describe(self.model, self.inference)
+
+    def can_warm_start(self) -> bool:
+        return gp.converges(self.cfg)
 
     def state_dict(self) -> dict[str, Any]:
         return {**gp.model_state(self.model, self.cfg, self.prediction_settings, self.inference, self.training),

@@ -121,10 +121,40 @@ def gpytorch_loss(model: MOGPRModel) -> torch.Tensor:
         return -mll(model(*model.train_inputs), model.train_targets)
 
 
+#: What a warm start takes of a trained model's state: its kernel and noise hyperparameters (the
+#: mean is made from the new data's standardisation).
+WARM_PARTS = ("covar_module.", "likelihood.")
+
+
+def converges(cfg: GPConfig) -> bool:
+    """Whether the fit runs to a convergence criterion (L-BFGS), so that a warm start only saves time."""
+    return cfg.trainer.optimizer == "lbfgs"
+
+
+def warm_start(model: MOGPRModel, state: dict) -> None:
+    """Set the kernel and noise hyperparameters of ``model`` to a saved model's (``model_state``)
+    where their shapes agree."""
+    own = model.state_dict()
+    taken = {k: v for k, v in state["model"].items() if k.startswith(WARM_PARTS) and k in own and own[k].shape == v.shape}
+    model.load_state_dict(taken, strict=False)
+
+
 def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: bool = False,
-          desc: str = "gp") -> History:
-    """Adam on the exact NLL with the configured engine, or on the sparse bound of ``inference``;
-    the n x n (n x m) buffers are freed after."""
+          desc: str = "gp", warm: tuple[dict, str] | None = None) -> History:
+    """The configured optimiser on the exact NLL with the configured engine, or on the sparse
+    bound of ``inference``, from the hyperparameters of ``warm`` (a saved state and its name; an
+    exact model from an exact one only) or the model's own; the n x n (n x m) buffers are freed after."""
+    if warm is not None and inference == "exact" and warm[0].get("inference") == "exact":
+        warm_start(model, warm[0])
+    else:
+        warm = None
+    history = train_from_here(model, cfg, inference, progress, desc)
+    history.warm_start = None if warm is None else warm[1]
+    return history
+
+
+def train_from_here(model: MOGPRModel, cfg: GPConfig, inference: str, progress: bool, desc: str) -> History:
+    """``train``'s fit from the model's current hyperparameters."""
     if inference == "svgp":
         return svgp.train_svgp(model.svgp, model.train_inputs[0], model.train_targets, cfg.trainer, progress, desc)
     if inference == "sgpr":
