@@ -14,7 +14,6 @@ import inspect
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Any
 
 from dvlprob import config
 from dvlprob.config.estimator import schema_tree

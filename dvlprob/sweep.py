@@ -52,7 +52,7 @@ def reap_stale_sweeps(c: MlflowClient, cfg: TrackingConfig, experiment: str, swe
     """Mark KILLED the parent runs of this sweep folder left RUNNING by a sweep process that
     died (its jobs' runs are reaped by the jobs themselves, ``Tracker.reap_stale``). A parent has
     no heartbeat thread, so only its host and pid tell."""
-    found = retrying(cfg.uri, c.search_runs, [experiment], filter_string=f"attributes.status = 'RUNNING'")
+    found = retrying(cfg.uri, c.search_runs, [experiment], filter_string="attributes.status = 'RUNNING'")
     for run in found:
         tags = run.data.tags
         if tags.get(SWEEP_DIR_TAG) == sweep_dir and gone_on_this_host(tags):

@@ -13,7 +13,7 @@ import pytest
 
 from dvlprob import labels
 from dvlprob.beams import synthesize_beams
-from dvlprob.config import Config, DataConfig, DVLConfig, LabelsConfig, LSConfig, MOGPRSensorConfig, SimConfig
+from dvlprob.config import Config, DataConfig, DVLConfig, LabelsConfig, LSConfig, SimConfig
 from dvlprob.data.sim import config_key, simulate_trajectory
 from dvlprob.data.trajectory import DVLData
 from dvlprob.dvl import janus_matrix, relative_mounting, simulate_beams

@@ -20,7 +20,7 @@ from mlflow import MlflowClient
 
 from dvlprob import report, sweep, tracking
 from dvlprob.metrics import NAV_KEYS
-from tests.conftest import ROOT, SMALL_SIM, Server, fork_app, free_port, run_app, wait_status
+from tests.conftest import ROOT, SMALL_SIM, fork_app, free_port, run_app, wait_status
 
 #: A down server is found in seconds: MLflow's own HTTP retries off in the job processes.
 ENV = {"CI": "1", "PATH": "/usr/bin:/bin", "MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0"}
