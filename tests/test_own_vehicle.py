@@ -90,7 +90,7 @@ def test_a_run_on_the_exported_log_equals_akit(akit_root, tmp_path):
     def numbers(tree, path=""):
         if isinstance(tree, dict):
             for k, v in tree.items():
-                if k not in ("train_seconds", "description"):
+                if k not in ("train_seconds", "description", "timings", "seconds"):  # wall-clock times
                     yield from numbers(v, f"{path}/{k}")
         elif isinstance(tree, list):
             for i, v in enumerate(tree):
@@ -101,7 +101,7 @@ def test_a_run_on_the_exported_log_equals_akit(akit_root, tmp_path):
     a, b = dict(numbers(metrics[0])), dict(numbers(metrics[1]))
     assert a.keys() == b.keys() and len(a) > 100
     worst = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-12) for k in a)
-    assert worst < 1e-6
+    assert worst < 1e-6, max(a, key=lambda k: abs(a[k] - b[k]) / max(abs(a[k]), 1e-12))
 
 
 @pytest.fixture(scope="session")

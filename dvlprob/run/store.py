@@ -49,7 +49,10 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            ("data", "reference"): "dvl", ("data", "gt_velocity"): "recorded", ("estimator", "noise_level"): "likelihood",
            # issue 29: a vehicle's own logs (the recorded DVL's beams and geometry)
            ("dvl", "beam_unit_vectors"): None, ("estimator", "beam_unit_vectors"): None, ("data", "beams"): "synthesized",
-           ("data", "start"): None, ("data", "start_heading_deg"): None, ("data", "sim", "beams"): None}
+           ("data", "start"): None, ("data", "start_heading_deg"): None, ("data", "sim", "beams"): None,
+           # issue 31: the training loop's optimiser and L-BFGS's tolerances
+           ("estimator", "trainer", "optimizer"): "adam", ("estimator", "trainer", "tolerance_grad"): 1e-5,
+           ("estimator", "trainer", "tolerance_change"): 1e-9}
 #: The version of the filter's clock-offset state (issue 30: the epoch moves with its estimate, H
 #: from the INS's body acceleration): in the key of every result, model and label made with it, so
 #: that those of the earlier model are not taken for its own.
