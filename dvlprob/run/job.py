@@ -137,7 +137,9 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     with the TrackingUnavailable that names the store.
     """
     key = store.result_key(params, preflight(cfg).training_version)
-    data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
+    timings = Timings()
+    with timings.active(), phase("load"):  # a simulated set is simulated on first use, and every file read
+        data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
     tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data}
     name = outputs.run_name(cfg, overrides)
     with job_lock(cfg.cache_dir, key):
@@ -160,7 +162,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
         out_dir.mkdir(parents=True, exist_ok=True)
         with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
             try:
-                metrics = compute(cfg, out_dir, params, name)
+                metrics = compute(cfg, out_dir, params, name, timings)
             finally:
                 outputs.log_folder(mlrun, out_dir)  # what was done, also when the job fails
         store.record_completed(cfg.cache_dir, key, out_dir, data)
@@ -168,12 +170,14 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     return metrics
 
 
-def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str) -> dict[str, Any]:
+def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str,
+            timings: Timings | None = None) -> dict[str, Any]:
     """The job's work, into ``out_dir``: train (or load) the estimator, then per test
     trajectory its scores (``scores.score_trajectory``) and files, as metrics.json (``complete``
-    once every trajectory is in), CSVs, PNGs, the model and the resolved config."""
+    once every trajectory is in), CSVs, PNGs, the model and the resolved config; its phases added
+    to ``timings`` (those of ``run`` before it)."""
     estimator = build_estimator(cfg)  # the estimator's own checks, before any data is loaded
-    timings = Timings()
+    timings = timings if timings is not None else Timings()
     with timings.active():
         return timed_compute(cfg, out_dir, params, description, estimator, timings)
 
@@ -181,9 +185,9 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
 def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
                   timings: Timings) -> dict[str, Any]:
     """``compute`` with every phase timed (``dvlprob.timings``), metrics.json's ``timings``."""
-    root = resolve_root(cfg.data)
-    log.info("data from %s", root)
     with phase("load"):
+        root = resolve_root(cfg.data)
+        log.info("data from %s", root)
         train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
         data = store.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
     with phase("calibrate", absorb=True):
