@@ -182,7 +182,7 @@ def profile_offset(traj: Trajectory) -> float:
     """The d [s] that minimises the trajectory's own residual with theta fitted at each d (the
     profile over theta): where the alternation starts. From theta fitted at the stamps instead,
     trajectory 13 of A-KIT alone ends at d = 1.00 s, a local minimum (RMS 7.5/6.8/6.5 mm/s; at its
-    profile's d = 1.47 s, 4.8/5.8/2.6 mm/s)."""
+    profile's d = 1.52 s, 4.8/5.8/2.5 mm/s)."""
     keep = {traj.number: np.ones(len(traj.dvl.t), dtype=bool)}
 
     def cost(d: float) -> float:

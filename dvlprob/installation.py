@@ -158,12 +158,10 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
         log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
         tests = installation_tests(cfg.cache_dir, [t for t in everyone if t.gt is not None], cal,
                                    [t.number for t in train], mode != "none")
-        rejecting = [n for n, r in tests.items() if r["rejects_common"]]
-        if rejecting:
-            log.warning("trajectories %s reject the common installation at %g%% (their own lever arm): GT stays at "
-                        "data.gt_lever_arm_m there", rejecting, 100 * (1 - REJECT_P))
-    configured = np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
-    at = Installation(gt_lever, source, {}, track, tests, configured)
+    at = Installation(gt_lever, source, {}, track, tests, np.asarray(cfg.data.gt_lever_arm_m, dtype=float))
+    if at.not_moved:
+        log.warning("trajectories %s reject the common installation at %g%% (their own lever arm): GT stays at "
+                    "data.gt_lever_arm_m there", at.not_moved, 100 * (1 - REJECT_P))
     no_gt = [t for t in everyone if t.gt is None]
     if mode == "gt":
         found = offsets_given(cal, [t for t in everyone if t.gt is not None])

@@ -14,7 +14,7 @@ from contextvars import ContextVar
 from typing import Iterator
 
 #: The phases of a job, in the order a run meets them (metrics.json lists them so).
-PHASES = ("load", "calibrate", "labels", "train", "predict", "filter", "smoother", "oracle", "floor", "outputs")
+PHASES = ("load", "calibrate", "labels", "train", "predict", "filter", "smoother", "ins", "oracle", "floor", "outputs")
 
 
 class Timings:
