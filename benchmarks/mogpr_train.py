@@ -11,10 +11,11 @@ Then the per-ping predict latency (one beam vector, mean + covariance) and how f
 variance is from the exact one on trajectories 12 and 13.
 
 ``--optimizers``: the paper's MOGPR (per_task noise, fast exact path) trained by Adam (50
-iterations, lr 0.1, the default) and by L-BFGS (strong-Wolfe, to its convergence criterion or
-``--lbfgs-iterations``), side by side: factorisations (loss evaluations), seconds, final loss,
-whether L-BFGS converged, and the evaluations and seconds it took to reach Adam's final loss
-(goal: at most ``GOAL_LBFGS_TIME_RATIO`` of Adam's time).
+iterations, lr 0.1, the paper's fit) and by L-BFGS (the default: strong-Wolfe, to its convergence
+criterion or ``--lbfgs-iterations``, from its start on every k-th ping), side by side:
+factorisations (loss evaluations), seconds, final loss, whether L-BFGS converged, and the seconds
+it took to reach Adam's final loss, its start included (goal: at most ``GOAL_LBFGS_TIME_RATIO``
+of Adam's time).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ GOAL_LBFGS_TIME_RATIO = 0.5
 
 
 def compare_optimizers(beams: np.ndarray, v: np.ndarray, lbfgs_iterations: int) -> None:
-    """Adam (50) and L-BFGS on the same data, from the same documented init."""
+    """Adam (50) and L-BFGS (the default: to its criterion, from its start on a subset of the
+    pings, ``gp.subset_start``) on the same data, from the same documented init."""
     fits = {}
     for name, trainer in (("adam", TrainerConfig(iterations=ITERATIONS)),
                           ("lbfgs", TrainerConfig(optimizer="lbfgs", iterations=lbfgs_iterations))):
@@ -50,15 +52,22 @@ def compare_optimizers(beams: np.ndarray, v: np.ndarray, lbfgs_iterations: int) 
         rec = model.history.record()
         print(f"{name:>6}: {rec['factorisations']} factorisations, {rec['iterations']} iterations, "
               f"{rec['seconds']:.1f} s, final loss {rec['loss']:.6f}, converged {rec['converged']}", flush=True)
+        if rec["start"]:
+            start = rec["start"]
+            print(f"        of which the start on every {start['every']}th ping: {start['factorisations']} factorisations "
+                  f"of n = {len(beams) // start['every']}, {start['seconds']:.1f} s, loss {start['loss']:.6f}, "
+                  f"converged {start['converged']}", flush=True)
     adam, lbfgs = fits["adam"], fits["lbfgs"]
-    per_eval = lbfgs.seconds / lbfgs.evaluations
+    start_s = lbfgs.start["seconds"] if lbfgs.start else 0.0
+    per_eval = (lbfgs.seconds - start_s) / lbfgs.evaluations
     reached = next((k + 1 for k, x in enumerate(lbfgs.loss) if x <= adam.loss[-1]), None)
     if reached is None:
         print(f"L-BFGS did not reach Adam's loss {adam.loss[-1]:.6f} in {lbfgs.evaluations} evaluations")
     else:
-        ratio = reached * per_eval / adam.seconds
-        print(f"L-BFGS reached Adam's final loss after {reached} evaluations, {reached * per_eval:.1f} s: "
-              f"{ratio:.2f}x Adam's time (goal <= {GOAL_LBFGS_TIME_RATIO})")
+        seconds = start_s + reached * per_eval
+        print(f"L-BFGS reached Adam's final loss after its start and {reached} evaluations on all pings, {seconds:.1f} s: "
+              f"{seconds / adam.seconds:.2f}x Adam's time (goal <= {GOAL_LBFGS_TIME_RATIO}); converged in "
+              f"{lbfgs.seconds / adam.seconds:.2f}x")
     print(f"L-BFGS final loss - Adam's: {min(lbfgs.loss) - adam.loss[-1]:+.6f} (per target; x {3 * len(beams)} "
           f"targets = {(min(lbfgs.loss) - adam.loss[-1]) * 3 * len(beams):+.1f} nats)")
 

@@ -119,16 +119,16 @@ def test_console_entry_point_starts_the_app():
 
 
 @pytest.mark.parametrize("estimator,extra", [
-    ("mogpr", ["estimator.trainer.iterations=5", "estimator.trainer.optimizer=lbfgs", "estimator.cache_rank=32"]),
+    ("mogpr", ["estimator.trainer.iterations=5", "estimator.cache_rank=32"]),
     ("beamsnet", ["estimator.trainer.iterations=200", "estimator.trainer.lr=0.01", "estimator.trainer.patience=200"]),
-    ("mogpr_sensor", ["estimator.trainer.iterations=5", "estimator.cache_rank=32", "ekf.update=beams",
+    ("mogpr_sensor", ["estimator.trainer.optimizer=adam", "estimator.trainer.iterations=5", "estimator.cache_rank=32", "ekf.update=beams",
                       "dvl.missing_beam_prob=0.25", "dvl.outages=[[20,10]]"]),
 ])
 def test_learned_estimators_run_end_to_end(tmp_path, dvlprob, estimator, extra):
     dvlprob(*SMALL_SIM, f"estimator={estimator}", *extra)
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["estimator"] == estimator and metrics["train_seconds"] > 0
-    training = metrics["training"]  # the fit's record: L-BFGS stops on 5 iterations, unconverged; Adam's is a budget
+    training = metrics["training"]  # the fit's record: L-BFGS (the GPs' default) stops on 5 iterations, unconverged; Adam's is a budget
     if estimator == "beamsnet":
         assert training is None
     else:

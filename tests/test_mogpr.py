@@ -107,13 +107,42 @@ def akit_pings(root, numbers, every=1):
     return beams[::every], np.concatenate([t.dvl.v for t in trajs])[::every]
 
 
-@pytest.mark.parametrize("mean", ["zero", "ls"])
-def test_fifty_iterations_from_the_documented_init_converge(akit_root, mean):
+@pytest.fixture(scope="module")
+def every_ninth(akit_root):
+    """A-KIT 1-11, every 9th ping (n = 489): the pings, and per mean the default fit from the
+    documented init alone (L-BFGS; ``start_pings`` is above n / 2, so no subset start)."""
     beams, v = akit_pings(akit_root, range(1, 12), every=9)
-    short = MOGPR(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50)).fit(beams, v)
-    long = MOGPR(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=200)).fit(beams, v)
-    assert short.history.loss[-1] < long.history.loss[-1] + 0.01, (short.history.loss[-1], long.history.loss[-1])
-    assert float(short.model.likelihood.noise.detach()) < 0.1  # gpytorch's default init stays near 0.7
+    return beams, v, {mean: MOGPR(mean=mean, cache_rank=0).fit(beams, v) for mean in ("zero", "ls")}
+
+
+@pytest.mark.parametrize("mean", ["zero", "ls"])
+def test_fifty_adam_steps_from_the_documented_init_reach_the_converged_loss(every_ninth, mean):
+    """The paper's fit, 50 Adam steps, from ``gp.INIT`` ends within 0.02 per target of L-BFGS's
+    converged loss (measured: -0.6009 against -0.6173 with the zero mean, where 200 Adam steps reach
+    -0.6079; -0.6576 against -0.6586 with the LS mean, where L-BFGS stops on its 100 iterations),
+    and the noise far below gpytorch's default 0.69 (where 50 steps from gpytorch's init leave it)."""
+    beams, v, lbfgs = every_ninth
+    adam = MOGPR(mean=mean, cache_rank=0, trainer=TrainerConfig(iterations=50)).fit(beams, v)
+    assert lbfgs[mean].training["start"] is None and lbfgs[mean].training["optimizer"] == "lbfgs"
+    assert adam.history.loss[-1] < lbfgs[mean].training["loss"] + 0.02, (adam.history.loss[-1], lbfgs[mean].training)
+    assert float(adam.model.likelihood.noise.detach()) < 0.1
+
+
+def test_a_start_on_every_second_ping_converges_to_the_cold_fits_loss(every_ninth):
+    """With ``start_pings`` 240 the fit first converges on every 2nd ping (n // 240), then on all:
+    to the loss of the fit from the documented init within 1e-3 relative (measured 3e-4; the
+    optimum is flat), in at most 1/4 of its factorisations on all n (measured 14 against 92), the
+    noise where the cold fit's is (measured 4.17e-3 and 4.17e-3), and its record says so."""
+    beams, v, lbfgs = every_ninth
+    cold = lbfgs["zero"].training
+    warm = MOGPR(cache_rank=0, start_pings=240).fit(beams, v)
+    rec = warm.training
+    assert rec["start"]["every"] == 2 and rec["start"]["converged"] and rec["converged"], rec
+    assert abs(rec["loss"] / cold["loss"] - 1) < 1e-3, (rec, cold)
+    assert rec["factorisations"] <= cold["factorisations"] / 4, (rec, cold)
+    noise = [float(e.model.likelihood.noise.detach()) for e in (warm, lbfgs["zero"])]
+    assert abs(noise[0] / noise[1] - 1) < 0.05, noise
+    assert rec["seconds"] >= rec["start"]["seconds"] > 0
 
 
 def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):

@@ -79,7 +79,9 @@ def test_experiment_configs_compose(name):
     assert proc.returncode == 0, proc.stderr
     if name == "paper":
         assert "0.001,0.003,0.005,0.007,0.009,0.011" in proc.stdout
-        assert "ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest" in proc.stdout
+        # one bias level per batch, its five estimators (the GPs first): a level warm starts from the last
+        assert "max_batch_size: 5" in proc.stdout and "mogpr,mogpr_sensor,beamsnet,ls,ls_honest" in proc.stdout
+        assert proc.stdout.index("dvl.bias:") < proc.stdout.index("estimator:")
     elif name == "dropout":
         assert "none,p10,p25,dead3,dead12,outage30,p25_outage30" in proc.stdout and "velocity,beams" in proc.stdout
     elif name.startswith("scenarios"):

@@ -1,7 +1,10 @@
 # @package _global_
 # The paper's sweep (section Performance): bias 0.001..0.011 m/s on all four beams, noise 0.02,
 # zero scale factor, LS / BeamsNet / MOGPR (the paper's rows) and MOGPRSensor with LS at the same
-# honest R policy beside it, train 1-11, test 12 and 13.
+# honest R policy beside it, train 1-11, test 12 and 13, every model on all training pings (the
+# paper's n = 4400). One bias level per batch (max_batch_size: the five estimators): the first
+# level's GP fits run cold, each later level's start from the level before (store.WarmSpot; L-BFGS
+# to the same criterion), so no fit waits for another that runs beside it.
 #   make reproduce        (= python -m dvlprob +experiment=paper)
 # On a SLURM cluster, the same sweep with no code change (the cluster extra, which make install installs):
 #   python -m dvlprob +experiment=paper hydra/launcher=slurm hydra.launcher.partition=<p>
@@ -25,6 +28,7 @@ tracking:
 hydra:
   mode: MULTIRUN
   sweeper:
+    max_batch_size: 5
     params:
-      estimator: ls,beamsnet,mogpr_sweep,mogpr_sensor_sweep,ls_honest
       dvl.bias: 0.001,0.003,0.005,0.007,0.009,0.011
+      estimator: mogpr,mogpr_sensor,beamsnet,ls,ls_honest

@@ -150,6 +150,15 @@ class TrainerConfig:
             at_least("estimator.trainer.patience", self.patience, 1)
 
 
+#: The GP fits' cap on L-BFGS iterations: the paper's MOGPR at n = 4400 converges in 47 from the
+#: documented init, 65 on every 4th ping and 29 on all from there (benchmarks/mogpr_train.py).
+GP_LBFGS_ITERATIONS = 100
+
+
+def _gp_trainer() -> TrainerConfig:
+    return TrainerConfig(optimizer="lbfgs", iterations=GP_LBFGS_ITERATIONS)
+
+
 @dataclass
 class GPConfig(EstimatorConfig):
     """What every exact multitask GP here shares (``dvlprob.estimators.mogpr.gp``): the summed
@@ -175,11 +184,19 @@ class GPConfig(EstimatorConfig):
     cache_rank: int = 256
     #: Train on every k-th training ping (1 = all).
     subsample: int = 1
+    #: A cold L-BFGS fit on the exact path first converges on every k-th of those pings, k = n //
+    #: ``start_pings`` (so at least this many), then on all n from there, when k >= 2
+    #: (``gp.subset_start``); null = from the documented init alone. On A-KIT 1-11 (n = 4400, every
+    #: 4th ping) the fit on all then begins below Adam's 50-step loss (benchmarks/mogpr_train.py);
+    #: on 122 pings (every 9th of 1100) the noise of a 3-kernel ARD fit falls to its floor (1e-4
+    #: against 4e-3) and the fit on all stays there.
+    start_pings: Optional[int] = 1100
     #: Beam geometry (the YAML ties it to ``dvl.beam_pitch_deg``), and a recorded DVL's own beam
     #: unit vectors (4 x 3; the app passes ``dvl.beam_unit_vectors`` when set, ``dvl.beam_matrix``).
     beam_pitch_deg: float = DEFAULT_BEAM_PITCH_DEG
     beam_unit_vectors: Optional[List[Any]] = None
-    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    #: L-BFGS to its criterion (issue 31), at most ``GP_LBFGS_ITERATIONS`` iterations.
+    trainer: TrainerConfig = field(default_factory=_gp_trainer)
 
     def check(self) -> None:
         unknown = [k for k in self.kernels if k not in GP_KERNELS]
@@ -197,6 +214,8 @@ class GPConfig(EstimatorConfig):
         one_of("estimator.engine", self.engine, ENGINES)
         at_least("estimator.cache_rank", self.cache_rank, 0)
         at_least("estimator.subsample", self.subsample, 1)
+        if self.start_pings is not None:
+            at_least("estimator.start_pings", self.start_pings, 1)
         check_beam_pitch("estimator.beam_pitch_deg", self.beam_pitch_deg)
         self.trainer.check()
 
@@ -204,8 +223,9 @@ class GPConfig(EstimatorConfig):
 @dataclass
 class MOGPRConfig(GPConfig):
     """MOGPR (``dvlprob.estimators.mogpr``), the paper's inverse model beams -> velocity; the
-    paper's settings by default: three ARD kernels, zero mean, Adam lr 0.1, betas (0.9, 0.999),
-    50 iterations. ``max_lengthscale`` with ``mean: ls`` keeps the residual GP local, so off the
+    paper's model by default: three ARD kernels, zero mean, its hyperparameters fitted to
+    convergence by L-BFGS (the paper's fit, Adam lr 0.1, betas (0.9, 0.999), 50 iterations:
+    ``trainer.optimizer=adam trainer.iterations=50``). ``max_lengthscale`` with ``mean: ls`` keeps the residual GP local, so off the
     data it returns to LS; ``beam_pitch_deg`` is used by the LS mean only."""
 
     _target_: str = "dvlprob.estimators.MOGPR"
@@ -311,9 +331,11 @@ def schema_name(cls: type[EstimatorConfig]) -> str:
     return f"schema_{cls.name}"
 
 
-def build(cls: type, keys: dict[str, Any]) -> Any:
-    """A dataclass ``cls`` from a dict of its keys, nested dataclass fields from dicts (or given
-    as instances); an unknown key is a ValueError naming it."""
+def build(cls: type, keys: dict[str, Any], base: Any = None) -> Any:
+    """A dataclass ``cls`` from a dict of its keys, nested dataclass fields from dicts laid over
+    the field's own default (``MOGPR(trainer={"iterations": 5})`` keeps the GP's L-BFGS) or given
+    as instances; ``base``: the instance whose values the keys replace. An unknown key is a
+    ValueError naming it."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(keys) - set(fields))
     if unknown:
@@ -321,9 +343,9 @@ def build(cls: type, keys: dict[str, Any]) -> Any:
     values = {}
     for name, value in keys.items():
         default = fields[name].default_factory() if fields[name].default_factory is not dataclasses.MISSING else None
-        values[name] = build(type(default), value) if dataclasses.is_dataclass(default) and isinstance(value, dict) \
+        values[name] = build(type(default), value, default) if dataclasses.is_dataclass(default) and isinstance(value, dict) \
             else value
-    return cls(**values)
+    return cls(**values) if base is None else dataclasses.replace(base, **values)
 
 
 def check(keys: dict[str, Any]) -> None:

@@ -33,8 +33,10 @@ LBFGS_EVALS_PER_ITERATION = 2
 class History:
     """What a fit did: the loss of every evaluation, the validation loss per epoch, the best
     epoch, seconds, and for ``record`` the optimiser, iterations, loss evaluations (for a GP, its
-    factorisations), whether it converged (L-BFGS's criterion; None for Adam's budget) and the
-    model it started from (``warm_start``, None: the documented init)."""
+    factorisations), whether it converged (L-BFGS's criterion; None for Adam's budget), the
+    model it started from (``warm_start``, None: the documented init) and the fit on a subset of
+    the data that it started from (``start``, a GP's ``subset_start``: its own factorisations,
+    loss, convergence and seconds, which ``seconds`` includes)."""
 
     loss: list[float] = field(default_factory=list)
     val_loss: list[float] = field(default_factory=list)
@@ -45,13 +47,15 @@ class History:
     evaluations: int = 0
     converged: bool | None = None
     warm_start: str | None = None
+    start: dict[str, Any] | None = None
 
     def record(self) -> dict[str, Any]:
         """metrics.json's ``training``: {optimizer, iterations, factorisations, loss, converged,
-        warm_start, seconds}; the loss is the lowest evaluated (L-BFGS's accepted steps only lower it)."""
+        warm_start, start, seconds}; the loss is the lowest evaluated (L-BFGS's accepted steps only
+        lower it)."""
         return {"optimizer": self.optimizer, "iterations": self.iterations, "factorisations": self.evaluations,
                 "loss": min(self.loss) if self.optimizer == "lbfgs" and self.loss else (self.loss[-1] if self.loss else None),
-                "converged": self.converged, "warm_start": self.warm_start, "seconds": self.seconds}
+                "converged": self.converged, "warm_start": self.warm_start, "start": self.start, "seconds": self.seconds}
 
 
 def split(n: int, val_fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -52,7 +52,9 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            ("data", "start"): None, ("data", "start_heading_deg"): None, ("data", "sim", "beams"): None,
            # issue 31: the training loop's optimiser and L-BFGS's tolerances
            ("estimator", "trainer", "optimizer"): "adam", ("estimator", "trainer", "tolerance_grad"): 1e-5,
-           ("estimator", "trainer", "tolerance_change"): 1e-9}
+           ("estimator", "trainer", "tolerance_change"): 1e-9,
+           # ... and a cold L-BFGS fit's start on a subset (Adam ignores it; L-BFGS stops on the same criterion)
+           ("estimator", "start_pings"): 1100}
 #: The version of the filter's clock-offset state (issue 30: the epoch moves with its estimate, H
 #: from the INS's body acceleration): in the key of every result, model and label made with it, so
 #: that those of the earlier model are not taken for its own.

@@ -105,9 +105,11 @@ def nan_variance(R: torch.Tensor) -> torch.Tensor:
     return (centred ** 2).sum(0) / (count - 1)
 
 
-def fast_nll(model: MOGPRModel, kernels: list[str], workspace: Workspace | None = None) -> torch.Tensor:
-    """gpytorch's training loss ``-mll = NLL / (n t)`` through the fast exact path."""
-    X, Y = model.train_inputs[0], model.train_targets
+def fast_nll(model: MOGPRModel, kernels: list[str], workspace: Workspace | None = None, every: int = 1
+             ) -> torch.Tensor:
+    """gpytorch's training loss ``-mll = NLL / (n t)`` through the fast exact path, on every
+    ``every``-th training ping (1: all; the workspace is that many pings')."""
+    X, Y = model.train_inputs[0][::every], model.train_targets[::every]
     R = Y - model.mean_module(X)
     ws = workspace if workspace is not None else Workspace(X.shape[0], X.dtype)
     return ExactNLL.apply(X, R, noise_variances(model.likelihood), not model.likelihood.has_task_noise,
@@ -143,14 +145,38 @@ def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: 
           desc: str = "gp", warm: tuple[dict, str] | None = None) -> History:
     """The configured optimiser on the exact NLL with the configured engine, or on the sparse
     bound of ``inference``, from the hyperparameters of ``warm`` (a saved state and its name; an
-    exact model from an exact one only) or the model's own; the n x n (n x m) buffers are freed after."""
+    exact model from an exact one only), else from a fit on a subset (``subset_start``) or the
+    model's own; the n x n (n x m) buffers are freed after."""
+    every, first = 0, None
     if warm is not None and inference == "exact" and warm[0].get("inference") == "exact":
         warm_start(model, warm[0])
     else:
-        warm = None
+        warm, every = None, start_every(model, cfg, inference)
+        first = subset_start(model, cfg, every) if every else None
     history = train_from_here(model, cfg, inference, progress, desc)
     history.warm_start = None if warm is None else warm[1]
+    if first is not None:
+        history.start = {"every": every, "factorisations": first.evaluations, "loss": min(first.loss),
+                         "converged": first.converged, "seconds": first.seconds}
+        history.seconds += first.seconds
     return history
+
+
+def start_every(model: MOGPRModel, cfg: GPConfig, inference: str) -> int:
+    """k of a cold fit's ``subset_start``, n // ``estimator.start_pings``, when it applies (exact
+    inference, fast engine, L-BFGS, k >= 2); else 0."""
+    k = len(model.train_targets) // cfg.start_pings if cfg.start_pings else 0
+    return k if k >= 2 and inference == "exact" and cfg.engine == "fast" and converges(cfg) else 0
+
+
+def subset_start(model: MOGPRModel, cfg: GPConfig, every: int) -> History:
+    """A cold L-BFGS fit's start: the same L-BFGS from the documented init to its criterion on
+    every ``every``-th training ping, a factorisation of n / k pings at about 1 / k^2 the cost of
+    all n (the kernel's n^2 d terms dominate it there, benchmarks/mogpr_train.py). The loss is per
+    target (NLL / (n t)), so the hyperparameters it ends at are those of the same data seen less
+    densely, and the fit on all n goes on from there."""
+    ws = Workspace(len(model.train_targets[::every]), DTYPE)
+    return fit(model, lambda _: fast_nll(model, list(cfg.kernels), ws, every=every), cfg.trainer)
 
 
 def train_from_here(model: MOGPRModel, cfg: GPConfig, inference: str, progress: bool, desc: str) -> History:
