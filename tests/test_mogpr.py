@@ -135,12 +135,12 @@ def test_a_start_on_every_second_ping_converges_to_the_cold_fits_loss(every_nint
     noise where the cold fit's is (measured 4.17e-3 and 4.17e-3), and its record says so."""
     beams, v, lbfgs = every_ninth
     cold = lbfgs["zero"].training
-    warm = MOGPR(cache_rank=0, start_pings=240).fit(beams, v)
-    rec = warm.training
+    started = MOGPR(cache_rank=0, start_pings=240).fit(beams, v)
+    rec = started.training
     assert rec["start"]["every"] == 2 and rec["start"]["converged"] and rec["converged"], rec
     assert abs(rec["loss"] / cold["loss"] - 1) < 1e-3, (rec, cold)
     assert rec["factorisations"] <= cold["factorisations"] / 4, (rec, cold)
-    noise = [float(e.model.likelihood.noise.detach()) for e in (warm, lbfgs["zero"])]
+    noise = [float(e.model.likelihood.noise.detach()) for e in (started, lbfgs["zero"])]
     assert abs(noise[0] / noise[1] - 1) < 0.05, noise
     assert rec["seconds"] >= rec["start"]["seconds"] > 0
 

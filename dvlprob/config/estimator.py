@@ -188,8 +188,8 @@ class GPConfig(EstimatorConfig):
     #: ``start_pings`` (so at least this many), then on all n from there, when k >= 2
     #: (``gp.subset_start``); null = from the documented init alone. On A-KIT 1-11 (n = 4400, every
     #: 4th ping) the fit on all then begins below Adam's 50-step loss (benchmarks/mogpr_train.py);
-    #: on 122 pings (every 9th of 1100) the noise of a 3-kernel ARD fit falls to its floor (1e-4
-    #: against 4e-3) and the fit on all stays there.
+    #: on 122 pings (every 4th of every 9th) the noise of a 3-kernel ARD fit falls to its floor
+    #: (1e-4 against 4e-3) and the fit on all 489 stays there.
     start_pings: Optional[int] = 1100
     #: Beam geometry (the YAML ties it to ``dvl.beam_pitch_deg``), and a recorded DVL's own beam
     #: unit vectors (4 x 3; the app passes ``dvl.beam_unit_vectors`` when set, ``dvl.beam_matrix``).
