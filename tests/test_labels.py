@@ -187,8 +187,10 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     one_clock = ["data=akit", "data.root=../shared/data/A-KIT",  # the root as given, whatever DVLPROB_DATA is
                  "data.dvl_time_offsets=none", "data.installation=configured", ungated,  # GT and the DVL before
                  "data.gt_velocity=recorded"]  # issues 24 and 26
-    for overrides in (["data=sim", ungated], [*one_clock, "estimator=mogpr_sensor", "dvl.scale_factor=0.01"],
-                      [*one_clock, "estimator=mogpr_sensor_smoothed", "data.labels.include_flagged=[2,3,10]"], [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
+    adam = ["estimator.trainer.optimizer=adam", "estimator.trainer.iterations=50"]  # the GPs' fit before issue 31
+    for overrides in (["data=sim", ungated], [*one_clock, "estimator=mogpr_sensor", *adam, "dvl.scale_factor=0.01"],
+                      [*one_clock, "estimator=mogpr_sensor_smoothed", *adam, "data.labels.include_flagged=[2,3,10]"],
+                      [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
         node = composed(overrides)
         params = OmegaConf.to_container(node, resolve=True)
         keys.append(store.result_key(params, 1))
