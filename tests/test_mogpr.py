@@ -115,6 +115,11 @@ def every_ninth(akit_root):
     return beams, v, {mean: MOGPR(mean=mean, cache_rank=0).fit(beams, v) for mean in ("zero", "ls")}
 
 
+#: The tests of ``every_ninth`` share one xdist worker, so that its fits are made once.
+SHARES_EVERY_NINTH = pytest.mark.xdist_group("every_ninth")
+
+
+@SHARES_EVERY_NINTH
 @pytest.mark.parametrize("mean", ["zero", "ls"])
 def test_fifty_adam_steps_from_the_documented_init_reach_the_converged_loss(every_ninth, mean):
     """The paper's fit, 50 Adam steps, from ``gp.INIT`` ends within 0.02 per target of L-BFGS's
@@ -128,6 +133,7 @@ def test_fifty_adam_steps_from_the_documented_init_reach_the_converged_loss(ever
     assert float(adam.model.likelihood.noise.detach()) < 0.1
 
 
+@SHARES_EVERY_NINTH
 def test_a_start_on_every_second_ping_converges_to_the_cold_fits_loss(every_ninth):
     """With ``start_pings`` 240 the fit first converges on every 2nd ping (n // 240), then on all:
     to the loss of the fit from the documented init within 1e-3 relative (measured 3e-4; the
