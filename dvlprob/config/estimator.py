@@ -151,7 +151,7 @@ class TrainerConfig:
 
 
 #: The GP fits' cap on L-BFGS iterations: the paper's MOGPR at n = 4400 converges in 47 from the
-#: documented init, 65 on every 4th ping and 29 on all from there (benchmarks/mogpr_train.py).
+#: documented init; from its start (65 on every 4th ping) in 11-29 on all (benchmarks/mogpr_train.py).
 GP_LBFGS_ITERATIONS = 100
 
 
@@ -225,8 +225,9 @@ class MOGPRConfig(GPConfig):
     """MOGPR (``dvlprob.estimators.mogpr``), the paper's inverse model beams -> velocity; the
     paper's model by default: three ARD kernels, zero mean, its hyperparameters fitted to
     convergence by L-BFGS (the paper's fit, Adam lr 0.1, betas (0.9, 0.999), 50 iterations:
-    ``trainer.optimizer=adam trainer.iterations=50``). ``max_lengthscale`` with ``mean: ls`` keeps the residual GP local, so off the
-    data it returns to LS; ``beam_pitch_deg`` is used by the LS mean only."""
+    ``trainer.optimizer=adam trainer.iterations=50``). ``max_lengthscale`` with ``mean: ls``
+    keeps the residual GP local, so off the data it returns to LS; ``beam_pitch_deg`` is used by
+    the LS mean only."""
 
     _target_: str = "dvlprob.estimators.MOGPR"
     #: The estimator (``estimator=<option>`` sets it; its option family for reports).

@@ -2,8 +2,8 @@
 Y (n, t), B = I (eq. (Kronecker)), the configured sum of ARD kernels, a linear mean held fixed
 during training, hyperparameters by the training loop's optimiser (L-BFGS to convergence by
 default, from a start on a subset of the pings; or Adam's budget) on the exact NLL (fast path or
-plain gpytorch) or on a sparse bound (``sparse.py``), and the precomputed posterior (eqs. (mean_gpr), (cov_gpr)) for
-prediction.
+plain gpytorch) or on a sparse bound (``sparse.py``), and the precomputed posterior (eqs.
+(mean_gpr), (cov_gpr)) for prediction.
 
 The estimators own what their inputs and outputs mean; this module only fits and predicts.
 """
