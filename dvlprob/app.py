@@ -88,6 +88,29 @@ def sweep_label(hc) -> str | None:
     return sweep.job_label(json.loads(path.read_text()), list(hc.overrides.task))
 
 
+def is_command(word: str) -> bool:
+    """Whether a first argument may name a command: a bare word, not a Hydra override (``key=value``,
+    ``+key``, ``~key``) or option (``-m``, ``--cfg``)."""
+    return "=" not in word and not word.startswith(("-", "+", "~"))
+
+
+def run_command(name: str, args: list[str]) -> None:
+    """Run command ``name`` of ``dvlprob.commands`` and exit with its status (2 on bad input);
+    return when there is no such command (Hydra then says what is wrong with the word)."""
+    from dvlprob import commands  # scipy.optimize (1.3 s): only for a command, not for a job
+
+    if name not in commands.COMMANDS:
+        return
+    if {"--help", "-h"} & set(args):
+        print(commands.usage(name))
+        sys.exit(0)
+    try:
+        sys.exit(commands.COMMANDS[name](args))
+    except (DataError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
 def main() -> None:
     """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate``, ``dvlprob check-data``
     and ``dvlprob labels`` take Hydra overrides, ``dvlprob import-log`` its own options (no
@@ -100,17 +123,8 @@ def main() -> None:
         from dvlprob.data import bag
 
         sys.exit(bag.main(sys.argv[2:]))
-    from dvlprob import commands
-
-    if len(sys.argv) > 1 and sys.argv[1] in commands.COMMANDS:
-        if {"--help", "-h"} & set(sys.argv[2:]):
-            print(commands.usage(sys.argv[1]))
-            sys.exit(0)
-        try:
-            sys.exit(commands.COMMANDS[sys.argv[1]](sys.argv[2:]))
-        except (DataError, ValueError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            sys.exit(EXIT_BAD_INPUT)
+    if len(sys.argv) > 1 and is_command(sys.argv[1]):
+        run_command(sys.argv[1], sys.argv[2:])
     JOB_STARTED.clear()
     try:
         job()

@@ -54,6 +54,10 @@ CONFIG_KEY_TAG = "dvlprob.config_key"
 DATA_KEY_TAG = "dvlprob.data_key"
 HEARTBEAT_TAG, HOST_TAG, PID_TAG = "dvlprob.heartbeat", "dvlprob.host", "dvlprob.pid"
 SWEEP_DIR_TAG = "dvlprob.sweep_dir"
+#: What the report calls a run's estimator and whether it is a classical baseline
+#: (``Estimator.title``, ``Estimator.baseline``), so that reading a sweep back needs no estimator
+#: class (and no torch).
+TITLE_TAG, BASELINE_TAG = "dvlprob.estimator_title", "dvlprob.estimator_baseline"
 #: MLflow 3's experiment-kind tag: the UI then opens the experiment on its runs, as a model
 #: training experiment, not on the GenAI overview.
 EXPERIMENT_KIND_TAG, EXPERIMENT_KIND = "mlflow.experimentKind", "custom_model_development"

@@ -6,6 +6,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import mlflow
+from mlflow import MlflowClient
 import numpy as np
 import torch
 import pytest
@@ -124,6 +125,14 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path, sweep):
     assert all(float(c) > 0 for c in oracle.strip("|").split("|")[2:6])  # v_N, v_E, v_D, final position
     assert "| dead12 | *calibrated-LS oracle* |" in text and "| (any) | *floor (perfect aiding)* |" in text
     assert "*pure INS*" in text and (tmp_path / "report" / "dropout.png").stat().st_size > 1000
+    # drawn again only when what it shows changed: a figure gone, a run's metric
+    figure = tmp_path / "report" / "dropout.png"
+    drawn = figure.stat().st_mtime_ns
+    assert report.write(uri, "tiny", tmp_path / "report").read_text() == text and figure.stat().st_mtime_ns == drawn
+    figure.unlink()
+    assert report.write(uri, "tiny", tmp_path / "report").read_text() == text and figure.is_file()
+    MlflowClient(uri).log_metric(report.collect(uri, "tiny")["run_id"][0], "traj3/ekf_rmse_v_north", 123.0)
+    assert "123.0" in report.write(uri, "tiny", tmp_path / "report").read_text()
 
 
 def test_scenario_report_has_a_table_per_dvl_error_with_its_oracle(tmp_path, sweep):

@@ -3,25 +3,67 @@ the paper's figures and Tables res12/res13 beside the published values.
 
     dvlprob report [--experiment paper] [--uri sqlite:///runs/mlflow.db] [--out runs/report]
 
+A report drawn from the same runs by the same code is left as it is (``report.key`` beside it).
+
 ``runs`` reads the sweep, ``tables`` and ``plots`` make its tables and figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
-from dvlprob.report.plots import error_vs_speed, position_vs_scale, r_std_and_tracks, rmse_vs_bias, scenario_figure
+import pandas as pd
+
+from dvlprob.files import content_digest, digest
 from dvlprob.report.runs import ABLATION_KEYS, DROPOUT_ORDER, ERROR_ORDER, collect, in_order, label, trajectories
 from dvlprob.report.tables import (NAVIGATION_NOTE, ablation_table, coverage_table, dropout_table, navigation_table,
                                    table)
 
 __all__ = ["collect", "label", "main", "write"]
 
+#: Beside report.md: the digest of what it was drawn from (``drawn_from``). A report whose runs
+#: and code are those of its digest is not drawn again.
+KEY_FILE = "report.key"
+#: The code a report is drawn by: this package and the figures' style.
+CODE = [*sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] / "figures.py"]
+
+
+def drawn_from(uri: str, experiment: str, runs: pd.DataFrame) -> str:
+    """A digest of what a report shows: the store, the experiment, every row of its runs
+    (``collect``: ids, parameters, metrics) and the code that draws it (``CODE``)."""
+    return digest({"uri": uri, "experiment": experiment, "runs": runs.to_json(orient="split", double_precision=15),
+                   "code": content_digest(CODE)})
+
 
 def write(uri: str, experiment: str, out: Path) -> Path:
-    out.mkdir(parents=True, exist_ok=True)
+    """The report of ``experiment``'s runs in ``out/report.md``, with its figures beside it; left
+    as it is when it was drawn from the same runs by the same code (``drawn_from``)."""
     runs = collect(uri, experiment)
+    key, path = drawn_from(uri, experiment, runs), out / "report.md"
+    if unchanged(out, key):
+        return path
+    out.mkdir(parents=True, exist_ok=True)
+    (out / KEY_FILE).unlink(missing_ok=True)
+    draw(uri, experiment, runs, out)
+    (out / KEY_FILE).write_text(key)
+    return path
+
+
+def unchanged(out: Path, key: str) -> bool:
+    """Whether ``out`` holds the report of digest ``key`` with every figure it shows."""
+    path, recorded = out / "report.md", out / KEY_FILE
+    if not (path.is_file() and recorded.is_file() and recorded.read_text() == key):
+        return False
+    return all((out / name).is_file() for name in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", path.read_text()))
+
+
+def draw(uri: str, experiment: str, runs: pd.DataFrame, out: Path) -> None:
+    """Write ``out/report.md`` and its figures from the runs of ``collect``."""
+    # matplotlib: only when there is something to draw
+    from dvlprob.report.plots import error_vs_speed, position_vs_scale, r_std_and_tracks, rmse_vs_bias, scenario_figure
+
     ablation = any(runs[k].nunique() > 1 for k in ABLATION_KEYS)
     errors = runs["error"].nunique() > 1
     against_gt = (runs["reference"] == "gt").all()
@@ -75,9 +117,7 @@ def write(uri: str, experiment: str, out: Path) -> Path:
         lines += [f"## Trajectory {traj}: the paper's table", "", table(paper_runs, traj) if len(paper_runs) else "", "",
                   f"![velocity RMSE vs bias]({fig.name})", f"![R std vs time]({r_fig.name})",
                   f"![north-east tracks]({track_fig.name})", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
-    return path
+    (out / "report.md").write_text("\n".join(lines))
 
 
 def setup(runs) -> str:

@@ -11,7 +11,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 
 from dvlprob.config.store import CONF_DIR
-from dvlprob.estimators import estimator_class
+from dvlprob.tracking import BASELINE_TAG, TITLE_TAG
 
 #: Estimator settings a kernel ablation varies; runs that differ in them get the ablation table.
 ABLATION_KEYS = ("kernels", "ard")
@@ -36,9 +36,12 @@ def ordered(block: pd.DataFrame) -> pd.DataFrame:
 
 @lru_cache
 def estimator_info(name: str, target: str | None = None) -> tuple[str, bool]:
-    """The ``title`` and ``baseline`` of the estimator a run used, from its class: the one its
-    logged ``_target_`` names, or for a run made before estimators named their class, the one of
-    the built-in YAML of its name. ``(name, False)`` when no class is found."""
+    """The ``title`` and ``baseline`` of the estimator a run used, for a run made before they were
+    logged as its tags (``tracking.TITLE_TAG``), from its class: the one its logged ``_target_``
+    names, or for a run made before estimators named their class, the one of the built-in YAML of
+    its name. ``(name, False)`` when no class is found."""
+    from dvlprob.estimators import estimator_class  # torch: only for such older runs
+
     if not isinstance(target, str):
         path = CONF_DIR / "estimator" / f"{name}.yaml"
         target = OmegaConf.load(path).get("_target_") if path.is_file() else None
@@ -83,7 +86,10 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                         "clock": param("data.dvl_time_offsets", "none"), "gt_point": param("data.installation", "configured"),
                         "reference": param("data.reference", "dvl"), "gt_velocity": param("data.gt_velocity", "recorded"), "correction": param("estimator.correction"),
                         **{k: runs.get(f"params.estimator.{k}") for k in ABLATION_KEYS}})
-    out["title"], out["baseline"] = zip(*(estimator_info(n, t) for n, t in zip(out["estimator"], out["target"])))
+    titles, baselines = (runs.get(f"tags.{t}", pd.Series(None, index=runs.index)) for t in (TITLE_TAG, BASELINE_TAG))
+    out["title"], out["baseline"] = zip(*((title, baseline == "True") if isinstance(title, str) else estimator_info(n, t)
+                                          for n, t, title, baseline in zip(out["estimator"], out["target"], titles,
+                                                                           baselines)))
     out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states",
                                             "truth", "noise_model", "labels", "linear_mean",
                                             "target", "correction"]].itertuples(index=False)]

@@ -136,11 +136,13 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     the folder. When the store does not answer the folder is still complete, and the job ends
     with the TrackingUnavailable that names the store.
     """
-    key = store.result_key(params, preflight(cfg).training_version)
+    cls = preflight(cfg)
+    key = store.result_key(params, cls.training_version)
     timings = Timings()
     with timings.active(), phase("load"):  # a simulated set is simulated on first use, and every file read
         data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
-    tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data}
+    tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data,
+            tracking.TITLE_TAG: cls.title or cfg.estimator["name"], tracking.BASELINE_TAG: str(cls.baseline)}
     name = outputs.run_name(cfg, overrides)
     with job_lock(cfg.cache_dir, key):
         tracker = tracking.Tracker(cfg.tracking)
