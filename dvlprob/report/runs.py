@@ -92,11 +92,11 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
                                                                            baselines)))
     out["label"] = [label(*r) for r in out[["estimator", "covariance", "error_model", "update", "constraint", "dvl_states",
                                             "truth", "noise_model", "labels", "linear_mean",
-                                            "target", "correction"]].itertuples(index=False)]
+                                            "target", "correction", "title"]].itertuples(index=False)]
     shown = ["label", "bias", "scale", "scenario", "error", "aiding", *ABLATION_KEYS]
     keep = ~out[shown].astype(str).duplicated()  # runs are newest first
     runs, out = runs[keep.to_numpy()], out[keep]
-    metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
+    metrics = runs[sorted(c for c in runs.columns if c.startswith("metrics."))]  # MLflow's order varies by process
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
 
@@ -104,8 +104,9 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
 def label(estimator: str, covariance: str | None, error_model: str | None, update: str | None = "velocity",
           constraint: str | None = "True", dvl_states: str | None = "[]", truth: str | None = "dvl",
           noise_model: str | None = "constant", labels: str | None = "smoother",
-          linear_mean: str | None = None, target: str | None = None, correction: str | None = None) -> str:
-    """A row's name: the estimator's title (``estimator_info``), ``(honest R)`` for LS with the propagated covariance,
+          linear_mean: str | None = None, target: str | None = None, correction: str | None = None,
+          title: str | None = None) -> str:
+    """A row's name: the estimator's title (``title``, else ``estimator_info``), ``(honest R)`` for LS with the propagated covariance,
     ``(smoothed labels)`` for a model trained without a reference velocity (``data.truth=smoothed``;
     ``(GT labels)`` with ``data.labels.source=gt``, their bound), ``[linear]`` for a calibrated LS
     with the linear correction,
@@ -114,7 +115,7 @@ def label(estimator: str, covariance: str | None, error_model: str | None, updat
     ``+ GM R`` with the Gauss-Markov error model, ``+ DVL states (...)`` with DVL error states in the
     filter (``ls_selfcal``), ``[beams]`` with the tightly coupled update, ``[no MC]`` without the
     motion constraint."""
-    text = estimator_info(estimator, target)[0]
+    text = title if isinstance(title, str) else estimator_info(estimator, target)[0]
     if estimator == "ls" and covariance == "propagated":
         text += " (honest R)"
     if truth == "smoothed" and estimator != "ls":
