@@ -131,7 +131,9 @@ def test_dropout_report_counts_partial_and_skipped_updates(tmp_path, sweep):
     assert report.write(uri, "tiny", tmp_path / "report").read_text() == text and figure.stat().st_mtime_ns == drawn
     figure.unlink()
     assert report.write(uri, "tiny", tmp_path / "report").read_text() == text and figure.is_file()
-    MlflowClient(uri).log_metric(report.collect(uri, "tiny")["run_id"][0], "traj3/ekf_rmse_v_north", 123.0)
+    runs = report.collect(uri, "tiny")  # MLflow's column order varies by process, the digest does not
+    assert report.drawn_from(uri, "tiny", runs) == report.drawn_from(uri, "tiny", runs[runs.columns[::-1]])
+    MlflowClient(uri).log_metric(runs["run_id"][0], "traj3/ekf_rmse_v_north", 123.0)
     assert "123.0" in report.write(uri, "tiny", tmp_path / "report").read_text()
 
 

@@ -33,7 +33,8 @@ CODE = [*sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] /
 def drawn_from(uri: str, experiment: str, runs: pd.DataFrame) -> str:
     """A digest of what a report shows: the store, the experiment, every row of its runs
     (``collect``: ids, parameters, metrics) and the code that draws it (``CODE``)."""
-    return digest({"uri": uri, "experiment": experiment, "runs": runs.to_json(orient="split", double_precision=15),
+    rows = runs.sort_index(axis=1).to_json(orient="split", double_precision=15)  # whatever the columns' order
+    return digest({"uri": uri, "experiment": experiment, "runs": rows,
                    "code": content_digest(CODE)})
 
 
