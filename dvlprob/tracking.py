@@ -26,6 +26,7 @@ found stale (``reap_stale``) and marked KILLED.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -137,17 +138,24 @@ def retrying(uri: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     raise AssertionError("unreachable")
 
 
+@functools.lru_cache(maxsize=1)
+def latest_schema_revision() -> str:
+    """MLflow's head schema revision (alembic reads its ~100 migration scripts for it: 0.1 s, so
+    once per process)."""
+    from mlflow.store.db.utils import _get_latest_schema_revision
+
+    return _get_latest_schema_revision()
+
+
 def schema_ready(path: Path) -> bool:
     """Whether a SQLite store's schema migration is done: its alembic version is MLflow's head
     and no migration's temporary table is left (read with sqlite3, without migrating anything)."""
-    from mlflow.store.db.utils import _get_latest_schema_revision
-
     try:
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=SQLITE_BUSY_TIMEOUT_S) as db:
             tables = {row[0] for row in db.execute("select name from sqlite_master where type = 'table'")}
             if "alembic_version" not in tables or any(t.startswith("_alembic_tmp") for t in tables):
                 return False
-            return db.execute("select version_num from alembic_version").fetchone() == (_get_latest_schema_revision(),)
+            return db.execute("select version_num from alembic_version").fetchone() == (latest_schema_revision(),)
     except sqlite3.Error:
         return False
 
