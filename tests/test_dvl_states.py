@@ -48,16 +48,18 @@ def draw_truth(seed: int, number: int) -> np.ndarray:
     return np.r_[sd * np.random.default_rng([11, seed, number]).standard_normal(8), OFFSET]
 
 
-def run(seed: int, number: int = 12, cfg=CALIBRATING, sim=SimConfig()):
+def run(seed: int, number: int = 12, cfg=CALIBRATING, sim=SimConfig(), draw: int | None = None):
     """One simulated mission (turns, speed and depth changes) with the DVL errors of
     ``draw_truth`` through the filter of ``cfg``, from its priors: the truth, the trajectory's
-    simulator config, the filter's result and scores."""
+    simulator config, the filter's result and scores. ``draw``: another realisation of the beams'
+    noise on the same mission (``benchmarks/dvl_states_nees.py``)."""
     truth = draw_truth(seed, number)
     with_offset = "time_offset" in cfg.dvl_states
     sim = dataclasses.replace(sim, seed=seed, mounting_deg=list(np.rad2deg(truth[1:4])),
                               dvl_time_offset_s=OFFSET if with_offset else 0.0)
     traj = simulate_trajectory(number, sim)
-    beams = simulate_beams(traj.dvl.v, truth[4:8], truth[0], BEAM_NOISE, np.random.default_rng([7, seed, number]))
+    key = [7, seed, number] if draw is None else [7, seed, number, draw]
+    beams = simulate_beams(traj.dvl.v, truth[4:8], truth[0], BEAM_NOISE, np.random.default_rng(key))
     aids = aiding.simulate(traj.gt_at_pings, cfg, np.random.default_rng([3, seed, number]))
     return traj, truth, sim, *scored(traj, beam_updates(*LS.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
 
@@ -91,7 +93,13 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     not more). Averaged over the missions, the NEES of the scale factor and of the offset lie
     inside their 95% chi-square band (measured 1.12 and 1.37 in [0.52, 1.64]); those of the
     misalignment and the beam biases are below its upper end (1.80 in [2.10, 4.06] and 2.75 in
-    [2.95, 5.21]: their std errs on the safe side; seeds 12-23: 4.73, roll alone 2.35, and 3.77)."""
+    [2.95, 5.21]: their std errs on the safe side; seeds 12-23: 4.73, roll alone 2.35, and 3.77).
+    Over 96 missions (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every state
+    but the roll is inside or at the edge of its band, in two sets of draws: scale 1.04 / 0.97,
+    misalignment 2.78 / 3.04 (roll 1.05 / 1.44, band [0.74, 1.30]), beam biases 3.54 / 3.34 ([3.45,
+    4.59]), offset 0.92 / 1.08. The roll's NEES moves between sets far more than chi-square allows
+    (its errors are heavy-tailed across missions), while 30-60 draws on each of four missions with
+    large roll errors give an RMS error 0.80-0.82x the filter's std."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)

@@ -1,0 +1,46 @@
+"""The DVL states' consistency over more simulated missions than the suite can afford: the
+missions of ``tests/test_dvl_states.py`` (every DVL state from its prior, the clock 0.7 s behind,
+the simulator's IMU errors) for seeds 0..S-1, both test missions and D realisations of the beams'
+noise each. Prints each state's NEES, averaged over the missions, beside its two-sided 95%
+chi-square band (the test's own 24 missions are seeds 0-11 with the noise of its stream).
+
+    .venv/bin/python -m benchmarks.dvl_states_nees [--seeds 24] [--draws 2]   (from the repository root)
+
+About 2 s a mission on one core (96 missions: ~4 min).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from scipy.stats import chi2
+
+from tests.test_dvl_states import MISSIONS, dvl_block, run
+
+#: The states in ``draw_truth``'s order: their columns, and the misalignment's axes on their own.
+STATES = {"scale_factor": [0], "misalignment": [1, 2, 3], "  roll": [1], "  pitch": [2], "  yaw": [3],
+          "beam_bias": [4, 5, 6, 7], "time_offset": [8]}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=24)
+    p.add_argument("--draws", type=int, default=2)
+    args = p.parse_args()
+    z = []
+    for seed in range(args.seeds):
+        for number in MISSIONS:
+            for draw in range(args.draws):
+                _, truth, _, res, _ = run(seed, number, draw=draw)
+                z.append((res.dvl[-1] - truth) / np.sqrt(np.diag(res.P[-1])[dvl_block(res)]))
+    z = np.array(z)
+    print(f"{len(z)} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each")
+    for name, cols in STATES.items():
+        lo, hi = chi2.ppf([0.025, 0.975], len(cols) * len(z)) / len(z)
+        nees = float(np.mean(np.sum(z[:, cols] ** 2, axis=1)))
+        print(f"{name:14s} NEES {nees:5.2f}  band [{lo:.2f}, {hi:.2f}]  {'inside' if lo < nees < hi else 'OUTSIDE'}")
+
+
+if __name__ == "__main__":
+    main()
