@@ -140,8 +140,7 @@ def retrying(uri: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
 
 @functools.lru_cache(maxsize=1)
 def latest_schema_revision() -> str:
-    """MLflow's head schema revision (alembic reads its ~100 migration scripts for it: 0.1 s, so
-    once per process)."""
+    """MLflow's head schema revision, once per process (alembic reads every migration for it)."""
     from mlflow.store.db.utils import _get_latest_schema_revision
 
     return _get_latest_schema_revision()
