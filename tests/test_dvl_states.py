@@ -99,7 +99,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     misalignment 2.78 / 3.04 (roll 1.05 / 1.44, band [0.74, 1.30]), beam biases 3.54 / 3.34 ([3.45,
     4.59]), offset 0.92 / 1.08. The roll's NEES moves between sets far more than chi-square allows
     (its errors are heavy-tailed across missions), while 30-60 draws on each of four missions with
-    large roll errors give an RMS error 0.80-0.82x the filter's std."""
+    large roll errors give an RMS error 0.80-0.97x the filter's std (docs/navigation.md)."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
