@@ -96,7 +96,7 @@ def collect(uri: str, experiment: str) -> pd.DataFrame:
     shown = ["label", "bias", "scale", "scenario", "error", "aiding", *ABLATION_KEYS]
     keep = ~out[shown].astype(str).duplicated()  # runs are newest first
     runs, out = runs[keep.to_numpy()], out[keep]
-    metrics = runs[sorted(c for c in runs.columns if c.startswith("metrics."))]  # MLflow's order varies by process
+    metrics = runs[[c for c in runs.columns if c.startswith("metrics.")]]
     metrics.columns = [c[len("metrics."):] for c in metrics.columns]
     return pd.concat([out, metrics], axis=1).reset_index(drop=True)
 
