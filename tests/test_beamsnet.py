@@ -52,7 +52,9 @@ def trained():
     from dvlprob.data.context import Context
 
     train = sim_data(range(1, 7), 0)
-    cfg = BeamsNetConfig(trainer=TrainerConfig(lr=1e-2, iterations=150, batch_size=128, val_fraction=0.15, patience=30))
+    # 40 epochs at lr 2e-2 (1.4 s) remove as much of the bias as 150 at 1e-2 (8.5 s): z's RMSE 0.33x
+    # LS's against 0.35x, the norm 0.85x against 0.89x
+    cfg = BeamsNetConfig(trainer=TrainerConfig(lr=2e-2, iterations=40, batch_size=128, val_fraction=0.15, patience=30))
     b = np.concatenate([x for x, _, _ in train])
     v = np.concatenate([x for _, x, _ in train])
     c = Context.concat([x for _, _, x in train])
@@ -78,13 +80,22 @@ def test_beamsnet_learns_to_remove_the_beam_bias(trained):
 REPRODUCIBLE_RTOL = 1e-9
 
 
+#: Epochs of the reproducibility fits: the same seed must give the same arithmetic at every
+#: epoch, so a short run (each of its epochs shuffles, drops out and steps as a long one) shows it.
+REPRODUCIBLE_EPOCHS = 10
+
+
 def test_beamsnet_is_reproducible_and_round_trips(trained, tmp_path):
+    """Two fits with one seed agree to rounding, another seed does not (``REPRODUCIBLE_EPOCHS``
+    each); the trained net saves and loads bit for bit."""
     net, (b, v, c), cfg = trained
+    short = dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, iterations=REPRODUCIBLE_EPOCHS))
+    first = BeamsNet(**vars(short)).fit(b, v, c).predict(b[:50], c[:50])[0]
+    again = BeamsNet(**vars(short)).fit(b, v, c)
+    np.testing.assert_allclose(again.predict(b[:50], c[:50])[0], first, rtol=REPRODUCIBLE_RTOL, atol=0)
+    other = BeamsNet(**vars(dataclasses.replace(short, trainer=dataclasses.replace(short.trainer, seed=1)))).fit(b, v, c)
+    assert np.abs(other.predict(b[:50], c[:50])[0] - first).max() > 1e6 * REPRODUCIBLE_RTOL * np.abs(first).max()
     v_hat = net.predict(b[:50], c[:50])[0]
-    again = BeamsNet(**vars(cfg)).fit(b, v, c)
-    np.testing.assert_allclose(again.predict(b[:50], c[:50])[0], v_hat, rtol=REPRODUCIBLE_RTOL, atol=0)
-    other = BeamsNet(**vars(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, seed=1)))).fit(b, v, c)
-    assert np.abs(other.predict(b[:50], c[:50])[0] - v_hat).max() > 1e6 * REPRODUCIBLE_RTOL * np.abs(v_hat).max()
     net.save(tmp_path / "bn.pt")
     loaded = BeamsNet().load(tmp_path / "bn.pt")
     for name, w in net.net.state_dict().items():
