@@ -97,9 +97,12 @@ def sweep(overrides: list[str], hydra_params: dict[str, str]) -> list[list[str]]
 
 
 #: Jobs already checked (many docs show the same command), and Hydra's composition of each set of
-#: group choices (0.3 s each): a job's plain values are merged onto it with the schema's types.
+#: group choices (0.3 s each): a job's plain values are merged onto it with the schema's types;
+#: with Hydra's own config (``HYDRA_COMPOSED``, once per set of choices) for a command's sweeper
+#: params and its hydra keys.
 CHECKED: set[tuple[tuple[str, ...], bool]] = set()
 COMPOSED: dict[tuple[str, ...], object] = {}
+HYDRA_COMPOSED: dict[tuple[str, ...], object] = {}
 GROUPS = {p.relative_to(ROOT / "conf").as_posix() for p in (ROOT / "conf").rglob("*") if p.is_dir()}
 
 
@@ -109,12 +112,14 @@ def is_choice(override: str) -> bool:
     return key in GROUPS or "/" in key or key.startswith("hydra")
 
 
-def job_config(job: list[str]):
-    """A job's config: its group choices composed by Hydra (once per set), its values merged."""
+def job_config(job: list[str], hydra_config: bool = False):
+    """A job's config: its group choices composed by Hydra (once per set), its values merged;
+    with Hydra's own config under ``hydra`` if asked."""
     choices = tuple(o for o in job if is_choice(o))
-    if choices not in COMPOSED:
-        COMPOSED[choices] = compose(config_name="config", overrides=list(choices))
-    node = COMPOSED[choices].copy()
+    cache = HYDRA_COMPOSED if hydra_config else COMPOSED
+    if choices not in cache:
+        cache[choices] = compose(config_name="config", overrides=list(choices), return_hydra_config=hydra_config)
+    node = cache[choices].copy()
     values = [o.lstrip("+") for o in job if not is_choice(o)]
     if values:
         node.merge_with(OmegaConf.from_dotlist(values))
@@ -135,7 +140,7 @@ def check_job(overrides: list[str], test_set: bool = True) -> int:
         i = overrides.index("--cfg")
         overrides = overrides[:i] + overrides[i + 2:]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        first = compose(config_name="config", overrides=sweep(overrides, {})[0], return_hydra_config=True)
+        first = job_config(sweep(overrides, {})[0], hydra_config=True)
         params = first.hydra.sweeper.get("params")
         jobs = sweep(overrides, OmegaConf.to_container(params) if params else {})
         for job in jobs:
