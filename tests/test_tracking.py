@@ -54,16 +54,15 @@ def rest(uri, path, body=None):
 
 def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     """An experiment of conf/experiment (scenarios_sim, narrowed to LS and eq. (7)) through
-    hydra/launcher=submitit_local, 2 biases as 2 processes (the same plugin and code path as
-    submitit_slurm): a parent and 2 FINISHED children in the server, with their
+    hydra/launcher=submitit_local from this process, 2 biases as 2 job processes (the same plugin
+    and code path as submitit_slurm): a parent and 2 FINISHED children in the server, with their
     metrics and artifacts read back over HTTP; the experiment's kind tag, the runs' names
     (estimator and the sweep's values) and descriptions (headline figures beside the oracle's)
     through the REST API."""
     uri = mlflow_server.uri
-    proc = popen(*dvlprob_args(tmp_path, uri, "+experiment=scenarios_sim", "hydra.sweeper.params={estimator:ls,+dvl_error:eqn7}",
-                               "dvl.bias=0.001,0.011", "hydra/launcher=submitit_local", experiment="sub"))
-    out, _ = proc.communicate(timeout=180)
-    assert proc.returncode == 0, out
+    proc = run_app(*dvlprob_args(tmp_path, uri, "+experiment=scenarios_sim", "hydra.sweeper.params={estimator:ls,+dvl_error:eqn7}",
+                                 "dvl.bias=0.001,0.011", "hydra/launcher=submitit_local", experiment="sub"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
     runs = children(uri, "sub", "FINISHED")
     assert len(runs) == 2 and len({r.data.tags["mlflow.parentRunId"] for r in runs}) == 1
     c = MlflowClient(uri)
@@ -87,23 +86,29 @@ def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
 
 def test_many_writers_at_once_on_a_fresh_sqlite_store(tmp_path):
     """Many writers on one SQLite store that does not exist yet, all started at once: a joblib
-    sweep of 4 jobs in 2 worker processes, 3 single-run processes (forked from this one, which
-    has dvlprob imported), and a process of plain MLflow (no lock of ours) that opens the store
-    as the sweep starts (the race of issue 18). Every run
-    FINISHED with every metric; the sweep has its parent with all 4 jobs under it; no "database
-    is locked" or migration error in any log; the report reads the sweep back."""
+    sweep of 4 jobs in 2 worker processes (loky's, fresh interpreters), 3 single-run processes,
+    and a process of plain MLflow (no lock of ours) that opens the store as the sweep starts (the
+    race of issue 18); the sweep's own process, the singles and the plain one are forked from
+    this one, which has dvlprob and MLflow imported. Every run FINISHED with every metric; the
+    sweep has its parent with all 4 jobs under it; no "database is locked" or migration error in
+    any log; the report reads the sweep back."""
     uri = f"sqlite:///{tmp_path}/fresh.db"
-    other = subprocess.Popen([sys.executable, "-c", f"import mlflow; mlflow.MlflowClient({uri!r}).search_experiments()"],
-                             env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    sweep = popen(*dvlprob_args(tmp_path, uri, "estimator=ls,ls_honest", "dvl.bias=0.001,0.011",
-                                "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"))
+    other = os.fork()
+    if other == 0:  # plain MLflow
+        code = 1
+        try:
+            MlflowClient(uri).search_experiments()
+            code = 0
+        finally:
+            os._exit(code)
+    sweep = fork_app(tmp_path / "sweep.log", *dvlprob_args(tmp_path, uri, "estimator=ls,ls_honest", "dvl.bias=0.001,0.011",
+                                                           "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"))
     singles = {b: fork_app(tmp_path / f"single{b}.log", *dvlprob_args(
         tmp_path, uri, "estimator=ls", f"dvl.bias={b}", f"hydra.run.dir={tmp_path}/run{b}", experiment="singles")[1:])
         for b in (0.002, 0.005, 0.008)}
-    statuses = [wait_status(pid) for pid in singles.values()]
-    outs = [sweep.communicate(timeout=300)[0], *((tmp_path / f"single{b}.log").read_text() for b in singles)]
-    other.communicate(timeout=60)
-    assert other.returncode == 0 and sweep.returncode == 0 and statuses == [0] * 3, outs
+    statuses = [wait_status(pid) for pid in (other, sweep, *singles.values())]
+    outs = [(tmp_path / f"{name}.log").read_text() for name in ("sweep", *(f"single{b}" for b in singles))]
+    assert statuses == [0] * 5, (statuses, outs)
     for word in ("OperationalError", "database is locked", "already exists", "UserWarning"):
         assert not any(word in out for out in outs), word
     runs = children(uri, status="FINISHED")
@@ -134,21 +139,22 @@ def test_a_sweep_that_cannot_open_its_parent_run_stops_naming_the_store(tmp_path
     assert not list((tmp_path / "sweep").glob("*/metrics.json"))  # no job ran without its parent
 
 
-def test_a_job_killed_mid_fit_is_marked_killed_and_recomputed(tmp_path):
-    """Two MOGPR configurations; once the first has FINISHED, SIGKILL the sweep's process while
-    the second trains (its RUNNING run exists). The rerun marks that run KILLED (its process is
-    gone), computes that configuration again, and skips the first: one fit each in all."""
-    uri = f"sqlite:///{tmp_path}/store.db"
+def test_a_job_killed_mid_fit_is_marked_killed_and_recomputed(tmp_path, store):
+    """Two MOGPR configurations; once the first has FINISHED, SIGKILL the sweep's process (forked
+    from this one) while the second trains (its RUNNING run exists). The rerun marks that run
+    KILLED (its process is gone), computes that configuration again, and skips the first: one fit
+    each in all."""
+    uri = store
     args = dvlprob_args(tmp_path, uri, "estimator=mogpr", "estimator.kernels=[rbf],[rq]",
                         "estimator.trainer.iterations=200", "estimator.cache_rank=16")
-    proc = popen(*args)
+    pid = fork_app(tmp_path / "sweep.log", *args)
     deadline = time.monotonic() + 120
     # the second's run is RUNNING with its params logged (they follow the run's creation)
     while time.monotonic() < deadline and not (children(uri, status="FINISHED") and any(
             "estimator.kernels" in r.data.params for r in children(uri, status="RUNNING"))):
         time.sleep(0.1)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    os.kill(pid, signal.SIGKILL)
+    assert wait_status(pid) == -signal.SIGKILL
     (running,) = children(uri, status="RUNNING")
     assert running.data.params["estimator.kernels"] == '["rq"]'
     assert len(list((tmp_path / "cache").glob("mogpr-*.pt"))) == 1  # killed before its model was saved
