@@ -152,7 +152,10 @@ def test_a_start_on_every_second_ping_converges_to_the_cold_fits_loss(every_nint
 
 
 def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
-    beams, v = akit_pings(akit_root, range(1, 12), every=6)
+    """The default MOGPR on every 18th ping of A-KIT 1-11 (n = 245; the fit converges in 1.7 s):
+    its RMSE on 12 and 13 is 0.85x LS's (0.84x at every 6th ping, n = 734, 20 s), its 2-sigma
+    band covers 95% of the errors, and it saves and loads."""
+    beams, v = akit_pings(akit_root, range(1, 12), every=18)
     test_beams, test_v = akit_pings(akit_root, [12, 13])
     est = MOGPR().fit(beams, v)
     mean, cov = est.predict(test_beams)
