@@ -201,7 +201,14 @@ class Server:
 SESSION_SERVER: list[Server] = []
 
 
+#: Modules whose tests start processes of their own (jobs, servers) and wait on them: they are
+#: given out first, so that those processes overlap the other worker's tests instead of running
+#: alone at the end (measured: one worker then idled 30 s of a 446 s suite).
+FIRST = ("tests/test_tracking.py",)
+
+
 def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: item.nodeid.split("::")[0] not in FIRST)  # stable: the rest keep their order
     if any("mlflow_server" in getattr(item, "fixturenames", ()) for item in items):
         SESSION_SERVER.append(Server(Path(tempfile.mkdtemp(prefix="dvlprob-mlflow-server-")), free_port()).launch())
 
