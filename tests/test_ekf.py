@@ -233,3 +233,38 @@ def test_without_extra_states_the_filter_is_todays(akit_root):
         np.testing.assert_allclose([m["ekf_rmse"][k] for k in NAV_KEYS] + [m["position_error_final_m"], m["nis_mean"]],
                                    scores, rtol=1e-12, err_msg=name)
         np.testing.assert_allclose(np.diag(res.P[-1]), P_diag, rtol=1e-12, err_msg=name)
+
+
+def test_a_filter_run_is_made_once_per_process_for_the_same_inputs(monkeypatch):
+    """``navigate`` runs the filter once for equal inputs (new objects of the same values) and
+    returns a copy each time, so a caller's change does not reach the next; any changed input (one
+    R, the smoother) is a new run; beyond ``REMEMBERED_BYTES`` the least recently used is dropped."""
+    from collections import OrderedDict
+
+    from dvlprob.nav import mission
+
+    monkeypatch.setattr(mission, "_remembered", OrderedDict())
+    runs = []
+    run = INSDVLFilter.run
+    monkeypatch.setattr(INSDVLFilter, "run", lambda self, *a: runs.append(1) or run(self, *a))
+    traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60, seed=3))
+    v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(3)))
+    first, _ = mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
+    expected = first.v_ned.copy()
+    first.v_ned[:] = 0.0
+    again, _ = mission.navigate(copy.deepcopy(traj), velocity_updates(v.copy(), R.copy(), DVLMount()), MATCHED)
+    assert len(runs) == 1
+    np.testing.assert_array_equal(again.v_ned, expected)
+    np.testing.assert_array_equal(again.P, mission.run_filter(traj, velocity_updates(v, R, DVLMount()), MATCHED)[0].P)
+    runs.clear()
+    other = R.copy()
+    other[5] *= 2.0
+    mission.navigate(traj, velocity_updates(v, other, DVLMount()), MATCHED)
+    _, smoothed = mission.navigate(traj, velocity_updates(v, R, DVLMount()), dataclasses.replace(MATCHED, smoother="rts"))
+    assert len(runs) == 2 and smoothed is not None
+    monkeypatch.setattr(mission, "REMEMBERED_BYTES", 0)  # a new run leaves only itself
+    mission.navigate(traj, velocity_updates(v, 3.0 * R, DVLMount()), MATCHED)
+    assert len(runs) == 3 and len(mission._remembered) == 1
+    mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
+    mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
+    assert len(runs) == 4 and len(mission._remembered) == 1
