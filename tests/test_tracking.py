@@ -20,21 +20,13 @@ from mlflow import MlflowClient
 
 from dvlprob import report, sweep, tracking
 from dvlprob.metrics import NAV_KEYS
-from tests.conftest import ROOT, SMALL_SIM, fork_app, free_port, run_app, wait_status
-
-#: A down server is found in seconds: MLflow's own HTTP retries off in the job processes.
-ENV = {"CI": "1", "PATH": "/usr/bin:/bin", "MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0"}
+from tests.conftest import SMALL_SIM, fork_app, free_port, run_app, wait_status
 
 
 def dvlprob_args(tmp_path, uri, *overrides, experiment="t"):
     return ["-m", *SMALL_SIM, f"tracking.uri={uri}", f"tracking.artifact_root={tmp_path}/artifacts",
             f"tracking.experiment={experiment}", f"data.root={tmp_path}/sim", f"cache_dir={tmp_path}/cache",
             f"hydra.sweep.dir={tmp_path}/sweep", "figures=false", *overrides]
-
-
-def popen(*args, log=None):
-    return subprocess.Popen([sys.executable, "-m", "dvlprob", *args], cwd=ROOT, env=ENV, text=True,
-                            stdout=log or subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
 def children(uri, experiment="t", status=None):
