@@ -238,12 +238,11 @@ def test_without_extra_states_the_filter_is_todays(akit_root):
 def test_a_filter_run_is_made_once_per_process_for_the_same_inputs(monkeypatch):
     """``navigate`` runs the filter once for equal inputs (new objects of the same values) and
     returns a copy each time, so a caller's change does not reach the next; any changed input (one
-    R, the smoother) is a new run; beyond ``REMEMBERED_BYTES`` the least recently used is dropped."""
-    from collections import OrderedDict
-
+    R, the smoother) is a new run; beyond its bytes the least recently used is dropped."""
+    from dvlprob import memo
     from dvlprob.nav import mission
 
-    monkeypatch.setattr(mission, "_remembered", OrderedDict())
+    monkeypatch.setattr(mission, "solutions", memo.Remembered(mission.REMEMBERED_BYTES))
     runs = []
     run = INSDVLFilter.run
     monkeypatch.setattr(INSDVLFilter, "run", lambda self, *a: runs.append(1) or run(self, *a))
@@ -262,9 +261,34 @@ def test_a_filter_run_is_made_once_per_process_for_the_same_inputs(monkeypatch):
     mission.navigate(traj, velocity_updates(v, other, DVLMount()), MATCHED)
     _, smoothed = mission.navigate(traj, velocity_updates(v, R, DVLMount()), dataclasses.replace(MATCHED, smoother="rts"))
     assert len(runs) == 2 and smoothed is not None
-    monkeypatch.setattr(mission, "REMEMBERED_BYTES", 0)  # a new run leaves only itself
+    assert len(mission.solutions.results) == 3
+    state = NavState(0.0, np.zeros(3), np.zeros(3), np.eye(3))
+    assert memo.array_bytes((np.zeros(5), [state, state])) == 8 * (5 + 2 * (3 + 3 + 9))  # arrays in lists and fields
+    monkeypatch.setattr(mission.solutions, "max_bytes", 0)  # a new run leaves only itself
     mission.navigate(traj, velocity_updates(v, 3.0 * R, DVLMount()), MATCHED)
-    assert len(runs) == 3 and len(mission._remembered) == 1
+    assert len(runs) == 3 and len(mission.solutions.results) == 1
     mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
     mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
-    assert len(runs) == 4 and len(mission._remembered) == 1
+    assert len(runs) == 4 and len(mission.solutions.results) == 1
+
+
+def test_pure_ins_is_made_once_per_process_for_the_same_imu_and_gt(monkeypatch):
+    """``dead_reckon``, which every job's data checks and scores call, runs once for an equal IMU
+    and GT and hands out copies; another IMU is another run."""
+    from dvlprob import memo
+    from dvlprob.nav import ins
+
+    monkeypatch.setattr(ins, "dead_reckonings", memo.Remembered(ins.REMEMBERED_BYTES))
+    runs = []
+    run = ins.run_dead_reckoning
+    monkeypatch.setattr(ins, "run_dead_reckoning", lambda imu, gt: runs.append(1) or run(imu, gt))
+    traj = simulate_trajectory(12, SimConfig(duration_s=30.0, gt_samples=30, seed=4))
+    idx, states = ins.dead_reckon(traj.imu, traj.gt)
+    states[-1].v[:] = 0.0
+    again = ins.dead_reckon(copy.deepcopy(traj.imu), copy.deepcopy(traj.gt))
+    assert len(runs) == 1 and np.abs(again[1][-1].v).max() > 0.5
+    np.testing.assert_array_equal(again[0], idx)
+    np.testing.assert_array_equal([s.v for s in again[1]], [s.v for s in run(traj.imu, traj.gt)[1]])
+    other = dataclasses.replace(traj.imu, acc=traj.imu.acc + 1e-3)
+    ins.dead_reckon(other, traj.gt)
+    assert len(runs) == 2

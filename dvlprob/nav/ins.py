@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvlprob import earth
+from dvlprob import earth, memo
 from dvlprob.data.trajectory import GroundTruth, IMUData
 from dvlprob.rotations import euler_to_dcm, rotate, rotvec_to_dcm
 
@@ -136,8 +136,20 @@ def first_epoch(imu: IMUData, gt: GroundTruth) -> int:
     return int(idx[0])
 
 
+#: Bytes of pure-INS runs a process keeps (``dead_reckon``): a 400 s trajectory's is 40 kB.
+REMEMBERED_BYTES = 16 * 2**20
+dead_reckonings = memo.Remembered(REMEMBERED_BYTES)
+
+
 def dead_reckon(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavState]]:
-    """Pure INS from GT at the first covered epoch; returns the GT indices and the INS state there."""
+    """Pure INS from GT at the first covered epoch; returns the GT indices and the INS state there.
+    Made once per process for the same IMU and GT (``dvlprob.memo``): every job's data checks and
+    scores need it."""
+    return dead_reckonings.get(run_dead_reckoning, imu, gt)
+
+
+def run_dead_reckoning(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavState]]:
+    """What ``dead_reckon`` computes, every time."""
     i0 = first_epoch(imu, gt)
     states = [NavState.from_ground_truth(gt, i0)]
     for t1 in gt.t[(gt.t > gt.t[i0]) & (gt.t <= imu.t[-1])]:

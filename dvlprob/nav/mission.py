@@ -1,22 +1,14 @@
 """The filter over one trajectory, and the smoother when asked: from GT at its first covered
 epoch, through one DVL measurement model per ping (with the motion constraint below pings of
 fewer than 3 beams), and the aiding sensors simulated from GT. Shared by the scored runs
-(``dvlprob.run.scores``) and the self-supervised labels (``dvlprob.labels``).
-
-A process remembers its last few solutions by what they were computed from: the jobs of a sweep
-that share a process (Hydra's basic launcher, a joblib worker) show every estimator beside the
-same yardsticks (the floor, the oracle at one bias, the smoother's labels), whose filter runs
-are then made once."""
+(``dvlprob.run.scores``) and the self-supervised labels (``dvlprob.labels``). A process makes
+each filter run once (``dvlprob.memo``)."""
 
 from __future__ import annotations
 
-import copy
-import hashlib
-import pickle
-from collections import OrderedDict
-
 import numpy as np
 
+from dvlprob import memo
 from dvlprob.config import EKFConfig
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.nav import aiding
@@ -91,27 +83,11 @@ def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading
     return NavState(t0, pos, C @ v_body, C)
 
 
-#: Bytes of solutions a process keeps (``navigate``), the least recently used dropped first: a
-#: 400 s trajectory's filter and smoother hold ~10 MB (P, P before the update and Phi per epoch,
-#: and the smoothed P), so this keeps a job's yardsticks and the labels of its training trajectories.
+#: Bytes of solutions a process keeps (``navigate``): a 400 s trajectory's filter and smoother
+#: hold ~10 MB (P, P before the update and Phi per epoch, and the smoothed P), so this keeps a
+#: job's yardsticks and the labels of its training trajectories.
 REMEMBERED_BYTES = 256 * 2**20
-_remembered: OrderedDict[str, tuple[EKFResult, Solution | None]] = OrderedDict()
-
-
-def solution_bytes(solutions: tuple[EKFResult, Solution | None]) -> int:
-    """The bytes of a filter's and smoother's arrays."""
-    return sum(v.nbytes for s in solutions if s is not None for v in vars(s).values() if isinstance(v, np.ndarray))
-
-
-#: Pickle protocol of ``solution_key``: protocol 4 writes an array's values in order whatever its
-#: memory layout, where protocol 5 pickles a strided view and a copy of it to different bytes.
-KEY_PROTOCOL = 4
-
-
-def solution_key(*inputs: object) -> str:
-    """The SHA-1 of the pickled inputs of a filter run: equal keys, equal inputs (the trajectory,
-    every measurement's values and model, the config, the aiding, the start)."""
-    return hashlib.sha1(pickle.dumps(inputs, protocol=KEY_PROTOCOL)).hexdigest()
+solutions = memo.Remembered(REMEMBERED_BYTES)
 
 
 def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
@@ -121,13 +97,7 @@ def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfi
     ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams and each epoch's
     aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts`` (else None). A run
     this process made from the same inputs is not made again: a copy of it is returned."""
-    key = solution_key(traj, measurements, cfg, aids, start)
-    if key not in _remembered:
-        _remembered[key] = run_filter(traj, measurements, cfg, aids, start)
-        while len(_remembered) > 1 and sum(map(solution_bytes, _remembered.values())) > REMEMBERED_BYTES:
-            _remembered.popitem(last=False)
-    _remembered.move_to_end(key)
-    return copy.deepcopy(_remembered[key])
+    return solutions.get(run_filter, traj, measurements, cfg, aids, start)
 
 
 def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
