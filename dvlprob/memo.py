@@ -43,11 +43,12 @@ class Remembered:
         self.max_bytes = max_bytes
         self.results: OrderedDict[str, tuple[Any, int]] = OrderedDict()
 
-    def get(self, compute: Callable[..., T], *inputs: object) -> T:
-        """A copy of ``compute(*inputs)``, computed only if these inputs have no result yet."""
+    def get(self, inputs: tuple, compute: Callable[[], T]) -> T:
+        """A copy of what ``compute()`` returns, computed only if ``inputs`` (all that it reads)
+        have no result yet."""
         k = key(*inputs)
         if k not in self.results:
-            result = compute(*inputs)
+            result = compute()
             self.results[k] = result, array_bytes(result)
             while len(self.results) > 1 and sum(size for _, size in self.results.values()) > self.max_bytes:
                 self.results.popitem(last=False)

@@ -93,3 +93,30 @@ def test_wrong_sampling_rate(broken):
 def test_missing_file(tmp_path):
     with pytest.raises(DataError, match="IMU_trajectory3.csv: file not found"):
         load_trajectory(tmp_path, 3)
+
+
+def test_a_trajectory_is_read_once_per_process_while_its_files_are_the_same(broken, monkeypatch):
+    """``dvlprob.data.load_trajectory`` reads the files once and hands out copies (a change to one
+    does not reach the next); a file edited in place, even to the same size, is read again; a
+    missing file is still the reader's error, naming it."""
+    from dvlprob import data, memo
+
+    monkeypatch.setattr(data, "trajectories", memo.Remembered(data.REMEMBERED_BYTES))
+    reads = []
+    read = data.read_trajectory
+    monkeypatch.setattr(data, "read_trajectory", lambda *a: reads.append(a) or read(*a))
+    root, edit = broken
+    first = data.load_trajectory(root, 12)
+    first.dvl.v[:] = 0.0
+    again = data.load_trajectory(root, 12)
+    assert len(reads) == 1 and np.abs(again.dvl.v).max() > 1.0
+    dvl = trajectory_files(root, 12)["DVL"]
+    text = dvl.read_bytes()
+    row = text.index(b"\n", text.index(b"\n") + 1) + 1  # the second sample's row
+    at = text.index(b",", row) + 1  # the first digit of its x velocity: one byte, the same size
+    dvl.write_bytes(text[:at] + bytes([ord("0") + (text[at] - ord("0") + 1) % 10]) + text[at + 1:])
+    edited = data.load_trajectory(root, 12)
+    assert len(reads) == 2 and not np.array_equal(edited.dvl.v, again.dvl.v)
+    trajectory_files(root, 12)["GT"].unlink()
+    with pytest.raises(DataError, match="GT_trajectory12.csv: file not found"):
+        data.load_trajectory(root, 12)

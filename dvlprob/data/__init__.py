@@ -9,11 +9,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from dvlprob import memo
 from dvlprob.config import DataConfig
 from dvlprob.data import akit, logfolder as vehicle_log
 from dvlprob.data.akit import DVL_COLUMNS, DataError, trajectory_files
 from dvlprob.data.sim import simulate_missions
 from dvlprob.data.trajectory import Trajectory
+from dvlprob.files import content_digest
 
 __all__ = ["DataError", "Trajectory", "data_files", "load_split", "load_trajectory", "resolve_missions", "resolve_root",
            "trajectory_spans"]
@@ -31,10 +33,27 @@ def resolve_root(cfg: DataConfig) -> Path:
     return root
 
 
+#: Bytes of trajectories a process keeps (``load_trajectory``): an A-KIT trajectory is ~5 MB, so
+#: all 13, which every job of an A-KIT sweep reads, are kept.
+REMEMBERED_BYTES = 256 * 2**20
+trajectories = memo.Remembered(REMEMBERED_BYTES)
+
+
 def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
                     max_speed_mps: float | None = None) -> Trajectory:
     """Trajectory ``n`` of ``root``: a log folder's mission (its rates from ``vehicle.json``) or
-    A-KIT's (``akit.load_trajectory``, at the given rates)."""
+    A-KIT's (``akit.load_trajectory``, at the given rates). Read once per process while its files'
+    contents are the same (``dvlprob.memo``; the files are hashed, 3 ms for an A-KIT trajectory
+    against 0.3-0.5 s to parse them)."""
+    files = [f for f in data_files(Path(root), n) if f.is_file()]  # a missing one is the reader's error to name
+    inputs = (str(Path(root).resolve()), n, imu_rate_hz, dvl_rate_hz, max_speed_mps, [str(f) for f in files],
+              content_digest(files))
+    return trajectories.get(inputs, lambda: read_trajectory(root, n, imu_rate_hz, dvl_rate_hz, max_speed_mps))
+
+
+def read_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_rate_hz: float = 1.0,
+                    max_speed_mps: float | None = None) -> Trajectory:
+    """What ``load_trajectory`` reads, every time."""
     if vehicle_log.is_log(Path(root)):
         return vehicle_log.load_mission(root, n, max_speed_mps)
     return akit.load_trajectory(root, n, imu_rate_hz, dvl_rate_hz, max_speed_mps)

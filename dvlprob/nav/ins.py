@@ -145,7 +145,7 @@ def dead_reckon(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavStat
     """Pure INS from GT at the first covered epoch; returns the GT indices and the INS state there.
     Made once per process for the same IMU and GT (``dvlprob.memo``): every job's data checks and
     scores need it."""
-    return dead_reckonings.get(run_dead_reckoning, imu, gt)
+    return dead_reckonings.get((imu, gt), lambda: run_dead_reckoning(imu, gt))
 
 
 def run_dead_reckoning(imu: IMUData, gt: GroundTruth) -> tuple[np.ndarray, list[NavState]]:

@@ -97,7 +97,7 @@ def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfi
     ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams and each epoch's
     aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts`` (else None). A run
     this process made from the same inputs is not made again: a copy of it is returned."""
-    return solutions.get(run_filter, traj, measurements, cfg, aids, start)
+    return solutions.get((traj, measurements, cfg, aids, start), lambda: run_filter(traj, measurements, cfg, aids, start))
 
 
 def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
