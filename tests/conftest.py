@@ -196,11 +196,6 @@ class Server:
                 self.proc.wait()
 
 
-#: The session's server, launched as soon as collection shows a test that needs it, so that its
-#: start (~8 s, mostly imports) runs beside the tests before that one.
-SESSION_SERVER: list[Server] = []
-
-
 #: Modules whose tests start processes of their own (jobs, servers) and wait on them: they are
 #: given out first, so that those processes overlap the other worker's tests instead of running
 #: alone at the end (measured: one worker then idled 30 s of a 446 s suite).
@@ -209,21 +204,19 @@ FIRST = ("tests/test_tracking.py",)
 
 def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: item.nodeid.split("::")[0] not in FIRST)  # stable: the rest keep their order
-    if any("mlflow_server" in getattr(item, "fixturenames", ()) for item in items):
-        SESSION_SERVER.append(Server(Path(tempfile.mkdtemp(prefix="dvlprob-mlflow-server-")), free_port()).launch())
 
 
-def pytest_sessionfinish(session, exitstatus):
-    """Stop the session's server also when the tests that use it never ran (-x, -k, Ctrl-C)."""
-    for server in SESSION_SERVER:
-        server.stop()
+#: The mark of the tests that use ``mlflow_server``: one worker runs them all, so that one server
+#: is started (~10 s of CPU, mostly imports) in a session.
+SERVER_GROUP = pytest.mark.xdist_group("mlflow_server")
 
 
 @pytest.fixture(scope="session")
 def mlflow_server():
-    """A tracking server for the session; tests use experiments of their own in it."""
-    server = SESSION_SERVER[0] if SESSION_SERVER else Server(Path(tempfile.mkdtemp()), free_port()).launch()
-    yield server.wait()
+    """A tracking server for the session, started when the first test asks for it; tests use
+    experiments of their own in it."""
+    server = Server(Path(tempfile.mkdtemp(prefix="dvlprob-mlflow-server-")), free_port()).start()
+    yield server
     server.stop()
     shutil.rmtree(server.folder, ignore_errors=True)
 

@@ -20,7 +20,7 @@ from mlflow import MlflowClient
 
 from dvlprob import report, sweep, tracking
 from dvlprob.metrics import NAV_KEYS
-from tests.conftest import SMALL_SIM, fork_app, free_port, run_app, wait_status
+from tests.conftest import SERVER_GROUP, SMALL_SIM, fork_app, free_port, run_app, wait_status
 
 
 def dvlprob_args(tmp_path, uri, *overrides, experiment="t"):
@@ -44,6 +44,7 @@ def rest(uri, path, body=None):
         return json.loads(r.read())
 
 
+@SERVER_GROUP
 def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     """An experiment of conf/experiment (scenarios_sim, narrowed to LS and eq. (7)) through
     hydra/launcher=submitit_local from this process, 2 biases as 2 job processes (the same plugin
@@ -189,6 +190,7 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path):
     LeastSquares().load(tmp_path / "cache" / "ls-k.pt")
 
 
+@SERVER_GROUP
 def test_server_stopped_mid_sweep_then_a_rerun_completes_the_store(tmp_path, mlflow_server, monkeypatch):
     """The server dies (SIGKILL) once the first job has FINISHED: the second job loses it
     mid-job and the third finds it gone; both name its URI, write complete run folders, and the
