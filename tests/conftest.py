@@ -96,11 +96,20 @@ def run_app(*args: str) -> Completed:
 @pytest.fixture(scope="session")
 def mlflow_template(tmp_path_factory) -> Path:
     """An empty MLflow SQLite store whose schema is migrated: copied into each test that needs a
-    store of its own (``store``)."""
+    store of its own (``store``). One migration (~3 s of CPU) for the session: xdist's workers
+    share the session's folder above their own temporary ones, and the first to get there makes it under a
+    lock (``dvlprob.files.file_lock``) while the other waits."""
     import mlflow
 
-    path = tmp_path_factory.mktemp("mlflow") / "mlflow.db"
-    mlflow.MlflowClient(f"sqlite:///{path}").search_experiments()
+    from dvlprob.files import file_lock
+
+    base = tmp_path_factory.getbasetemp()
+    path = (base.parent if "PYTEST_XDIST_WORKER" in os.environ else base) / "mlflow-template.db"
+    with file_lock(path.with_suffix(".lock")):
+        if not path.exists():
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            mlflow.MlflowClient(f"sqlite:///{tmp}").search_experiments()
+            tmp.rename(path)
     return path
 
 
@@ -229,6 +238,10 @@ def fork_app(log: Path, *args: str) -> int:
     must not use a thread pool the parent started."""
     import dvlprob.app  # noqa: F401  (what the child would import: in the parent, before the fork)
     import dvlprob.run.job  # noqa: F401
+    import mlflow.store.tracking.sqlalchemy_store  # noqa: F401  (a SQLite store's, ~2 s of imports)
+    from dvlprob import tracking
+
+    tracking.latest_schema_revision()  # cached per process: alembic reads every migration for it
 
     pid = os.fork()
     if pid == 0:  # the child
