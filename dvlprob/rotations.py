@@ -92,6 +92,21 @@ def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
             + (1.0 - b * angle2)[..., None, None] * np.eye(3))
 
 
+def left_jacobian(theta: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian, ``Exp(theta + d) = Exp(J d) Exp(theta)`` to first order in d:
+    ``J = I + b [theta x] + c [theta x]^2`` with b of ``rodrigues_coefficients`` and
+    ``c = (t - sin t) / t^3`` (Sola, Deray & Atchuthan 2018, "A micro Lie theory for state
+    estimation in robotics", sec. on SO(3)); c from its series, 1/6 - t^2/120 + t^4/5040, where
+    t is below ``SERIES_MAX_ANGLE``. ``(..., 3) -> (..., 3, 3)``."""
+    theta = np.asarray(theta, dtype=float)
+    angle2 = np.einsum("...i,...i->...", theta, theta)
+    a, b = rodrigues_coefficients(angle2)
+    small = angle2 < SERIES_MAX_ANGLE**2
+    c = np.where(small, 1.0 / 6.0 - angle2 * (1.0 / 120.0 - angle2 / 5040.0), (1.0 - a) / np.where(small, 1.0, angle2))
+    K = skew(theta)
+    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
+
+
 def rotate(phi: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``exp([phi x]) x`` without forming the matrix (Rodrigues). ``(..., 3), (..., 3) -> (..., 3)``."""
     angle2 = np.einsum("...i,...i->...", phi, phi)[..., None]

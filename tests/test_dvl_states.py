@@ -18,6 +18,7 @@ from dvlprob.nav import aiding
 from dvlprob.nav.measurements import DVLMount, beam_updates
 from dvlprob.nav.smoother import smooth
 from dvlprob.nav.states import StateLayout
+from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm
 
 from tests.test_ekf import MATCHED
 
@@ -36,32 +37,44 @@ OFFSET = 0.7
 CALIBRATING = dataclasses.replace(MATCHED, dvl_states=["scale_factor", "misalignment", "beam_bias", "time_offset"],
                                   update="beams", aiding=["depth"], smoother="rts", scale_factor_rw_rts=0.0,
                                   beam_bias_rw_mps_rts=0.0)
-LS = LeastSquares(covariance="propagated", beam_noise_std=0.02)
 BEAM_NOISE = 0.02
+#: A high-grade DVL's beam noise [m/s], at which model errors of a fraction of a mm/s show.
+HIGH_GRADE_NOISE = 1e-3
+LS = LeastSquares(covariance="propagated", beam_noise_std=BEAM_NOISE)
 
 
 def draw_truth(seed: int, number: int) -> np.ndarray:
     """The mission's DVL errors [s, phi (3) [rad], beta (4) [m/s], d [s]], s, phi and beta from
-    ``CALIBRATING``'s prior."""
+    ``CALIBRATING``'s prior; phi is the rotation vector of the filter's state (the DVL frame is
+    turned by Exp(-[phi x]), ``mounting_of``)."""
     L = StateLayout.from_config(CALIBRATING)
     sd = np.sqrt(np.diag(L.P0))[np.r_[L["scale_factor"], L["misalignment"], L["beam_bias"]]]
     return np.r_[sd * np.random.default_rng([11, seed, number]).standard_normal(8), OFFSET]
 
 
-def run(seed: int, number: int = 12, cfg=CALIBRATING, sim=SimConfig(), draw: int | None = None):
+def mounting_of(phi: np.ndarray) -> list[float]:
+    """The simulator's ``mounting_deg`` (roll, pitch, yaw) whose C_b^d is Exp(-[phi x]):
+    ``mounting_dcm`` is the transpose of the Euler angles' DCM."""
+    return list(np.rad2deg(dcm_to_euler(rotvec_to_dcm(phi))))
+
+
+def run(seed: int, number: int = 12, cfg=CALIBRATING, sim=SimConfig(), draw: int | None = None,
+        noise: float = BEAM_NOISE):
     """One simulated mission (turns, speed and depth changes) with the DVL errors of
-    ``draw_truth`` through the filter of ``cfg``, from its priors: the truth, the trajectory's
-    simulator config, the filter's result and scores. ``draw``: another realisation of the beams'
-    noise on the same mission (``benchmarks/dvl_states_nees.py``)."""
+    ``draw_truth`` through the filter of ``cfg``, from its priors, on beams of white noise of
+    std ``noise`` that the LS covariance states: the truth, the trajectory's simulator config,
+    the filter's result and scores. ``draw``: another realisation of the beams' noise on the
+    same mission (``benchmarks/dvl_states_nees.py``)."""
     truth = draw_truth(seed, number)
     with_offset = "time_offset" in cfg.dvl_states
-    sim = dataclasses.replace(sim, seed=seed, mounting_deg=list(np.rad2deg(truth[1:4])),
+    sim = dataclasses.replace(sim, seed=seed, mounting_deg=mounting_of(truth[1:4]),
                               dvl_time_offset_s=OFFSET if with_offset else 0.0)
     traj = simulate_trajectory(number, sim)
     key = [7, seed, number] if draw is None else [7, seed, number, draw]
-    beams = simulate_beams(traj.dvl.v, truth[4:8], truth[0], BEAM_NOISE, np.random.default_rng(key))
+    beams = simulate_beams(traj.dvl.v, truth[4:8], truth[0], noise, np.random.default_rng(key))
     aids = aiding.simulate(traj.gt_at_pings, cfg, np.random.default_rng([3, seed, number]))
-    return traj, truth, sim, *scored(traj, beam_updates(*LS.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
+    ls = LeastSquares(covariance="propagated", beam_noise_std=noise)
+    return traj, truth, sim, *scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +94,7 @@ def offset_bound(traj, truth: np.ndarray, sim: SimConfig) -> float:
     known (the Cramer-Rao bound): the beams' true rate of change, b_i^T C_b^d a^b at each ping,
     against their noise, (sum_k sum_i (b_i^T C_b^d a_k)^2 / sigma^2)^(-1/2)."""
     a = plan_mission(sim, np.random.default_rng([sim.seed, traj.number])).kinematics(traj.dvl.t + OFFSET)["a_body"]
-    rates = a @ (janus_matrix() @ mounting_dcm(np.rad2deg(truth[1:4]))).T
+    rates = a @ (janus_matrix() @ mounting_dcm(mounting_of(truth[1:4]))).T
     return float(np.sum(rates**2) / BEAM_NOISE**2) ** -0.5
 
 
@@ -91,15 +104,15 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     (measured: all 24, and all 24 of seeds 12-23), with a std 0.95-1.2x the Cramer-Rao bound of
     the mission's motion (``offset_bound``; measured 1.02-1.15x: as sure as the motion allows,
     not more). Averaged over the missions, the NEES of the scale factor and of the offset lie
-    inside their 95% chi-square band (measured 1.12 and 1.37 in [0.52, 1.64]); those of the
-    misalignment and the beam biases are below its upper end (1.80 in [2.10, 4.06] and 2.75 in
-    [2.95, 5.21]: their std errs on the safe side; seeds 12-23: 4.73, roll alone 2.35, and 3.77).
-    Over 96 missions (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every state
-    but the roll is inside or at the edge of its band, in two sets of draws: scale 1.04 / 0.97,
-    misalignment 2.78 / 3.04 (roll 1.05 / 1.44, band [0.74, 1.30]), beam biases 3.54 / 3.34 ([3.45,
-    4.59]), offset 0.92 / 1.08. The roll's NEES moves between sets far more than chi-square allows
-    (its errors are heavy-tailed across missions), while 30-60 draws on each of four missions with
-    large roll errors give an RMS error 0.80-0.97x the filter's std (docs/navigation.md)."""
+    inside their 95% chi-square band (measured 1.15 and 1.34 in [0.52, 1.64]); those of the
+    misalignment and the beam biases are below its upper end (1.76 in [2.10, 4.06] and 2.81 in
+    [2.95, 5.21]: their std errs on the safe side; seeds 12-23: 4.54, roll alone 2.38, and 3.71).
+    Over 96 missions (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) the
+    scale 0.97, misalignment 2.95 (band [2.53, 3.51]; roll 1.46, pitch 0.72, yaw 0.77, band
+    [0.74, 1.30]), beam biases 3.30 ([3.45, 4.59]) and offset 1.07. The roll's NEES moves between
+    sets of draws far more than chi-square allows (1.05 in another set: its errors are
+    heavy-tailed across missions), while 30-60 draws on each of four missions with large roll
+    errors give an RMS error 0.80-0.97x the filter's std (docs/navigation.md)."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
@@ -118,9 +131,9 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
 
 def test_smoothing_helps_every_velocity_and_attitude_state(runs):
     """Averaged over the seeds the smoothed RMSE is at most the forward one on every velocity and
-    attitude state, yaw within 0.1% (measured: 0.4x on velocity, 0.6x on roll and pitch, 1.00x on yaw:
-    the DVL hardly observes heading, and the 24 missions now include 13), and the
-    smoothed covariance is at most the filtered one at every epoch (PSD difference)."""
+    attitude state, yaw within 0.1% (measured: 0.48 / 0.44 / 0.62x on v_N / v_E / v_D, 0.99-1.00x
+    on the attitude, which the missions start from to 1e-3 deg, ``MATCHED``), and the smoothed
+    covariance is at most the filtered one at every epoch (PSD difference)."""
     forward = np.mean([[m["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)
     smoothed = np.mean([[m["smoothed"]["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)
     assert (smoothed[:-1] <= forward[:-1]).all() and smoothed[-1] <= 1.001 * forward[-1], (smoothed, forward)
@@ -144,3 +157,27 @@ def test_position_fixes_every_second_hold_the_position_at_their_noise():
                       aiding.simulate(traj.gt_at_pings, dataclasses.replace(cfg, fix_interval_s=10.0),
                                       np.random.default_rng(2)))[1]
     assert sparse["ekf_measurements"]["position_fix"] == 12  # one per 10 s from the first epoch
+
+
+def test_the_misalignment_state_is_a_rotation_vector_at_a_high_grade_dvls_noise():
+    """A DVL of 1 mm/s beam noise turned by a mounting error of about 1 deg per axis (``draw_truth``),
+    with depth aiding, an error-free IMU and no other DVL error, over 200 s: the filter's
+    misalignment (rotation vector, ``mounting_of``) ends within 3 sigma of the truth on every axis
+    of seeds 0 and 1, missions 12 and 13 (measured: |z| <= 2.0). The first-order model
+    (I - [phi x]) left |phi|^2 |u| / 2 (1 mm/s at 2 m/s) in every velocity, which the filter took
+    for pitch misalignment: 8.5 sigma off on seed 1's mission 13 (14.9 over 400 s)."""
+    cfg = dataclasses.replace(CALIBRATING, dvl_states=["misalignment"], update="beams", aiding=["depth"],
+                              smoother="none")
+    z = []
+    for seed, number in ((0, 12), (0, 13), (1, 12), (1, 13)):
+        phi = draw_truth(seed, number)[1:4]
+        sim = SimConfig(seed=seed, mounting_deg=mounting_of(phi), duration_s=200.0, gt_samples=200,
+                        imu_errors=dataclasses.replace(SimConfig().imu_errors, enabled=False))
+        traj = simulate_trajectory(number, sim)
+        beams = simulate_beams(traj.dvl.v, 0.0, 0.0, HIGH_GRADE_NOISE, np.random.default_rng([7, seed, number]))
+        aids = aiding.simulate(traj.gt_at_pings, cfg, np.random.default_rng([3, seed, number]))
+        ls = LeastSquares(covariance="propagated", beam_noise_std=HIGH_GRADE_NOISE)
+        res, _ = scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
+        mis = res.layout["misalignment"]
+        z.append((res.dvl[-1, 1:4] - phi) / np.sqrt(np.diag(res.P[-1])[mis]))
+    assert (np.abs(np.array(z)) <= 3).all(), np.round(z, 2)

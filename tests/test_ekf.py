@@ -19,7 +19,7 @@ from dvlprob.nav.measurements import (BeamUpdate, DVLMount, MotionConstraint, Ve
                                      velocity_updates)
 from dvlprob.nav.states import DVLCalibration, FilterState, IMUSample, StateLayout
 from dvlprob.nav.ins import NavState, mechanize
-from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm, skew
+from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
 
 SIM = SimConfig()
 #: The EKF's noise model matched to the simulator's IMU (constant biases, white noise), GT start.
@@ -87,7 +87,7 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     states, at a DVL calibration away from zero: the velocity and the beams (eq. (2) of
     dvlprob.nav.measurements), the motion constraint, depth and a position fix. The clock offset
     enters h through the epoch (``INSDVLFilter.run``), so its column is the DVL's rate of change,
-    (1 + s) (I - [phi x]) C_b^d a^b, by rows of T for the beams, and zero for the other models."""
+    (1 + s) Exp(-[phi x]) C_b^d a^b, by rows of T for the beams, and zero for the other models."""
     C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
     w, a = np.array([0.01, -0.02, 0.05]), np.array([0.03, -0.02, 0.01])  # true body rate and dv^b/dt
     layout = StateLayout.from_config(FULL)
@@ -110,7 +110,7 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
         J = np.column_stack([(z_hat(e) - z_hat(-e)) / (2 * h) for e, h in zip(np.diag(step), step)])
         H = m.H(x, IMUSample(w, a))
         rate = {"velocity": np.eye(3), "beams": T[[0, 2, 3]]}.get(name, np.zeros((len(J), 3))) @ (
-            (1.01 * (np.eye(3) - skew(x.dvl.misalignment))) @ mount.C_bd @ a)
+            (1.01 * rotvec_to_dcm(-x.dvl.misalignment)) @ mount.C_bd @ a)
         np.testing.assert_allclose(H[:, layout["time_offset"]][:, 0], rate, atol=1e-12, err_msg=name)
         J[:, layout["time_offset"]] = rate[:, None]
         np.testing.assert_allclose(H, J, atol=2e-6, err_msg=name)

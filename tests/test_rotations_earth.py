@@ -43,3 +43,18 @@ def test_cross_and_rotate_match_numpy():
     np.testing.assert_allclose(cross(a[0], b), np.cross(a[0], b), atol=1e-15)
     np.testing.assert_allclose(rotate(a, b), np.einsum("kij,kj->ki", rotvec_to_dcm(a), b), atol=1e-14)
     np.testing.assert_allclose(rotate(1e-12 * a, b), b + np.cross(1e-12 * a, b), atol=1e-15)
+
+
+def test_left_jacobian_maps_a_rotation_vectors_change_onto_the_rotation():
+    """``Exp(theta + d) Exp(theta)^T = Exp(J_l(theta) d)`` to first order: central differences of
+    ``log_so3`` against ``left_jacobian``, batched, above and below the series' angle (where
+    (t - sin t) / t^3 would lose digits), and the identity at zero."""
+    from dvlprob.rotations import SERIES_MAX_ANGLE, left_jacobian, log_so3
+
+    rng = np.random.default_rng(4)
+    theta = np.concatenate([rng.normal(size=(4, 3)) * 0.8, rng.normal(size=(4, 3)) * 0.3 * SERIES_MAX_ANGLE])
+    h = 1e-6
+    for J, t in zip(left_jacobian(theta), theta):
+        diff = [log_so3(rotvec_to_dcm(t + e) @ rotvec_to_dcm(t - e).T) / (2 * h) for e in np.eye(3) * h]
+        np.testing.assert_allclose(J, np.column_stack(diff), atol=1e-9)
+    np.testing.assert_array_equal(left_jacobian(np.zeros(3)), np.eye(3))

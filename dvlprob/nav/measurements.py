@@ -9,16 +9,21 @@ at the epoch of the update (the DVL sample stamped t measures at t + d, and the 
 it at t + d0 + tau_hat: the epochs' own offset ``DVLData.epochs`` and the clock-offset state's
 estimate so far, ``INSDVLFilter.run``):
 
-    v_d = (1 + s) (I - [phi x]) u,     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)           (1)
+    v_d = (1 + s) Exp(-[phi x]) u,     u = C_b^d (C_hat^T v_hat^n + w_ib^b x l)           (1)
 
 w_ib^b and f_ib^b are the IMU's corrected rate and specific force at the epoch (``IMUSample``;
 the earth-rate part of w is 7e-5 rad/s, 1e-4 m/s at 1.5 m). s, phi and tau are zero unless
-``ekf.dvl_states`` estimates them. With the error conventions of ``dvlprob.nav.ekf`` (dx =
-estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and -db_g x l = l x db_g), and
-M = (1 + s) (I - [phi x]) C_b^d, to first order
+``ekf.dvl_states`` estimates them. phi is a rotation vector: Exp(-[phi x]) = I - [phi x] only to
+first order, and that model, at a mounting error of 1 deg per axis, leaves a velocity error of
+|phi|^2 |u| / 2, 1 mm/s at 2 m/s, that a filter of a 1 mm/s DVL took for pitch misalignment (15
+sigma off on a simulated mission; ``tests/test_dvl_states.py``). With the error conventions of
+``dvlprob.nav.ekf`` (dx = estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and
+-db_g x l = l x db_g), E = Exp(-[phi x]), M = (1 + s) E C_b^d and J = J_l(-phi), SO(3)'s left
+Jacobian (``dvlprob.rotations.left_jacobian``: dphi is the rotation vector's own error), to first
+order in dx
 
     v_d_hat - v_d = M C_hat^T dv + M C_hat^T [v_hat x] psi + M [l x] db_g
-                    + (I - [phi x]) u ds + (1 + s) [u x] dphi + (1 + s) (I - [phi x]) u' dtau  (2)
+                    + E u ds + (1 + s) [E u x] J dphi + (1 + s) E u' dtau                       (2)
 
 with u' = C_b^d (f_ib^b + C_hat^T g^n - w_ib^b x v^b) the DVL frame's rate of change of the body
 velocity (Coriolis, 1e-4 of it, and the lever arm's angular acceleration left out): an epoch
@@ -53,7 +58,7 @@ from scipy.linalg import block_diag
 from dvlprob.config import DVLConfig
 from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
 from dvlprob.nav.states import FilterState, IMUSample
-from dvlprob.rotations import cross, skew
+from dvlprob.rotations import left_jacobian, rotvec_to_dcm, skew
 
 
 @dataclass(frozen=True)
@@ -76,17 +81,17 @@ class DVLMount:
     def velocity(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         """Eq. (1): the DVL's velocity in its frame, (3,)."""
         u = velocity_at_dvl(x.nav.C.T @ x.nav.v, imu.w, self.lever_arm, self.C_bd)
-        return (1.0 + x.dvl.scale) * (u - cross(x.dvl.misalignment, u))
+        return (1.0 + x.dvl.scale) * (rotvec_to_dcm(-x.dvl.misalignment) @ u)
 
     def jacobian(self, x: FilterState, imu: IMUSample) -> dict[str, np.ndarray]:
         """Eq. (2) by block: d v_d / d dx, each (3, block size)."""
         nav, cal = x.nav, x.dvl
-        turned = np.eye(3) - skew(cal.misalignment)
+        turned = rotvec_to_dcm(-cal.misalignment)
         M = (1.0 + cal.scale) * (turned @ self.C_bd)
         u = velocity_at_dvl(nav.C.T @ nav.v, imu.w, self.lever_arm, self.C_bd)
         H_v = M @ nav.C.T
         blocks = {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm),
-                  "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(u)}
+                  "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(turned @ u) @ left_jacobian(-cal.misalignment)}
         if "time_offset" in x.layout:
             blocks["time_offset"] = (1.0 + cal.scale) * (turned @ self.acceleration(x, imu))[:, None]
         return blocks

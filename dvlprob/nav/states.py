@@ -9,7 +9,7 @@ and the configuration adds, in this order (``ekf.aiding``, ``ekf.dvl_states``):
 
     dp^n (3)   position error [m, NED] (any aiding sensor)
     ds   (1)   DVL scale factor error (eq. (eqn:7)'s s)
-    dphi (3)   DVL frame misalignment error [rad]: C_b^d = (I - [phi x]) C_b^d(configured)
+    dphi (3)   DVL frame misalignment error [rad]: C_b^d = Exp(-[phi x]) C_b^d(configured)
     dbeta (4)  beam bias error [m/s]
     dtau (1)   DVL clock offset error [s]: the DVL sample stamped t measures at t + d, and the
                filter updates at t + d0 (``DVLData.epochs``); tau = d - d0 is what is left
