@@ -1,7 +1,8 @@
 """The DVL states' consistency over more simulated missions than the suite can afford: the
 missions of ``tests/test_dvl_states.py`` (every DVL state from its prior, the clock 0.7 s behind,
 the simulator's IMU errors) for seeds 0..S-1, both test missions and D realisations of the beams'
-noise each. Prints each state's NEES, averaged over the missions, beside its two-sided 95%
+noise each. Prints each state's NEES (``e^T P^-1 e`` of its block, ``tests.test_dvl_states.nees``;
+the misalignment's axes by their own variances), averaged over the missions, beside its two-sided 95%
 chi-square band (the test's own 24 missions are seeds 0-11 with the noise of its stream).
 
     .venv/bin/python -m benchmarks.dvl_states_nees [--seeds 24] [--draws 2]   (from the repository root)
@@ -16,11 +17,10 @@ import argparse
 import numpy as np
 from scipy.stats import chi2
 
-from tests.test_dvl_states import MISSIONS, dvl_block, run
+from tests.test_dvl_states import MISSIONS, TRUTH_COLUMNS, dvl_block, nees, run
 
-#: The states in ``draw_truth``'s order: their columns, and the misalignment's axes on their own.
-STATES = {"scale_factor": [0], "misalignment": [1, 2, 3], "  roll": [1], "  pitch": [2], "  yaw": [3],
-          "beam_bias": [4, 5, 6, 7], "time_offset": [8]}
+#: The misalignment's axes on their own: their columns in ``draw_truth``'s order.
+AXES = {"  roll": 1, "  pitch": 2, "  yaw": 3}
 
 
 def main() -> None:
@@ -28,18 +28,22 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=24)
     p.add_argument("--draws", type=int, default=2)
     args = p.parse_args()
-    z = []
+    blocks, z = {name: [] for name in TRUTH_COLUMNS}, []
     for seed in range(args.seeds):
         for number in MISSIONS:
             for draw in range(args.draws):
                 _, truth, _, res, _ = run(seed, number, draw=draw)
+                for name in TRUTH_COLUMNS:
+                    blocks[name].append(nees(res, truth, name))
                 z.append((res.dvl[-1] - truth) / np.sqrt(np.diag(res.P[-1])[dvl_block(res)]))
-    z = np.array(z)
-    print(f"{len(z)} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each")
-    for name, cols in STATES.items():
-        lo, hi = chi2.ppf([0.025, 0.975], len(cols) * len(z)) / len(z)
-        nees = float(np.mean(np.sum(z[:, cols] ** 2, axis=1)))
-        print(f"{name:14s} NEES {nees:5.2f}  band [{lo:.2f}, {hi:.2f}]  {'inside' if lo < nees < hi else 'OUTSIDE'}")
+    z, n = np.array(z), len(z)
+    print(f"{n} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each")
+    rows = [(name, TRUTH_COLUMNS[name].stop - TRUTH_COLUMNS[name].start, float(np.mean(values)))
+            for name, values in blocks.items()]
+    rows += [(name, 1, float(np.mean(z[:, col] ** 2))) for name, col in AXES.items()]
+    for name, size, value in rows:
+        lo, hi = chi2.ppf([0.025, 0.975], size * n) / n
+        print(f"{name:14s} NEES {value:5.2f}  band [{lo:.2f}, {hi:.2f}]  {'inside' if lo < value < hi else 'OUTSIDE'}")
 
 
 if __name__ == "__main__":

@@ -89,6 +89,23 @@ def dvl_block(res) -> np.ndarray:
                                                                        "time_offset")])
 
 
+#: Where each DVL state sits in ``draw_truth``'s vector (and ``Solution.dvl``'s).
+TRUTH_COLUMNS = {"scale_factor": slice(0, 1), "misalignment": slice(1, 4), "beam_bias": slice(4, 8),
+                 "time_offset": slice(8, 9)}
+
+
+def nees(res, truth: np.ndarray, name: str) -> float:
+    """The final NEES of the DVL state ``name``, ``e^T P^-1 e`` with e the estimate's error and P
+    its block of the final covariance: chi-square with the block's size as degrees of freedom
+    when the filter is consistent (Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4.2). The sum of
+    the components' squared z-scores has the same mean but not that distribution where they are
+    correlated, as the four beam biases are (the pattern (+, -, +, -) that no velocity makes is
+    known to 1e-3 m/s, the other three to 4e-3), so a chi-square band does not hold for it."""
+    e = res.dvl[-1, TRUTH_COLUMNS[name]] - truth[TRUTH_COLUMNS[name]]
+    P = res.P[-1][res.layout[name], res.layout[name]]
+    return float(e @ np.linalg.solve(P, e))
+
+
 def offset_bound(traj, truth: np.ndarray, sim: SimConfig) -> float:
     """The std that the mission's motion allows the clock offset d if every other state were
     known (the Cramer-Rao bound): the beams' true rate of change, b_i^T C_b^d a^b at each ping,
@@ -103,16 +120,17 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on at least 23
     (measured: all 24, and all 24 of seeds 12-23), with a std 0.95-1.2x the Cramer-Rao bound of
     the mission's motion (``offset_bound``; measured 1.02-1.15x: as sure as the motion allows,
-    not more). Averaged over the missions, the NEES of the scale factor and of the offset lie
-    inside their 95% chi-square band (measured 1.15 and 1.34 in [0.52, 1.64]); those of the
-    misalignment and the beam biases are below its upper end (1.76 in [2.10, 4.06] and 2.81 in
-    [2.95, 5.21]: their std errs on the safe side; seeds 12-23: 4.54, roll alone 2.38, and 3.71).
-    Over 96 missions (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) the
-    scale 0.97, misalignment 2.95 (band [2.53, 3.51]; roll 1.46, pitch 0.72, yaw 0.77, band
-    [0.74, 1.30]), beam biases 3.30 ([3.45, 4.59]) and offset 1.07. The roll's NEES moves between
-    sets of draws far more than chi-square allows (1.05 in another set: its errors are
-    heavy-tailed across missions), while 30-60 draws on each of four missions with large roll
-    errors give an RMS error 0.80-0.97x the filter's std (docs/navigation.md)."""
+    not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each block) of the
+    scale factor, the offset and the beam biases lie inside their 95% chi-square band (measured
+    1.15 and 1.34 in [0.52, 1.64], 3.59 in [2.95, 5.21]; seeds 12-23: 0.76, 0.75, 4.77). The
+    misalignment's is below the band's upper end only (1.80 in [2.10, 4.06]; seeds 12-23: 4.49,
+    above it, the roll alone 2.38): its errors are heavy-tailed across missions. Over 96 missions
+    (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every block is inside its
+    band: scale 0.97, misalignment 2.98 ([2.53, 3.51]), beam biases 3.96 ([3.45, 4.59]), offset
+    1.07, while the roll alone is 1.46 and the pitch 0.72 ([0.74, 1.30]). The roll's NEES moves
+    between sets of draws far more than chi-square allows (1.05 in another set), while 30-60
+    draws on each of four missions with large roll errors give an RMS error 0.80-0.97x the
+    filter's std (docs/navigation.md)."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
@@ -122,11 +140,11 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     z, ratio = np.array(z), np.array(ratio)
     assert (np.abs(z[:, -1]) <= 3).sum() >= len(runs) - 1, z[:, -1]
     assert (0.95 < ratio).all() and (ratio < 1.2).all(), ratio
-    for name, cols, two_sided in (("scale_factor", [0], True), ("time_offset", [8], True),
-                                  ("misalignment", [1, 2, 3], False), ("beam_bias", [4, 5, 6, 7], False)):
-        lo, hi = chi2.ppf([0.025, 0.975], len(cols) * len(runs)) / len(runs)
-        nees = np.mean(np.sum(z[:, cols] ** 2, axis=1))
-        assert (lo < nees or not two_sided) and nees < hi, (name, nees, (lo, hi))
+    for name, two_sided in (("scale_factor", True), ("time_offset", True), ("beam_bias", True), ("misalignment", False)):
+        size = TRUTH_COLUMNS[name].stop - TRUTH_COLUMNS[name].start
+        lo, hi = chi2.ppf([0.025, 0.975], size * len(runs)) / len(runs)
+        mean = np.mean([nees(res, truth, name) for _, truth, _, res, _ in runs])
+        assert (lo < mean or not two_sided) and mean < hi, (name, mean, (lo, hi))
 
 
 def test_smoothing_helps_every_velocity_and_attitude_state(runs):
