@@ -122,15 +122,15 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     the mission's motion (``offset_bound``; measured 1.02-1.15x: as sure as the motion allows,
     not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each block) of the
     scale factor, the offset and the beam biases lie inside their 95% chi-square band (measured
-    1.15 and 1.34 in [0.52, 1.64], 3.59 in [2.95, 5.21]; seeds 12-23: 0.76, 0.75, 4.77). The
-    misalignment's is below the band's upper end only (1.80 in [2.10, 4.06]; seeds 12-23: 4.49,
-    above it, the roll alone 2.38): its errors are heavy-tailed across missions. Over 96 missions
+    1.00 and 1.28 in [0.52, 1.64], 3.47 in [2.95, 5.21]; seeds 12-23: 0.80, 0.75, 4.60). The
+    misalignment's is below the band's upper end only (1.82 in [2.10, 4.06]; seeds 12-23: 4.05,
+    the roll alone 2.08): its errors are heavy-tailed across missions. Over 96 missions
     (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every block is inside its
-    band: scale 0.97, misalignment 2.98 ([2.53, 3.51]), beam biases 3.96 ([3.45, 4.59]), offset
-    1.07, while the roll alone is 1.46 and the pitch 0.72 ([0.74, 1.30]). The roll's NEES moves
-    between sets of draws far more than chi-square allows (1.05 in another set), while 30-60
-    draws on each of four missions with large roll errors give an RMS error 0.80-0.97x the
-    filter's std (docs/navigation.md)."""
+    band: scale 1.03, misalignment 2.81 ([2.53, 3.51]), beam biases 3.93 ([3.45, 4.59]), offset
+    1.07, while the roll alone is 1.33 and the pitch 0.69 ([0.74, 1.30]). The roll's NEES moves
+    between sets of draws far more than chi-square allows (1.05 in another set), and on two
+    missions of large roll errors (seeds 15 and 23) 10 noise draws each give a mean error of +1.0
+    and -0.3 sigma: a part of the roll's error is the mission's own (docs/navigation.md)."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
@@ -149,7 +149,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
 
 def test_smoothing_helps_every_velocity_and_attitude_state(runs):
     """Averaged over the seeds the smoothed RMSE is at most the forward one on every velocity and
-    attitude state, yaw within 0.1% (measured: 0.48 / 0.44 / 0.62x on v_N / v_E / v_D, 0.99-1.00x
+    attitude state, yaw within 0.1% (measured: 0.48 / 0.43 / 0.55x on v_N / v_E / v_D, 1.00x
     on the attitude, which the missions start from to 1e-3 deg, ``MATCHED``), and the smoothed
     covariance is at most the filtered one at every epoch (PSD difference)."""
     forward = np.mean([[m["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)

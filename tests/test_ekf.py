@@ -98,8 +98,8 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     models = {"velocity": VelocityUpdate(np.zeros(3), np.eye(3), mount),
               "beams": BeamUpdate.received(np.array([1.0, np.nan, 1.0, 1.0]), np.ones(4), T, mount),
               "constraint": MotionConstraint.from_statistics([0.2, 0.05], [30.0, 4.0], 1.0),
-              "depth": DepthMeasurement(np.array([20.0]), np.eye(1)),
-              "position_fix": PositionFix(0.57, 0.61, np.eye(2))}
+              "depth": DepthMeasurement(np.array([20.0]), np.eye(1), -0.5),  # taken 0.5 s before the epoch
+              "position_fix": PositionFix(0.57, 0.61, np.eye(2), -0.5)}
     b_g = layout["b_g"]
     for name, m in models.items():
         def z_hat(dx):  # w_hat = w~ - b_hat = w - db_g
@@ -120,6 +120,26 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
         constraint = models["constraint"]
         np.testing.assert_allclose(constraint.h(plain, IMUSample(w, a)), (C.T @ v)[1:])  # the body velocity's y and z
         np.testing.assert_allclose(np.diag(constraint.R), [2 * 0.2**2 * 30.0, 2 * 0.05**2 * 4.0])
+
+
+def test_an_aid_is_predicted_at_the_time_it_was_taken():
+    """A depth and a position fix taken 0.7 s before the epoch they update at (a DVL clock offset
+    of 0.7 s moves the epoch, not the other sensors' times): h at GT's state at the epoch is GT's
+    depth and horizontal position at the aid's own time, to within the acceleration's a L^2 / 2
+    (measured over the 400 s mission: 0.046 m in depth as a depth change starts or stops, 0.091 m
+    horizontally in the turns), where the epoch's own position is up to 0.27 m (depth) and 1.7 m
+    (fix) away."""
+    gt = simulate_trajectory(12, SimConfig()).gt
+    lag, layout = 0.7, StateLayout.from_config(dataclasses.replace(EKFConfig(), aiding=["depth"]))
+    worst, moved = np.zeros(2), np.zeros(2)
+    for i in range(1, len(gt.t)):
+        x = FilterState(NavState.from_ground_truth(gt, i), layout)
+        then = gt.at(np.array([gt.t[i] - lag]))
+        depth = DepthMeasurement(-then.alt, np.eye(1), float(gt.t[i] - lag))
+        fix = PositionFix(float(then.lat[0]), float(then.lon[0]), np.eye(2), float(gt.t[i] - lag))
+        worst = np.maximum(worst, [abs(depth.h(x, None)[0] - depth.z[0]), np.abs(fix.h(x, None)).max()])
+        moved = np.maximum(moved, [abs(gt.alt[i] - then.alt[0]), np.abs(fix.h(x, None) + x.nav.v[:2] * lag).max()])
+    assert (worst < [0.06, 0.12]).all() and (moved > [0.25, 1.5]).all(), (worst, moved)
 
 
 def test_transition_matches_the_nonlinear_ins():

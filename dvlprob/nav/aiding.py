@@ -7,6 +7,15 @@ them, with ``h``, ``H`` and ``R`` like the DVL models (``dvlprob.nav.measurement
   estimate's north and east offset from the fix [m], so ``dz = [dp_N, dp_E] - n`` and H is the
   identity on the horizontal position error columns.
 
+Each was taken at its own time t on the vehicle's clock, and updates at a DVL epoch (``INSDVLFilter.run``:
+the ping's stamp plus the DVL clock offset estimated so far, so up to a ping interval plus that
+offset later). h takes the position back over the lag ``L = t_epoch - t`` with the INS velocity,
+``p(t) = p(t_epoch) - v L``, and H gains ``-L`` in the velocity error columns. The acceleration's
+``a L^2 / 2`` is left out: over L = 0.7 s on a simulated mission, up to 0.046 m in depth where a
+depth change starts or stops and 0.09 m horizontally in a turn (``tests/test_ekf.py``). Without
+the lag a depth taken 0.7 s before its epoch read up to 0.27 m off against a 0.05 m sensor, which
+the filter took for pitch and roll misalignment.
+
 Both need the position error states (``StateLayout`` adds them with any aiding). Without a depth
 sensor, a bias common to the four beams is indistinguishable from vertical velocity; without
 position fixes, a scale factor on a straight leg at constant speed looks like an initial
@@ -28,10 +37,11 @@ from dvlprob.nav.states import FilterState, IMUSample
 
 @dataclass
 class DepthMeasurement:
-    """Depth z (1,) [m] with variance R (1, 1)."""
+    """Depth z (1,) [m] with variance R (1, 1), taken at time t [s]."""
 
     z: np.ndarray
     R: np.ndarray
+    t: float
     name = "depth"
     beams = 0
 
@@ -39,19 +49,22 @@ class DepthMeasurement:
         return bool(np.isfinite(self.z).all())
 
     def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
-        return np.array([-x.nav.pos[2]])
+        return np.array([-x.nav.pos[2] - x.nav.v[2] * (x.nav.t - self.t)])
 
     def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
-        return x.layout.matrix(1, {"p": np.array([[0.0, 0.0, 1.0]])})
+        lag = x.nav.t - self.t
+        return x.layout.matrix(1, {"p": np.array([[0.0, 0.0, 1.0]]), "v": np.array([[0.0, 0.0, -lag]])})
 
 
 @dataclass
 class PositionFix:
-    """A horizontal position fix at (lat, lon) [rad] with R (2, 2) [m^2] on north and east."""
+    """A horizontal position fix at (lat, lon) [rad] with R (2, 2) [m^2] on north and east, taken
+    at time t [s]."""
 
     lat: float
     lon: float
     R: np.ndarray
+    t: float
     name = "position_fix"
     beams = 0
 
@@ -64,17 +77,17 @@ class PositionFix:
 
     def h(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         pos = x.nav.pos
-        return ned_displacement(self.lat, self.lon, pos[2], pos[0], pos[1], pos[2])[:2]
+        return ned_displacement(self.lat, self.lon, pos[2], pos[0], pos[1], pos[2])[:2] - x.nav.v[:2] * (x.nav.t - self.t)
 
     def H(self, x: FilterState, imu: IMUSample) -> np.ndarray:
-        return x.layout.matrix(2, {"p": np.eye(3)[:2]})
+        return x.layout.matrix(2, {"p": np.eye(3)[:2], "v": -(x.nav.t - self.t) * np.eye(3)[:2]})
 
 
 def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[list]:
-    """The aiding of ``cfg.aiding`` at the epochs of ``gt`` (GT at the filter's epochs, E): a
-    depth at each, a position fix at the first epoch of each ``fix_interval_s`` from the first
-    epoch, both GT plus white noise (``depth_std_m``, ``fix_std_m`` per axis). One list of
-    measurements per epoch."""
+    """The aiding of ``cfg.aiding`` at the times of ``gt`` (GT when each DVL ping measures, E): a
+    depth at each, a position fix at the first of each ``fix_interval_s`` from the first, both GT
+    plus white noise (``depth_std_m``, ``fix_std_m`` per axis), taken at GT's times. One list of
+    measurements per ping."""
     t = gt.t
     depth_noise = cfg.depth_std_m * rng.standard_normal(len(t))
     fix_noise = cfg.fix_std_m * rng.standard_normal((len(t), 2))
@@ -84,29 +97,32 @@ def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[
     for j in range(len(t)):
         aids: list = []
         if "depth" in cfg.aiding:
-            aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]])))
+            aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]]),
+                                         float(t[j])))
         if "position_fix" in cfg.aiding and new_slot[j]:
             pos = np.array([gt.lat[j], gt.lon[j], gt.alt[j]])
             lat, lon, _ = pos + geodetic_offset(pos, np.r_[fix_noise[j], 0.0])
-            aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2)))
+            aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2), float(t[j])))
         out.append(aids)
     return out
 
 
 def recorded(traj: Trajectory, cfg: EKFConfig) -> list[list]:
     """The aiding of ``cfg.aiding`` from a log's own sensors at the trajectory's DVL epochs: its
-    depth interpolated at each epoch inside the depth sensor's span, each position fix at the first
-    epoch at or after it (R from the fix's reported std, else ``fix_std_m``). One list per epoch."""
+    depth interpolated at each epoch inside the depth sensor's span, each position fix, at its own
+    time, with the first epoch at or after it (R from the fix's reported std, else ``fix_std_m``).
+    One list per epoch."""
     t = traj.dvl.epochs
     out: list[list] = [[] for _ in t]
     if "depth" in cfg.aiding and traj.depth is not None:
         d = traj.depth
         for j in np.flatnonzero((t >= d.t[0]) & (t <= d.t[-1])):
-            out[j].append(DepthMeasurement(np.array([np.interp(t[j], d.t, d.depth)]), np.array([[cfg.depth_std_m**2]])))
+            out[j].append(DepthMeasurement(np.array([np.interp(t[j], d.t, d.depth)]), np.array([[cfg.depth_std_m**2]]),
+                                           float(t[j])))
     if "position_fix" in cfg.aiding and traj.fixes is not None:
         f = traj.fixes
         for k, j in enumerate(np.searchsorted(t, f.t)):
             if j < len(t):
                 std = f.std[k] if np.isfinite(f.std[k]) else cfg.fix_std_m
-                out[j].append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2)))
+                out[j].append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2), float(f.t[k])))
     return out
