@@ -15,7 +15,7 @@ w_ib^b and f_ib^b are the IMU's corrected rate and specific force at the epoch (
 the earth-rate part of w is 7e-5 rad/s, 1e-4 m/s at 1.5 m). s, phi and tau are zero unless
 ``ekf.dvl_states`` estimates them. phi is a rotation vector: Exp(-[phi x]) = I - [phi x] only to
 first order, and that model, at a mounting error of 1 deg per axis, leaves a velocity error of
-|phi|^2 |u| / 2, 1 mm/s at 2 m/s, that a filter of a 1 mm/s DVL took for pitch misalignment (15
+|phi|^2 |u| / 2, 1 mm/s at 2 m/s, that a filter of a 1 mm/s DVL took for pitch misalignment (14.9
 sigma off on a simulated mission; ``tests/test_dvl_states.py``). With the error conventions of
 ``dvlprob.nav.ekf`` (dx = estimate - truth, w_hat = w~ - b_hat_g, so w_hat - w = -db_g and
 -db_g x l = l x db_g), E = Exp(-[phi x]), M = (1 + s) E C_b^d and J = J_l(-phi), SO(3)'s left
@@ -91,7 +91,8 @@ class DVLMount:
         u = velocity_at_dvl(nav.C.T @ nav.v, imu.w, self.lever_arm, self.C_bd)
         H_v = M @ nav.C.T
         blocks = {"v": H_v, "psi": H_v @ skew(nav.v), "b_g": M @ skew(self.lever_arm),
-                  "scale_factor": (turned @ u)[:, None], "misalignment": (1.0 + cal.scale) * skew(turned @ u) @ left_jacobian(-cal.misalignment)}
+                  "scale_factor": (turned @ u)[:, None],
+                  "misalignment": (1.0 + cal.scale) * skew(turned @ u) @ left_jacobian(-cal.misalignment)}
         if "time_offset" in x.layout:
             blocks["time_offset"] = (1.0 + cal.scale) * (turned @ self.acceleration(x, imu))[:, None]
         return blocks
