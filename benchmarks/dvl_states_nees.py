@@ -17,7 +17,8 @@ import argparse
 import numpy as np
 from scipy.stats import chi2
 
-from tests.test_dvl_states import MISSIONS, TRUTH_COLUMNS, dvl_block, nees, run
+from dvlprob.nav.states import DVL_VECTOR
+from tests.test_dvl_states import MISSIONS, dvl_block, nees, run
 
 #: The misalignment's axes on their own: their columns in ``draw_truth``'s order.
 AXES = {"  roll": 1, "  pitch": 2, "  yaw": 3}
@@ -28,17 +29,17 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=24)
     p.add_argument("--draws", type=int, default=2)
     args = p.parse_args()
-    blocks, z = {name: [] for name in TRUTH_COLUMNS}, []
+    blocks, z = {name: [] for name in DVL_VECTOR}, []
     for seed in range(args.seeds):
         for number in MISSIONS:
             for draw in range(args.draws):
                 _, truth, _, res, _ = run(seed, number, draw=draw)
-                for name in TRUTH_COLUMNS:
+                for name in DVL_VECTOR:
                     blocks[name].append(nees(res, truth, name))
                 z.append((res.dvl[-1] - truth) / np.sqrt(np.diag(res.P[-1])[dvl_block(res)]))
     z, n = np.array(z), len(z)
     print(f"{n} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each")
-    rows = [(name, TRUTH_COLUMNS[name].stop - TRUTH_COLUMNS[name].start, float(np.mean(values)))
+    rows = [(name, DVL_VECTOR[name].stop - DVL_VECTOR[name].start, float(np.mean(values)))
             for name, values in blocks.items()]
     rows += [(name, 1, float(np.mean(z[:, col] ** 2))) for name, col in AXES.items()]
     for name, size, value in rows:

@@ -17,7 +17,7 @@ from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav import aiding
 from dvlprob.nav.measurements import DVLMount, beam_updates
 from dvlprob.nav.smoother import smooth
-from dvlprob.nav.states import StateLayout
+from dvlprob.nav.states import DVL_VECTOR, StateLayout
 from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm
 
 from tests.test_ekf import MATCHED
@@ -44,7 +44,8 @@ LS = LeastSquares(covariance="propagated", beam_noise_std=BEAM_NOISE)
 
 
 def draw_truth(seed: int, number: int) -> np.ndarray:
-    """The mission's DVL errors [s, phi (3) [rad], beta (4) [m/s], d [s]], s, phi and beta from
+    """The mission's DVL errors [s, phi (3) [rad], beta (4) [m/s], d [s]] (``DVL_VECTOR``'s order,
+    that of ``Solution.dvl``), s, phi and beta from
     ``CALIBRATING``'s prior; phi is the rotation vector of the filter's state (the DVL frame is
     turned by Exp(-[phi x]), ``mounting_of``)."""
     L = StateLayout.from_config(CALIBRATING)
@@ -89,11 +90,6 @@ def dvl_block(res) -> np.ndarray:
                                                                        "time_offset")])
 
 
-#: Where each DVL state sits in ``draw_truth``'s vector (and ``Solution.dvl``'s).
-TRUTH_COLUMNS = {"scale_factor": slice(0, 1), "misalignment": slice(1, 4), "beam_bias": slice(4, 8),
-                 "time_offset": slice(8, 9)}
-
-
 def nees(res, truth: np.ndarray, name: str) -> float:
     """The final NEES of the DVL state ``name``, ``e^T P^-1 e`` with e the estimate's error and P
     its block of the final covariance: chi-square with the block's size as degrees of freedom
@@ -101,7 +97,7 @@ def nees(res, truth: np.ndarray, name: str) -> float:
     the components' squared z-scores has the same mean but not that distribution where they are
     correlated, as the four beam biases are (the pattern (+, -, +, -) that no velocity makes is
     known to 1e-3 m/s, the other three to 4e-3), so a chi-square band does not hold for it."""
-    e = res.dvl[-1, TRUTH_COLUMNS[name]] - truth[TRUTH_COLUMNS[name]]
+    e = res.dvl[-1, DVL_VECTOR[name]] - truth[DVL_VECTOR[name]]
     P = res.P[-1][res.layout[name], res.layout[name]]
     return float(e @ np.linalg.solve(P, e))
 
@@ -141,7 +137,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     assert (np.abs(z[:, -1]) <= 3).sum() >= len(runs) - 1, z[:, -1]
     assert (0.95 < ratio).all() and (ratio < 1.2).all(), ratio
     for name, two_sided in (("scale_factor", True), ("time_offset", True), ("beam_bias", True), ("misalignment", False)):
-        size = TRUTH_COLUMNS[name].stop - TRUTH_COLUMNS[name].start
+        size = DVL_VECTOR[name].stop - DVL_VECTOR[name].start
         lo, hi = chi2.ppf([0.025, 0.975], size * len(runs)) / len(runs)
         mean = np.mean([nees(res, truth, name) for _, truth, _, res, _ in runs])
         assert (lo < mean or not two_sided) and mean < hi, (name, mean, (lo, hi))
@@ -188,7 +184,7 @@ def test_the_misalignment_state_is_a_rotation_vector_at_a_high_grade_dvls_noise(
                               smoother="none")
     z = []
     for seed, number in ((0, 12), (0, 13), (1, 12), (1, 13)):
-        phi = draw_truth(seed, number)[1:4]
+        phi = draw_truth(seed, number)[DVL_VECTOR["misalignment"]]
         sim = SimConfig(seed=seed, mounting_deg=mounting_of(phi), duration_s=200.0, gt_samples=200,
                         imu_errors=dataclasses.replace(SimConfig().imu_errors, enabled=False))
         traj = simulate_trajectory(number, sim)
@@ -197,5 +193,5 @@ def test_the_misalignment_state_is_a_rotation_vector_at_a_high_grade_dvls_noise(
         ls = LeastSquares(covariance="propagated", beam_noise_std=HIGH_GRADE_NOISE)
         res, _ = scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
         mis = res.layout["misalignment"]
-        z.append((res.dvl[-1, 1:4] - phi) / np.sqrt(np.diag(res.P[-1])[mis]))
+        z.append((res.dvl[-1, DVL_VECTOR["misalignment"]] - phi) / np.sqrt(np.diag(res.P[-1])[mis]))
     assert (np.abs(np.array(z)) <= 3).all(), np.round(z, 2)
