@@ -11,7 +11,7 @@ export DVLPROB_DATA
 DATA    ?= $(if $(wildcard $(DVLPROB_DATA)/Trajectory1),akit,sim)
 ARGS    ?=
 
-.PHONY: install run test reproduce report ui server clean
+.PHONY: install run test test-slow reproduce report ui server clean
 
 install: $(STAMP)
 
@@ -25,8 +25,13 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(PY) -m dvlprob data=$(DATA) $(ARGS)
 
+# The suite in two tiers (pyproject's `slow` marker): `make test` is the 4-minute loop, `make
+# test-slow` the tests that cost more than ~8 s each; CI runs both (.ci/run).
 test: $(STAMP)
-	$(PY) -m pytest -q $(ARGS)
+	$(PY) -m pytest -q -m "not slow" $(ARGS)
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow $(ARGS)
 
 # The paper's sweep (conf/experiment/paper.yaml) as a Hydra multirun on A-KIT, then its report.
 reproduce: $(STAMP)

@@ -54,6 +54,7 @@ def strict_json(path: Path) -> dict:
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
+@pytest.mark.slow
 def test_spikes_are_missing_pings_or_gated_and_a_fix_in_place_is_new_data(tmp_path, akit_root, store):
     """1000 m/s on trajectory 12 (test) and 2 (training), and on 12 a plausible spike (3 m/s) too:
     the impossible one a missing ping, counted, the plausible one in the data, where the

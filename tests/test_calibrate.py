@@ -4,6 +4,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 
 from dvlprob import calibrate, motion
 from dvlprob.config import SimConfig
@@ -70,6 +71,7 @@ def test_check_data_flags_a_corrupted_trajectory(tmp_path):
     assert missing.returncode == 2 and "Trajectory3" in missing.stderr
 
 
+@pytest.mark.slow
 def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_root, tmp_path):
     """The DVL 1.9 m behind GT's point once its clock is fitted with it (1.5 m without: the two are
     confounded in steady turns, PROVENANCE.md); the test trajectories pass the checks."""

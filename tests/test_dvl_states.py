@@ -111,6 +111,7 @@ def offset_bound(traj, truth: np.ndarray, sim: SimConfig) -> float:
     return float(np.sum(rates**2) / BEAM_NOISE**2) ** -0.5
 
 
+@pytest.mark.slow
 def test_online_dvl_states_are_consistent_over_seeds(runs):
     """24 missions (12 seeds, missions 12 and 13), every DVL state from its prior and the clock
     offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on at least 23
@@ -143,6 +144,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
         assert (lo < mean or not two_sided) and mean < hi, (name, mean, (lo, hi))
 
 
+@pytest.mark.slow
 def test_smoothing_helps_every_velocity_and_attitude_state(runs):
     """Averaged over the seeds the smoothed RMSE is at most the forward one on every velocity and
     attitude state, yaw within 0.1% (measured: 0.48 / 0.43 / 0.55x on v_N / v_E / v_D, 1.00x

@@ -119,6 +119,7 @@ def every_ninth(akit_root):
 SHARES_EVERY_NINTH = pytest.mark.xdist_group("every_ninth")
 
 
+@pytest.mark.slow
 @SHARES_EVERY_NINTH
 @pytest.mark.parametrize("mean", ["zero", "ls"])
 def test_fifty_adam_steps_from_the_documented_init_reach_the_converged_loss(every_ninth, mean):
@@ -133,6 +134,7 @@ def test_fifty_adam_steps_from_the_documented_init_reach_the_converged_loss(ever
     assert float(adam.model.likelihood.noise.detach()) < 0.1
 
 
+@pytest.mark.slow
 @SHARES_EVERY_NINTH
 def test_a_start_on_every_second_ping_converges_to_the_cold_fits_loss(every_ninth):
     """With ``start_pings`` 240 the fit first converges on every 2nd ping (n // 240), then on all:
@@ -172,6 +174,7 @@ def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
     np.testing.assert_allclose(c2, cov, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_distribution_shift_ls_mean_falls_back_to_ls():
     """Trained on slow simulated missions (1.0-1.4 m/s), tested on fast ones (2.1-2.5 m/s): the
     LS-mean GP with a local residual kernel stays within 5% of LS; the zero-mean GP reverts

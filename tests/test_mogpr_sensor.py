@@ -101,7 +101,7 @@ def toy_sensor():
     return trained()
 
 
-@pytest.mark.parametrize("linear_mean", ["per_beam", "common"])
+@pytest.mark.parametrize("linear_mean", [pytest.param("per_beam", marks=pytest.mark.slow), "common"])
 def test_recovers_a_known_bias_and_scale_factor_on_the_simulator(linear_mean, mission_sensor):
     """Per-beam biases and a common scale factor: the per-beam mean's own slopes find the scale
     factor; the common mean (eq. (eqn:7)) finds it with half their standard error and leaves
@@ -136,6 +136,7 @@ def test_recovers_a_known_bias_and_scale_factor_on_the_simulator(linear_mean, mi
     assert ((coverage > 0.9) & (coverage < 0.99)).all(), coverage
 
 
+@pytest.mark.slow
 def test_unbiased_off_the_training_speeds():
     """Trained on slow missions (1.0-1.4 m/s), tested on fast ones (2.1-2.5 m/s) with a bias and a
     1% scale factor: the forward model extrapolates the scale factor, so its mean error is a
@@ -266,6 +267,7 @@ def test_each_beam_is_the_gp_on_its_own_pings(rank):
         np.testing.assert_allclose(var[:, t], v_ref.numpy(), rtol=1e-6, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_training_on_each_beams_own_pings_beats_complete_pings_only():
     """A quarter of the beams missing at random: only 32% of the pings have all four, but the
     per-beam training set keeps 75% of every beam's; the learned error is then nearer the truth
@@ -283,6 +285,7 @@ def test_training_on_each_beams_own_pings_beats_complete_pings_only():
     assert per_beam.model.train_targets.shape[0] == np.isfinite(beams).any(1).sum() and err[0] < 0.8 * err[1], err
 
 
+@pytest.mark.slow
 def test_a_constant_beam_error_is_not_modelled_as_structure(constant_error_sensor):
     """Eq. (eqn:7) with one bias for all beams and scale 0 (the A-KIT sweep's case): the residual
     is a constant plus white noise, so BIC drops every kernel term and the scale factor, and the
@@ -363,6 +366,7 @@ def test_supported_weights_is_the_bic_z_test():
     assert supported_weights(M, rhs * 0.1, n).sum() == 0
 
 
+@pytest.mark.slow
 def test_a_noise_that_grows_with_speed_gets_an_r_that_follows_it():
     """Beam noise std 0.02 + 0.03 |v| over 0.5-2.5 m/s: ``noise_model=speed`` fits its profile
     (the std within 10% of the truth at 0.5, 1.5 and 2.5 m/s) and covers the error at 2 sigma

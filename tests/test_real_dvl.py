@@ -106,6 +106,7 @@ def test_a_calibration_is_cached_by_what_it_was_fitted_on(tmp_path):
     assert len(list((tmp_path / "calibration").glob("*.json"))) == 3
 
 
+@pytest.mark.slow
 def test_the_real_dvl_experiment_judges_against_gt_and_reports_the_corrected_floor(tmp_path, akit_root, store):
     """``+experiment=real_dvl`` (in this process), LS with its honest R,
     LS calibrated against GT and MOGPRSensor on GT labels, trained on 1 and 2 (1 fails the IMU checks, which GT labels do not

@@ -29,6 +29,7 @@ def sweep(tmp_path, store, sim_root):
     return run
 
 
+@pytest.mark.slow
 def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path, sweep):
     first = sweep("estimator=beamsnet", "dvl.bias=0.001", "estimator.trainer.iterations=3")
     assert "skipped" not in first.stdout
@@ -109,6 +110,7 @@ def test_kernel_ablation_report(tmp_path, sweep):
         assert f"{r.data.metrics['traj3/velocity_rmse_norm']:.4f}" in row
 
 
+@pytest.mark.slow
 def test_dropout_report_counts_partial_and_skipped_updates(tmp_path, sweep):
     sweep("estimator=ls_honest", "+dropout=none,dead12", "ekf.update=velocity,beams")
     uri = f"sqlite:///{tmp_path}/mlflow.db"

@@ -44,6 +44,7 @@ def rest(uri, path, body=None):
         return json.loads(r.read())
 
 
+@pytest.mark.slow
 @SERVER_GROUP
 def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     """An experiment of conf/experiment (scenarios_sim, narrowed to LS and eq. (7)) through
@@ -77,6 +78,7 @@ def test_submitit_sweep_through_a_tracking_server(tmp_path, mlflow_server):
     assert "v RMSE norm" in note and "oracle" in note and "| 3 |" in note
 
 
+@pytest.mark.slow
 def test_many_writers_at_once_on_a_fresh_sqlite_store(tmp_path):
     """Many writers on one SQLite store that does not exist yet, all started at once: a joblib
     sweep of 4 jobs in 2 worker processes (loky's, fresh interpreters), 3 single-run processes,
@@ -132,6 +134,7 @@ def test_a_sweep_that_cannot_open_its_parent_run_stops_naming_the_store(tmp_path
     assert not list((tmp_path / "sweep").glob("*/metrics.json"))  # no job ran without its parent
 
 
+@pytest.mark.slow
 def test_a_job_killed_mid_fit_is_marked_killed_and_recomputed(tmp_path, store):
     """Two MOGPR configurations; once the first has FINISHED, SIGKILL the sweep's process (forked
     from this one) while the second trains (its RUNNING run exists). The rerun marks that run
@@ -190,6 +193,7 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path):
     LeastSquares().load(tmp_path / "cache" / "ls-k.pt")
 
 
+@pytest.mark.slow
 @SERVER_GROUP
 def test_server_stopped_mid_sweep_then_a_rerun_completes_the_store(tmp_path, mlflow_server, monkeypatch):
     """The server dies (SIGKILL) once the first job has FINISHED: the second job loses it
