@@ -5,7 +5,8 @@ noise each. Prints each state's NEES (``e^T P^-1 e`` of its block, ``tests.test_
 the misalignment's axes by their own variances), averaged over the missions, beside its two-sided 95%
 chi-square band (the test's own 24 missions are seeds 0-11 with the noise of its stream).
 
-    .venv/bin/python -m benchmarks.dvl_states_nees [--seeds 24] [--draws 2]   (from the repository root)
+    .venv/bin/python -m benchmarks.dvl_states_nees [--seeds 24] [--draws 2] [--noise 0.02]
+    (from the repository root; ``--noise 0.001``: a high-grade DVL, ``HIGH_GRADE_NOISE``)
 
 About 2 s a mission on one core (96 missions: ~4 min).
 """
@@ -18,7 +19,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from dvlprob.nav.states import DVL_VECTOR
-from tests.test_dvl_states import MISSIONS, dvl_block, nees, run
+from tests.test_dvl_states import BEAM_NOISE, MISSIONS, dvl_block, nees, run
 
 #: The misalignment's axes on their own: their columns in ``draw_truth``'s order.
 AXES = {"  roll": 1, "  pitch": 2, "  yaw": 3}
@@ -28,17 +29,19 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=24)
     p.add_argument("--draws", type=int, default=2)
+    p.add_argument("--noise", type=float, default=BEAM_NOISE, help="the beams' noise std [m/s]")
     args = p.parse_args()
     blocks, z = {name: [] for name in DVL_VECTOR}, []
     for seed in range(args.seeds):
         for number in MISSIONS:
             for draw in range(args.draws):
-                _, truth, _, res, _ = run(seed, number, draw=draw)
+                _, truth, _, res, _ = run(seed, number, draw=draw, noise=args.noise)
                 for name in DVL_VECTOR:
                     blocks[name].append(nees(res, truth, name))
                 z.append((res.dvl[-1] - truth) / np.sqrt(np.diag(res.P[-1])[dvl_block(res)]))
     z, n = np.array(z), len(z)
-    print(f"{n} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each")
+    print(f"{n} missions: seeds 0-{args.seeds - 1}, missions {MISSIONS}, {args.draws} noise draws each "
+          f"of {args.noise} m/s")
     rows = [(name, DVL_VECTOR[name].stop - DVL_VECTOR[name].start, float(np.mean(values)))
             for name, values in blocks.items()]
     rows += [(name, 1, float(np.mean(z[:, col] ** 2))) for name, col in AXES.items()]

@@ -116,15 +116,15 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     """24 missions (12 seeds, missions 12 and 13), every DVL state from its prior and the clock
     offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on at least 23
     (measured: all 24, and all 24 of seeds 12-23), with a std 0.95-1.2x the Cramer-Rao bound of
-    the mission's motion (``offset_bound``; measured 1.02-1.15x: as sure as the motion allows,
+    the mission's motion (``offset_bound``; measured 1.02-1.14x: as sure as the motion allows,
     not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each block) of the
     scale factor, the offset and the beam biases lie inside their 95% chi-square band (measured
-    1.00 and 1.28 in [0.52, 1.64], 3.47 in [2.95, 5.21]; seeds 12-23: 0.80, 0.75, 4.60). The
-    misalignment's is below the band's upper end only (1.82 in [2.10, 4.06]; seeds 12-23: 4.05,
-    the roll alone 2.08): its errors are heavy-tailed across missions. Over 96 missions
+    0.99 and 1.45 in [0.52, 1.64], 3.46 in [2.95, 5.21]; seeds 12-23: 0.81, 0.75, 4.61). The
+    misalignment's is below the band's upper end only (1.83 in [2.10, 4.06]; seeds 12-23: 4.08,
+    the roll alone 2.09): its errors are heavy-tailed across missions. Over 96 missions
     (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every block is inside its
-    band: scale 1.03, misalignment 2.81 ([2.53, 3.51]), beam biases 3.93 ([3.45, 4.59]), offset
-    1.07, while the roll alone is 1.33 and the pitch 0.69 ([0.74, 1.30]). The roll's NEES moves
+    band: scale 1.03, misalignment 2.83 ([2.53, 3.51]), beam biases 3.94 ([3.45, 4.59]), offset
+    1.06, while the roll alone is 1.33 and the pitch 0.70 ([0.74, 1.30]). The roll's NEES moves
     between sets of draws far more than chi-square allows (1.05 in another set), and on two
     missions of large roll errors (seeds 15 and 23) 10 noise draws each give a mean error of +1.0
     and -0.3 sigma: a part of the roll's error is the mission's own (docs/navigation.md)."""
@@ -197,3 +197,15 @@ def test_the_misalignment_state_is_a_rotation_vector_at_a_high_grade_dvls_noise(
         mis = res.layout["misalignment"]
         z.append((res.dvl[-1, DVL_VECTOR["misalignment"]] - phi) / np.sqrt(np.diag(res.P[-1])[mis]))
     assert (np.abs(np.array(z)) <= 3).all(), np.round(z, 2)
+
+
+def test_the_clock_offsets_jacobian_takes_the_acceleration_at_the_epoch():
+    """The offset's H is the body acceleration at the epoch, the INS's body velocity differenced
+    over 0.2 s centred on it (``ACCELERATION_SPAN_S``). At 1 mm/s beam noise, with every DVL state
+    and the IMU's errors, seed 3's mission 13 ends within 3 sigma of the 0.7 s offset (measured
+    0.3 sigma); with the difference over the 0.2 s before the epoch, which lags the acceleration by
+    0.1 s, it ended 11.8 sigma off."""
+    _, truth, _, res, _ = run(3, 13, noise=HIGH_GRADE_NOISE)
+    tau = res.layout["time_offset"]
+    z = (res.dvl[-1, DVL_VECTOR["time_offset"]] - truth[DVL_VECTOR["time_offset"]]) / np.sqrt(np.diag(res.P[-1])[tau])
+    assert abs(z[0]) <= 3, z

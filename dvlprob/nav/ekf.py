@@ -58,9 +58,13 @@ STATUSES = ("updated", "partial", "constraint", "nan", "bad_R", "gated")
 #: ``Window.body_acceleration``): what the clock-offset state's H is made of. One 100 Hz
 #: accelerometer sample carries 3e-3 m/s^2 of white noise (30 ug/sqrt(Hz)), not much less than a
 #: speed change's 0.02-0.06 m/s^2, and H would count that noise as information about the offset
-#: (on the simulator the offset then ends up to 5 sigma off); over 0.2 s it is 4.5x smaller, and the
-#: acceleration lags 0.1 s. The body velocity's difference keeps gravity and the turn's
-#: centripetal term consistent, which a mean of the specific force does not.
+#: (on the simulator the offset then ends up to 5 sigma off); over 0.2 s it is 4.5x smaller. The
+#: span is centred on the epoch: the INS runs 0.1 s past it for this alone (the filter runs on
+#: logs; in real time a ping would wait 0.1 s). A span that ended at the epoch lagged the
+#: acceleration by 0.1 s, which at a 1 mm/s DVL's noise left the offset overconfident (its NEES
+#: 16.3 against 1 over 12 simulated missions, 3.1 centred; ``docs/navigation.md``). The body
+#: velocity's difference keeps gravity and the turn's centripetal term consistent, which a mean
+#: of the specific force does not.
 ACCELERATION_SPAN_S = 0.2
 #: A component of that acceleration below this many sigma of its own noise over the span (the
 #: accelerometer's ``ekf.accel_vrw_ug_rthz`` / sqrt(span): 7e-4 m/s^2 at 30 ug/sqrt(Hz)) is no
@@ -261,13 +265,20 @@ class INSDVLFilter:
             if not x.nav.t < epoch <= imu.t[-1]:
                 continue
             t, sample = window_steps(imu.t, x.nav.t, epoch)
+            k = len(t) - 1  # the epoch's step
+            if "time_offset" in L and epoch < imu.t[-1]:  # on past the epoch, for its centred acceleration
+                t_on, sample_on = window_steps(imu.t, epoch, min(epoch + ACCELERATION_SPAN_S / 2, imu.t[-1]))
+                t, sample = np.concatenate([t, t_on]), np.concatenate([sample, sample_on])
             b = x.imu_bias
-            w = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
+            run_on = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
+            w = run_on.until(k)
             P, Phi = self.propagate(P, *self.discretize(x.nav, w))
             x.nav, P_prior = w.state(), P
-            last = sample[-1]
-            a_body = w.body_acceleration(ACCELERATION_SPAN_S)
-            a_body = np.where(np.abs(a_body) > a_noise, a_body, 0.0)
+            last = sample[k]
+            a_body = None
+            if "time_offset" in L:
+                a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2)
+                a_body = np.where(np.abs(a_body) > a_noise, a_body, 0.0)
             P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], a_body))
             dx_total = np.zeros(L.n) if dx is None else dx
             for aid in aiding[j]:

@@ -62,14 +62,25 @@ class Window:
     def state(self, k: int = -1) -> NavState:
         return NavState(float(self.t[k]), self.pos[k].copy(), self.v[k].copy(), self.attitude(k))
 
-    def body_acceleration(self, span: float) -> np.ndarray:
-        """dv^b/dt at the window's end, the body velocity's difference over the window's last
-        ``span`` seconds (or all of it, when shorter), (3,) [m/s^2]."""
-        k = max(0, int(np.searchsorted(self.t, self.t[-1] - span, side="right")) - 1)
-        if k == len(self.t) - 1:
-            k = max(0, k - 1)
-        v_body = [self.attitude(i).T @ self.v[i] for i in (k, -1)]
-        return (v_body[1] - v_body[0]) / (self.t[-1] - self.t[k])
+    def until(self, k: int) -> "Window":
+        """The window's first k + 1 steps: what mechanizing to t[k] alone gives (every step
+        depends only on those before it)."""
+        s = slice(0, k + 1)
+        return Window(t=self.t[s], dt=self.dt[s], pos=self.pos[s], v=self.v[s], f_n=self.f_n[s], C0=self.C0,
+                      body=self.body[s], nav=self.nav[s])
+
+    def body_velocity(self, k: int) -> np.ndarray:
+        """v^b = C_b^n^T v^n at step end k, (3,) [m/s]."""
+        return self.attitude(k).T @ self.v[k]
+
+    def body_acceleration(self, k: int, half_span: float) -> np.ndarray:
+        """dv^b/dt at step end k: the body velocity's difference from the last step end at least
+        ``half_span`` before t[k] (or the first) to the first at least ``half_span`` after it (or
+        the last), over the time between, (3,) [m/s^2]. Centred on t[k], it does not lag the
+        acceleration, as a difference that ends at t[k] does by half its span."""
+        i = max(0, int(np.searchsorted(self.t, self.t[k] - half_span, side="right")) - 1)
+        j = min(int(np.searchsorted(self.t, self.t[k] + half_span, side="left")), len(self.t) - 1)
+        return (self.body_velocity(j) - self.body_velocity(i)) / (self.t[j] - self.t[i])
 
 
 def cumulative_matmul(M: np.ndarray) -> np.ndarray:

@@ -163,10 +163,11 @@ DVL_VECTOR = {"scale_factor": slice(0, 1), "misalignment": slice(1, 4), "beam_bi
 class IMUSample:
     """The corrected IMU at an epoch, what the measurement models need besides the state: body
     rate w_ib^b (3,) [rad/s] less the filter's gyro bias estimate, and the body velocity's rate of
-    change dv^b/dt (3,) [m/s^2] from the INS just before the epoch (``Window.body_acceleration``)."""
+    change dv^b/dt (3,) [m/s^2] from the INS around the epoch (``Window.body_acceleration``;
+    None when the filter has no clock-offset state, the only model that reads it)."""
 
     w: np.ndarray
-    a: np.ndarray
+    a: np.ndarray | None
 
 
 @dataclass
@@ -179,8 +180,8 @@ class FilterState:
     imu_bias: np.ndarray = field(default_factory=lambda: np.zeros(6))
     dvl: DVLCalibration = field(default_factory=DVLCalibration)
 
-    def corrected(self, gyro: np.ndarray, a_body: np.ndarray) -> IMUSample:
-        """The epoch's IMU: a gyro sample (3,) less the bias estimate, and dv^b/dt (3,)."""
+    def corrected(self, gyro: np.ndarray, a_body: np.ndarray | None) -> IMUSample:
+        """The epoch's IMU: a gyro sample (3,) less the bias estimate, and dv^b/dt (3,) or None."""
         return IMUSample(gyro - self.imu_bias[3:], a_body)
 
     def correct(self, dx: np.ndarray) -> None:
