@@ -1,6 +1,8 @@
-"""Shared test fixtures. The suite's budget is a few minutes on 2 cores, so what many tests need is
-made once per session: an MLflow store with its schema migrated (about 1 s of alembic per new
-store), the small simulated missions, and the trained models (``tests/models.py``). Hydra jobs
+"""Shared test fixtures. ``make test`` has 4 minutes on 2 cores, and the tests of over ~8 s of
+CPU each are marked ``slow`` (``make test-slow``; CI runs both tiers, pyproject's ``markers``).
+What many tests need is made once per session: an MLflow store with its schema migrated (about
+1 s of alembic per new store), the small simulated missions, and the trained models
+(``mission_sensor`` and ``constant_error_sensor`` below). Hydra jobs
 run in this process through the app's own entry point (``run_app``); a subprocess is used only
 where the process boundary is what a test checks.
 
