@@ -256,6 +256,7 @@ class INSDVLFilter:
         a_noise = ACCELERATION_SIGMAS * self.cfg.accel_vrw_ug_rthz * UG / np.sqrt(ACCELERATION_SPAN_S)
         aiding = aiding if aiding is not None else [[]] * len(t_meas)
         L = self.layout
+        with_offset = "time_offset" in L  # the only state whose H reads the body acceleration
         x, P = FilterState(start, L), L.P0
         keys = ("t", "ping", "pos", "v_ned", "C", "b", "dvl", "P", "status", "beams", "nis", "dof", "P_prior", "Phi", "dx")
         out: dict[str, list] = {k: [] for k in keys}
@@ -266,7 +267,7 @@ class INSDVLFilter:
                 continue
             t, sample = window_steps(imu.t, x.nav.t, epoch)
             k = len(t) - 1  # the epoch's step
-            if "time_offset" in L and epoch < imu.t[-1]:  # on past the epoch, for its centred acceleration
+            if with_offset and epoch < imu.t[-1]:  # on past the epoch, for its centred acceleration
                 t_on, sample_on = window_steps(imu.t, epoch, min(epoch + ACCELERATION_SPAN_S / 2, imu.t[-1]))
                 t, sample = np.concatenate([t, t_on]), np.concatenate([sample, sample_on])
             b = x.imu_bias
@@ -276,7 +277,7 @@ class INSDVLFilter:
             x.nav, P_prior = w.state(), P
             last = sample[k]
             a_body = None
-            if "time_offset" in L:
+            if with_offset:
                 a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2)
                 a_body = np.where(np.abs(a_body) > a_noise, a_body, 0.0)
             P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], a_body))
