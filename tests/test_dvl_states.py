@@ -209,3 +209,18 @@ def test_the_clock_offsets_jacobian_takes_the_acceleration_at_the_epoch():
     tau = res.layout["time_offset"]
     z = (res.dvl[-1, DVL_VECTOR["time_offset"]] - truth[DVL_VECTOR["time_offset"]]) / np.sqrt(np.diag(res.P[-1])[tau])
     assert abs(z[0]) <= 3, z
+
+
+def test_a_clock_offset_state_takes_no_epoch_past_gt():
+    """A-KIT's IMU runs 0.9 s past GT's last epoch, so an estimated offset can put a DVL sample
+    where GT judges nothing: the filter does not take it there, as a sample that a known offset
+    puts there is dropped (``Trajectory.with_dvl_time_offset``), and the run is scored up to GT's
+    end. Here GT ends 10 s before the IMU and the offset state starts from 0 against a true 0.7 s;
+    before, scoring stopped the run ("GT spans 0.000-89.899 s; asked for 1.010-99.012 s")."""
+    sim = SimConfig(seed=0, dvl_time_offset_s=OFFSET, duration_s=100.0, gt_samples=100)
+    traj = simulate_trajectory(12, sim)
+    short = dataclasses.replace(traj, gt=traj.gt.at(traj.gt.t[traj.gt.t <= 90.0]))
+    beams = simulate_beams(traj.dvl.v, 0.0, 0.0, BEAM_NOISE, np.random.default_rng(0))
+    cfg = dataclasses.replace(CALIBRATING, dvl_states=["time_offset"], aiding=[], smoother="none")
+    res, scores = scored(short, beam_updates(*LS.predict_beams(beams), janus_matrix(), DVLMount()), cfg)
+    assert 88.0 < res.t[-1] <= 90.0 and np.isfinite(scores["ekf_rmse"]["v_north"]), res.t[-1]

@@ -265,7 +265,7 @@ def test_a_filter_run_is_made_once_per_process_for_the_same_inputs(monkeypatch):
     monkeypatch.setattr(mission, "solutions", memo.Remembered(mission.REMEMBERED_BYTES))
     runs = []
     run = INSDVLFilter.run
-    monkeypatch.setattr(INSDVLFilter, "run", lambda self, *a: runs.append(1) or run(self, *a))
+    monkeypatch.setattr(INSDVLFilter, "run", lambda self, *a, **k: runs.append(1) or run(self, *a, **k))
     traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60, seed=3))
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(3)))
     first, _ = mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)

@@ -244,26 +244,27 @@ class INSDVLFilter:
         return P, ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis, dx
 
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement],
-            aiding: list[list[Measurement]] | None = None) -> EKFResult:
+            aiding: list[list[Measurement]] | None = None, end: float | None = None) -> EKFResult:
         """Filter from ``start`` through one DVL measurement model per epoch at times t_meas (E,),
         each followed by that epoch's aiding measurements (``aiding[j]``, default none). With a
         clock-offset state, measurement j updates at ``t_meas[j] + tau_hat``, the offset estimated
         so far (the state's nominal value enters through the epoch, as Li & Mourikis 2014 process
         a camera frame at its estimated time), not by extrapolating the velocity over tau_hat.
-        Epochs that do not lie after the previous one and inside the IMU's coverage are dropped
-        (``EKFResult.ping`` keeps the index of each one kept)."""
+        Epochs that do not lie after the previous one and inside the IMU's coverage, up to ``end``
+        when given, are dropped (``EKFResult.ping`` keeps the index of each one kept)."""
         check_imu(imu)
         a_noise = ACCELERATION_SIGMAS * self.cfg.accel_vrw_ug_rthz * UG / np.sqrt(ACCELERATION_SPAN_S)
         aiding = aiding if aiding is not None else [[]] * len(t_meas)
         L = self.layout
         with_offset = "time_offset" in L  # the only state whose H reads the body acceleration
+        t_end = imu.t[-1] if end is None else min(end, imu.t[-1])
         x, P = FilterState(start, L), L.P0
         keys = ("t", "ping", "pos", "v_ned", "C", "b", "dvl", "P", "status", "beams", "nis", "dof", "P_prior", "Phi", "dx")
         out: dict[str, list] = {k: [] for k in keys}
         aids: dict[str, int] = {}
         for j, (t_j, m) in enumerate(zip(t_meas, measurements)):
             epoch = float(t_j) + x.dvl.time_offset
-            if not x.nav.t < epoch <= imu.t[-1]:
+            if not x.nav.t < epoch <= t_end:
                 continue
             t, sample = window_steps(imu.t, x.nav.t, epoch)
             k = len(t) - 1  # the epoch's step

@@ -111,7 +111,10 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFCon
                                                       float(np.median(np.diff(traj.dvl.t))))
         measurements = constrain(measurements, constraint)
     with phase("filter"):
-        res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids)
+        # not past GT, where nothing would judge the epoch (as ``Trajectory.with_dvl_time_offset``
+        # drops a sample whose known offset puts it there): a clock-offset state moves the epochs
+        res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids,
+                                    end=traj.gt.t[-1] if traj.gt is not None else None)
     if not len(res.t):
         raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
