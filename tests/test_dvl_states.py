@@ -25,7 +25,7 @@ from tests.test_ekf import MATCHED
 #: One xdist worker runs this module, so that the seeds' runs (a module fixture) are made once.
 pytestmark = pytest.mark.xdist_group("dvl_states")
 
-SEEDS = range(12)
+SEEDS = range(24)
 #: The test missions of every seed (the issue's "both test missions": 13 flies other manoeuvres).
 MISSIONS = (12, 13)
 #: The simulated DVL errors, drawn per mission from the filter's own prior (P0: s 1%, phi 1 deg
@@ -113,21 +113,18 @@ def offset_bound(traj, truth: np.ndarray, sim: SimConfig) -> float:
 
 @pytest.mark.slow
 def test_online_dvl_states_are_consistent_over_seeds(runs):
-    """24 missions (12 seeds, missions 12 and 13), every DVL state from its prior and the clock
-    offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on at least 23
-    (measured: all 24, and all 24 of seeds 12-23), with a std 0.95-1.2x the Cramer-Rao bound of
-    the mission's motion (``offset_bound``; measured 1.02-1.14x: as sure as the motion allows,
-    not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each block) of the
-    scale factor, the offset and the beam biases lie inside their 95% chi-square band (measured
-    0.99 and 1.45 in [0.52, 1.64], 3.46 in [2.95, 5.21]; seeds 12-23: 0.81, 0.75, 4.61). The
-    misalignment's is below the band's upper end only (1.83 in [2.10, 4.06]; seeds 12-23: 4.08,
-    the roll alone 2.09): its errors are heavy-tailed across missions. Over 96 missions
-    (``benchmarks/dvl_states_nees.py``: seeds 0-23, 2 noise draws each) every block is inside its
-    band: scale 1.03, misalignment 2.83 ([2.53, 3.51]), beam biases 3.94 ([3.45, 4.59]), offset
-    1.06, while the roll alone is 1.33 and the pitch 0.70 ([0.74, 1.30]). The roll's NEES moves
-    between sets of draws far more than chi-square allows (1.05 in another set), and on two
-    missions of large roll errors (seeds 15 and 23) 10 noise draws each give a mean error of +1.0
-    and -0.3 sigma: a part of the roll's error is the mission's own (docs/navigation.md)."""
+    """48 missions (24 seeds, missions 12 and 13), every DVL state from its prior and the clock
+    offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on all but at most
+    one (measured: all 48, the largest 2.12 sigma), with a std 0.95-1.2x the Cramer-Rao bound of
+    the mission's motion (``offset_bound``; measured 1.02-1.15x, 0.084-0.322 s: as sure as the
+    motion allows, not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each
+    block) of the scale factor, the misalignment, the beam biases and the offset lie inside their
+    two-sided 95% chi-square band (measured 0.90 in [0.64, 1.44], 2.96 in [2.35, 3.73], 4.04 in [3.24, 4.84], 1.07 in
+    [0.64, 1.44]). Half as many missions are not enough: seeds 0-11 alone put the misalignment's
+    at 1.83, below their band [2.10, 4.06], and seeds 12-23 at 4.08, above it, while over 120
+    missions (seeds 0-59, ``benchmarks/dvl_states_nees.py --seeds 60 --draws 1``) it is 2.88 in
+    [2.58, 3.45] with a spread across missions of 5.0 against chi-square's 6: a consistent
+    filter's 24-mission mean leaves a 95% band on one block of four about once in five."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
@@ -137,17 +134,17 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     z, ratio = np.array(z), np.array(ratio)
     assert (np.abs(z[:, -1]) <= 3).sum() >= len(runs) - 1, z[:, -1]
     assert (0.95 < ratio).all() and (ratio < 1.2).all(), ratio
-    for name, two_sided in (("scale_factor", True), ("time_offset", True), ("beam_bias", True), ("misalignment", False)):
+    for name in ("scale_factor", "misalignment", "beam_bias", "time_offset"):
         size = DVL_VECTOR[name].stop - DVL_VECTOR[name].start
         lo, hi = chi2.ppf([0.025, 0.975], size * len(runs)) / len(runs)
         mean = np.mean([nees(res, truth, name) for _, truth, _, res, _ in runs])
-        assert (lo < mean or not two_sided) and mean < hi, (name, mean, (lo, hi))
+        assert lo < mean < hi, (name, mean, (lo, hi))
 
 
 @pytest.mark.slow
 def test_smoothing_helps_every_velocity_and_attitude_state(runs):
     """Averaged over the seeds the smoothed RMSE is at most the forward one on every velocity and
-    attitude state, yaw within 0.1% (measured: 0.48 / 0.43 / 0.55x on v_N / v_E / v_D, 1.00x
+    attitude state, yaw within 0.1% (measured: 0.46 / 0.41 / 0.54x on v_N / v_E / v_D, 1.00x
     on the attitude, which the missions start from to 1e-3 deg, ``MATCHED``), and the smoothed
     covariance is at most the filtered one at every epoch (PSD difference)."""
     forward = np.mean([[m["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)
