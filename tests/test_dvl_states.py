@@ -115,16 +115,17 @@ def offset_bound(traj, truth: np.ndarray, sim: SimConfig) -> float:
 def test_online_dvl_states_are_consistent_over_seeds(runs):
     """48 missions (24 seeds, missions 12 and 13), every DVL state from its prior and the clock
     offset from 0 (truth 0.7 s). The offset ends within 3 sigma of the truth on all but at most
-    one (measured: all 48, the largest 2.12 sigma), with a std 0.95-1.2x the Cramer-Rao bound of
-    the mission's motion (``offset_bound``; measured 1.02-1.15x, 0.084-0.322 s: as sure as the
+    one (measured: all 48, the largest 2.51 sigma), with a std 0.95-1.2x the Cramer-Rao bound of
+    the mission's motion (``offset_bound``; measured 0.99-1.10x, 0.083-0.297 s: as sure as the
     motion allows, not more). Averaged over the missions, the NEES (``nees``: e^T P^-1 e of each
     block) of the scale factor, the misalignment, the beam biases and the offset lie inside their
-    two-sided 95% chi-square band (measured 0.90 in [0.64, 1.44], 2.96 in [2.35, 3.73], 4.04 in [3.24, 4.84], 1.07 in
-    [0.64, 1.44]). Half as many missions are not enough: seeds 0-11 alone put the misalignment's
-    at 1.83, below their band [2.10, 4.06], and seeds 12-23 at 4.08, above it, while over 120
-    missions (seeds 0-59, ``benchmarks/dvl_states_nees.py --seeds 60 --draws 1``) it is 2.88 in
-    [2.58, 3.45] with a spread across missions of 5.0 against chi-square's 6: a consistent
-    filter's 24-mission mean leaves a 95% band on one block of four about once in five."""
+    two-sided 95% chi-square band (measured 0.89 in [0.64, 1.44], 2.91 in [2.35, 3.73], 4.02
+    in [3.24, 4.84], 1.00 in [0.64, 1.44]). Half as many missions are not enough: seeds 0-11
+    alone put the misalignment's at 1.76, below their band [2.10, 4.06], and seeds 12-23 at
+    4.06, at its upper end, while over 120 missions (seeds 0-59, ``benchmarks/dvl_states_nees.py
+    --seeds 60 --draws 1``) it is 2.81 in [2.58, 3.45] with a spread across missions of 5.2
+    against chi-square's 6: a consistent filter's 24-mission mean leaves a 95% band on one block
+    of four about once in five."""
     z, ratio = [], []
     for traj, truth, sim, res, _ in runs:
         idx = dvl_block(res)
@@ -146,13 +147,15 @@ def test_smoothing_helps_every_velocity_and_attitude_state(runs):
     """Averaged over the seeds the smoothed RMSE is at most the forward one on every velocity and
     attitude state, yaw within 0.1% (measured: 0.46 / 0.41 / 0.54x on v_N / v_E / v_D, 1.00x
     on the attitude, which the missions start from to 1e-3 deg, ``MATCHED``), and the smoothed
-    covariance is at most the filtered one at every epoch (PSD difference)."""
+    covariance is at most the filtered one at every epoch (PSD difference, to rounding)."""
     forward = np.mean([[m["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)
     smoothed = np.mean([[m["smoothed"]["ekf_rmse"][k] for k in NAV_KEYS] for *_, m in runs], axis=0)
     assert (smoothed[:-1] <= forward[:-1]).all() and smoothed[-1] <= 1.001 * forward[-1], (smoothed, forward)
     res = runs[0][3]
     P_s = smooth(res).P
-    assert min(np.linalg.eigvalsh(P - Q).min() for P, Q in zip(res.P, P_s)) > -1e-15
+    # to rounding: an eigenvalue of a symmetric matrix is exact to about eps ||P||_2 (Golub & Van Loan 2013, sec. 8.1)
+    rounding = 10 * np.finfo(float).eps
+    assert all(np.linalg.eigvalsh(P - Q).min() > -rounding * np.linalg.norm(P, 2) for P, Q in zip(res.P, P_s))
 
 
 def test_position_fixes_every_second_hold_the_position_at_their_noise():
@@ -206,6 +209,24 @@ def test_the_clock_offsets_jacobian_takes_the_acceleration_at_the_epoch():
     tau = res.layout["time_offset"]
     z = (res.dvl[-1, DVL_VECTOR["time_offset"]] - truth[DVL_VECTOR["time_offset"]]) / np.sqrt(np.diag(res.P[-1])[tau])
     assert abs(z[0]) <= 3, z
+
+
+def test_a_slow_acceleration_near_the_accelerometers_noise_counts_on_every_epoch():
+    """The offset's H takes the INS's acceleration as it is. On seed 5's mission 12 at 1 mm/s beam
+    noise, the offset state alone, no DVL error and the simulator's accelerometer noise alone (no
+    IMU bias), the offset ends within 3 sigma of 0.7 s (measured -1.7 sigma). When each
+    component within 3 sigma of the span's noise (2e-3 m/s^2) was set to 0, the slow accelerations
+    near that level counted on some epochs and not on others, and it ended 10.3 sigma off."""
+    imu = dataclasses.replace(SimConfig().imu_errors, gyro_bias_dph=0.0, accel_bias_ug=0.0)
+    traj = simulate_trajectory(12, SimConfig(seed=5, dvl_time_offset_s=OFFSET, imu_errors=imu))
+    beams = simulate_beams(traj.dvl.v, 0.0, 0.0, HIGH_GRADE_NOISE, np.random.default_rng([7, 5, 12]))
+    cfg = dataclasses.replace(CALIBRATING, dvl_states=["time_offset"], smoother="none")
+    aids = aiding.simulate(traj.gt_at_pings, cfg, np.random.default_rng([3, 5, 12]))
+    ls = LeastSquares(covariance="propagated", beam_noise_std=HIGH_GRADE_NOISE)
+    res, _ = scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
+    tau = res.layout["time_offset"]
+    z = (res.dvl[-1, DVL_VECTOR["time_offset"]] - OFFSET) / np.sqrt(res.P[-1][tau, tau][0, 0])
+    assert abs(z) <= 3, z
 
 
 def test_a_clock_offset_state_takes_no_epoch_past_gt():

@@ -73,9 +73,7 @@ class EKFConfig:
     #: ``scale_factor`` (eq. (eqn:7)'s common s: a beam reads (1 + s) times the beam of the true
     #: velocity), ``misalignment`` (three small angles of the DVL frame against ``dvl.mounting_deg``),
     #: ``beam_bias`` (one per beam; needs ``ekf.update=beams``), ``time_offset`` (the DVL's clock
-    #: offset left after the epochs' own; H from the INS's body acceleration: a DVL error it does
-    #: not estimate with it, such as a beam bias left to R, it takes in part for clock, so estimate
-    #: ``beam_bias`` with it; docs/navigation.md). Empty: the 12-state filter.
+    #: offset left after the epochs' own; H from the INS's body acceleration). Empty: the 12-state filter.
     dvl_states: List[str] = field(default_factory=list)
     #: Scale factor: P0 std 1% (the calibration experiment's largest s; a 15 m/s sound-speed error
     #: at 1500 m/s on a piston-transducer DVL) and random walk 3.3e-5 /sqrt(s) (sound speed moves

@@ -48,7 +48,6 @@ from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, window_steps
 from dvlprob.nav.states import FilterState, IMUSample, StateLayout
 from dvlprob.rotations import dcm_to_euler, skew
-from dvlprob.units import UG
 
 #: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
 #: (``partial``), used with no DVL beam (``constraint``: the motion constraint alone), nothing
@@ -64,13 +63,11 @@ STATUSES = ("updated", "partial", "constraint", "nan", "bad_R", "gated")
 #: acceleration by 0.1 s, which at a 1 mm/s DVL's noise left the offset overconfident (its NEES
 #: 16.3 against 1 over 12 simulated missions, 3.1 centred; ``docs/navigation.md``). The body
 #: velocity's difference keeps gravity and the turn's centripetal term consistent, which a mean
-#: of the specific force does not.
+#: of the specific force does not. H takes every component as it is: setting those within 3 sigma
+#: of the span's noise to 0 made a slow true acceleration near that level count on some epochs and
+#: not on others, and at a 1 mm/s DVL's noise left the offset's NEES at 6.0 against 1 over 48
+#: simulated missions (2.4 without it; at 0.02 m/s 1.07 and 1.00; ``docs/navigation.md``).
 ACCELERATION_SPAN_S = 0.2
-#: A component of that acceleration below this many sigma of its own noise over the span (the
-#: accelerometer's ``ekf.accel_vrw_ug_rthz`` / sqrt(span): 7e-4 m/s^2 at 30 ug/sqrt(Hz)) is no
-#: evidence of the offset, and H takes it as 0. Without it, a straight lead-in (true acceleration
-#: 1e-3 m/s^2) let the 1 s prior wander seconds on 2 of 48 simulated missions, 7 and 17 sigma off.
-ACCELERATION_SIGMAS = 3.0
 #: Relative asymmetry above which a measurement covariance R is rejected.
 SYMMETRY_TOLERANCE = 1e-9
 
@@ -253,7 +250,6 @@ class INSDVLFilter:
         Epochs that do not lie after the previous one and inside the IMU's coverage, up to ``end``
         when given, are dropped (``EKFResult.ping`` keeps the index of each one kept)."""
         check_imu(imu)
-        a_noise = ACCELERATION_SIGMAS * self.cfg.accel_vrw_ug_rthz * UG / np.sqrt(ACCELERATION_SPAN_S)
         aiding = aiding if aiding is not None else [[]] * len(t_meas)
         L = self.layout
         with_offset = "time_offset" in L  # the only state whose H reads the body acceleration
@@ -277,10 +273,7 @@ class INSDVLFilter:
             P, Phi = self.propagate(P, *self.discretize(x.nav, w))
             x.nav, P_prior = w.state(), P
             last = sample[k]
-            a_body = None
-            if with_offset:
-                a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2)
-                a_body = np.where(np.abs(a_body) > a_noise, a_body, 0.0)
+            a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2) if with_offset else None
             P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], a_body))
             dx_total = np.zeros(L.n) if dx is None else dx
             for aid in aiding[j]:

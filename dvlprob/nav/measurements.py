@@ -28,8 +28,7 @@ order in dx
 with u' = C_b^d (f_ib^b + C_hat^T g^n - w_ib^b x v^b) the DVL frame's rate of change of the body
 velocity (Coriolis, 1e-4 of it, and the lever arm's angular acceleration left out): an epoch
 dtau too late sees the velocity u' dtau ahead. u' is the INS's own body acceleration over the
-0.2 s centred on the epoch, its components within the accelerometer's noise set to 0
-(``dvlprob.nav.ekf.ACCELERATION_SPAN_S``, ``ACCELERATION_SIGMAS``).
+0.2 s centred on the epoch (``dvlprob.nav.ekf.ACCELERATION_SPAN_S``).
 
 - ``VelocityUpdate``: z = v_d (3), the estimator's velocity (loosely coupled), H = eq. (2);
 - ``BeamUpdate``: z_i = b_i^T v_d + beta_i for each received beam i (eq. (eqn:6) with eq.
