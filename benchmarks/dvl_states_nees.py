@@ -5,7 +5,7 @@ noise each, the first the test's own (numpy's SeedSequence reads the test's [7, 
 draw 0's [7, s, n, 0] as one seed). Prints each state's NEES (``e^T P^-1 e`` of its block,
 ``tests.test_dvl_states.nees``; the misalignment's axes by their own variances), averaged over
 the missions, beside its two-sided 95% chi-square band; the spread of the missions' NEES beside
-chi-square's (2 dof), and the mean of each block of 24 missions (the size of half the test's
+chi-square's (twice its dof), and the mean of each block of 24 missions (the size of half the test's
 set) beside the band of 24.
 
     .venv/bin/python -m benchmarks.dvl_states_nees [--seeds 24] [--draws 2] [--noise 0.02]
