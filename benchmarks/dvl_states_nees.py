@@ -20,21 +20,15 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy.stats import chi2
 
 from dvlprob.nav.states import DVL_VECTOR
 from tests.test_dvl_states import BEAM_NOISE, MISSIONS, dvl_block, nees, run
+from tests.test_ekf import nees_band
 
 #: The misalignment's axes on their own: their columns in ``draw_truth``'s order.
 AXES = {"  roll": 1, "  pitch": 2, "  yaw": 3}
 #: Missions per block whose mean is shown beside the band of that many.
 BLOCK = 24
-
-
-def band(size: int, n: int) -> tuple[float, float]:
-    """The two-sided 95% band of the mean of n chi-square variables of ``size`` dof."""
-    lo, hi = chi2.ppf([0.025, 0.975], size * n) / n
-    return float(lo), float(hi)
 
 
 def main() -> None:
@@ -58,9 +52,9 @@ def main() -> None:
             for name, values in blocks.items()]
     rows += [(name, 1, z[:, col] ** 2) for name, col in AXES.items()]
     for name, size, values in rows:
-        lo, hi = band(size, n)
+        lo, hi = nees_band(size, n)
         means = [values[i:i + BLOCK].mean() for i in range(0, n - BLOCK + 1, BLOCK)]
-        blo, bhi = band(size, BLOCK)
+        blo, bhi = nees_band(size, BLOCK)
         print(f"{name:14s} NEES {values.mean():5.2f}  band [{lo:.2f}, {hi:.2f}]  "
               f"{'inside ' if lo < values.mean() < hi else 'OUTSIDE'}  spread {values.var():5.2f} "
               f"(chi2 {2 * size})  per {BLOCK}: {' '.join(f'{m:.2f}' for m in means)} [{blo:.2f}, {bhi:.2f}]")

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
 from dvlprob.config import SimConfig
 from dvlprob.data.sim import plan_mission, simulate_trajectory
@@ -20,7 +19,7 @@ from dvlprob.nav.smoother import smooth
 from dvlprob.nav.states import DVL_VECTOR, StateLayout
 from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm
 
-from tests.test_ekf import MATCHED
+from tests.test_ekf import MATCHED, nees_band
 
 #: One xdist worker runs this module, so that the seeds' runs (a module fixture) are made once.
 pytestmark = pytest.mark.xdist_group("dvl_states")
@@ -137,7 +136,7 @@ def test_online_dvl_states_are_consistent_over_seeds(runs):
     assert (0.95 < ratio).all() and (ratio < 1.2).all(), ratio
     for name in ("scale_factor", "misalignment", "beam_bias", "time_offset"):
         size = DVL_VECTOR[name].stop - DVL_VECTOR[name].start
-        lo, hi = chi2.ppf([0.025, 0.975], size * len(runs)) / len(runs)
+        lo, hi = nees_band(size, len(runs))
         mean = np.mean([nees(res, truth, name) for _, truth, _, res, _ in runs])
         assert lo < mean < hi, (name, mean, (lo, hi))
 
