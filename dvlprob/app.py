@@ -114,15 +114,15 @@ def run_command(name: str, args: list[str]) -> None:
 def main() -> None:
     """``dvlprob report [...]`` writes the sweep report, ``dvlprob calibrate``, ``dvlprob check-data``
     and ``dvlprob labels`` take Hydra overrides, ``dvlprob import-log`` its own options (no
-    config: ``dvlprob.data.bag``); anything else is a Hydra job."""
+    config: ``dvlprob.data.importlog``); anything else is a Hydra job."""
     if len(sys.argv) > 1 and sys.argv[1] == "report":
         from dvlprob import report
 
         sys.exit(report.main(sys.argv[2:]))
-    if len(sys.argv) > 1 and sys.argv[1] == "import-log":  # no config, no Hydra: a bag in, a mission out
-        from dvlprob.data import bag
+    if len(sys.argv) > 1 and sys.argv[1] == "import-log":  # no config, no Hydra: bags in, a mission out
+        from dvlprob.data import importlog
 
-        sys.exit(bag.main(sys.argv[2:]))
+        sys.exit(importlog.main(sys.argv[2:]))
     if len(sys.argv) > 1 and is_command(sys.argv[1]):
         run_command(sys.argv[1], sys.argv[2:])
     JOB_STARTED.clear()

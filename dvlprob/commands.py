@@ -11,7 +11,7 @@
                                                    the simulator as a log folder (data=log)
 
 ``dvlprob import-log BAG ...`` (one ROS bag as one mission of a log folder) takes no config: the
-app runs ``dvlprob.data.bag`` for it.
+app runs ``dvlprob.data.importlog`` for it.
 """
 
 from __future__ import annotations
@@ -201,13 +201,13 @@ def export_log_command(args: list[str]) -> int:
     out = Path(opts["--out"])
     vehicle_log.write_vehicle(out, vehicle_log.Vehicle(
         beam_unit_vectors=beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors).tolist(),
-        lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg),
-        imu_rate_hz=cfg.data.imu_rate_hz, dvl_rate_hz=cfg.data.dvl_rate_hz))
+        lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg)))
     for traj in trajs:
         recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, cfg)[0])
         name = f"{cfg.data.name}{traj.number}"
         vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), 0,
-                                  f"dvlprob export-log {' '.join(overrides)}")
+                                  f"dvlprob export-log {' '.join(overrides)}",
+                                  rates={"imu": cfg.data.imu_rate_hz, "dvl": cfg.data.dvl_rate_hz})
         print(f"{out / vehicle_log.MISSIONS / name}: trajectory {traj.number} of {resolve_root(cfg.data)}")
     return 0
 

@@ -171,9 +171,10 @@ def check_command(command: str) -> None:
 
         report.parser().parse_args(rest)
     elif name == "import-log":
-        from dvlprob.data import bag
+        from dvlprob.data import importlog
 
-        bag.parse(rest)
+        problems = importlog.parse(rest).problems
+        assert not problems, problems
     elif name in OWN:
         from dvlprob.commands import options
 

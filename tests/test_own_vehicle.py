@@ -11,7 +11,7 @@ import pytest
 
 from tests.bags import BagSpec, other_geometry, write_bag
 from tests.conftest import SMALL_SIM, run_app
-from dvlprob.data import bag, logfolder
+from dvlprob.data import importlog as bag, logfolder
 from dvlprob.data.akit import load_trajectory
 from dvlprob.dvl import least_squares
 

@@ -32,8 +32,10 @@ def files(bag: Path) -> list[Path]:
     return sorted(bag.glob("*.mcap")) if bag.is_dir() else []
 
 
-def walk(buf: memoryview, topics: set[str], channels: dict[int, str], out: dict[str, list], path: Path) -> None:
-    """Append each message of ``topics`` in the records of ``buf`` to ``out[topic]``; channels as found."""
+def walk(buf: memoryview, topics: set[str], channels: dict[int, str], out: dict[str, list], path: Path,
+         times: dict[str, list[int]]) -> None:
+    """Append each message of ``topics`` in the records of ``buf`` to ``out[topic]``, and its log
+    time [ns] to ``times[topic]``; channels as found."""
     pos, end = 0, len(buf)
     while pos < end:
         if pos + RECORD.size > end:
@@ -46,6 +48,7 @@ def walk(buf: memoryview, topics: set[str], channels: dict[int, str], out: dict[
             topic = channels.get(U16.unpack_from(buf, body)[0])
             if topic in topics:
                 out[topic].append(buf[body + MESSAGE_HEAD.size: body + length])
+                times[topic].append(MESSAGE_HEAD.unpack_from(buf, body)[2])
         elif op == CHANNEL:
             channel = U16.unpack_from(buf, body)[0]
             size = U32.unpack_from(buf, body + 4)[0]
@@ -59,20 +62,24 @@ def walk(buf: memoryview, topics: set[str], channels: dict[int, str], out: dict[
             records = U64.unpack_from(buf, at)[0]
             data = buf[at + 8: at + 8 + records]
             raw = data if not compression else memoryview(decompress(bytes(data), compression, size, crc))
-            walk(raw, topics, channels, out, path)
+            walk(raw, topics, channels, out, path, times)
         elif op == DATA_END:
             return
         pos = body + length
 
 
-def raw_messages(bag: Path, topics: set[str]) -> dict[str, list[memoryview]]:
-    """Each topic's raw messages (CDR) in the MCAP files of ``bag``, in recording order; a
-    DataError naming the file for one that is not MCAP or is truncated."""
+def raw_messages(bag: Path, topics: set[str], times: dict[str, list[int]] | None = None) -> dict[str, list[memoryview]]:
+    """Each topic's raw messages (CDR) in the MCAP files of ``bag``, in recording order, and their
+    log times [ns] into ``times`` where given; a DataError naming the file for one that is not
+    MCAP or is truncated."""
     out: dict[str, list[memoryview]] = {t: [] for t in topics}
+    times = {t: [] for t in topics} if times is None else times
+    for t in topics:
+        times.setdefault(t, [])
     for path in files(bag):
         with open(path, "rb") as f:
             buf = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
         if bytes(buf[: len(MAGIC)]) != MAGIC:
             raise DataError(f"{path}: not an MCAP file (no magic)")
-        walk(buf[len(MAGIC):], topics, {}, out, path)
+        walk(buf[len(MAGIC):], topics, {}, out, path, times)
     return out

@@ -126,6 +126,19 @@ class DVLData:
     #: The DVL's own beam velocities (M, 4) [m/s] where the log records them (NaN: an invalid
     #: beam, a missing beam), in the beam order of ``dvl.beam_unit_vectors``; else None.
     beams: np.ndarray | None = None
+    #: What a vehicle's DVL reports of itself where its log has it (else None; NaN in a ping
+    #: without): its velocity covariance (M, 3, 3) [(m/s)^2], figure of merit (M,) [m/s],
+    #: altitude (M,) [m] and the time its velocity is valid at (M,) [s, the trajectory's clock].
+    covariance: np.ndarray | None = None
+    fom: np.ndarray | None = None
+    altitude: np.ndarray | None = None
+    t_validity: np.ndarray | None = None
+
+    def subset(self, keep: np.ndarray, time_offset: float | None = None) -> "DVLData":
+        """The samples ``keep`` (a mask or indices) of every array, at ``time_offset`` (default its own)."""
+        arrays = {f: None if getattr(self, f) is None else getattr(self, f)[keep]
+                  for f in ("t", "v", "beams", "covariance", "fom", "altitude", "t_validity")}
+        return DVLData(**arrays, time_offset=self.time_offset if time_offset is None else float(time_offset))
 
     @property
     def epochs(self) -> np.ndarray:
@@ -161,13 +174,19 @@ class Trajectory:
     vehicle's depth and position fixes; ``name`` is its mission's name there."""
 
     number: int
-    imu: IMUData
+    imu: IMUData | None  # None: a DVL-only log's mission, to check, not to navigate
     gt: GroundTruth | None
     dvl: DVLData
     invalid_dvl: tuple[float, ...] = ()
     depth: Depth | None = None
     fixes: PositionFixes | None = None
     name: str = ""
+
+    @property
+    def label(self) -> str:
+        """What the trajectory is called in results: its mission's name, else its number (A-KIT's
+        and the simulator's numbers are their names)."""
+        return self.name or str(self.number)
 
     @property
     def gt_at_pings(self) -> GroundTruth:
@@ -200,6 +219,4 @@ class Trajectory:
         time falls outside GT's span (where nothing pairs with them; without GT, the IMU's)."""
         t = self.dvl.t + offset
         keep = self.gt.covers(t) if self.gt is not None else (t >= self.imu.t[0]) & (t <= self.imu.t[-1])
-        beams = None if self.dvl.beams is None else self.dvl.beams[keep]
-        dvl = DVLData(self.dvl.t[keep], self.dvl.v[keep], float(offset), beams)
-        return dataclasses.replace(self, dvl=dvl)
+        return dataclasses.replace(self, dvl=self.dvl.subset(keep, offset))
