@@ -14,6 +14,7 @@ import numpy as np
 from dvlprob.calibrate import Calibration, cached_calibration
 from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
+from dvlprob.dvl_report import dvl_report
 from dvlprob.metrics import attitude_error
 from dvlprob.nav.ins import dead_reckon
 from dvlprob.rotations import euler_to_dcm, log_so3
@@ -81,6 +82,31 @@ def check_lever_arm(cfg: Config, train: list[Trajectory]) -> np.ndarray:
     return cached_calibration(cfg.cache_dir, train, cfg.data.dvl_time_offsets != "none").lever_arm
 
 
+def dvl_check(traj: Trajectory, T: np.ndarray) -> dict:
+    """The trajectory's DVL by itself (``dvl_report.dvl_report``, at the beam geometry T): what a
+    mission without GT or an IMU can be checked by."""
+    return dvl_report(traj.dvl.v, traj.dvl.beams, T, traj.dvl.covariance)
+
+
+def dvl_table(reports: dict[str, dict]) -> str:
+    """``dvl_check`` reports as a table, a row per trajectory ("-" where a report has no figure)."""
+    def cells(r: dict, *path: str, fmt: str = ".3f") -> str:
+        for key in path:
+            r = r.get(key) if isinstance(r, dict) else None
+        if r is None:
+            return "-"
+        return "/".join(format(x, fmt) for x in r) if isinstance(r, list) else format(r, fmt)
+
+    rows = [f"{'traj':>6} {'pings':>6} {'bad v':>5} {'bad beams':>11} {'tilt [deg]':>23} {'azimuth [deg]':>27} "
+            f"{'LS-DVL rms x/y/z [m/s]':>22} {'noise [m/s]':>11} {'cov/noise x/y/z':>16}"]
+    for n, r in reports.items():
+        rows.append(f"{n:>6} {r['pings']:>6} {r['invalid_velocity']:>5} {'/'.join(map(str, r['invalid_beams'])):>11} "
+                    f"{cells(r, 'geometry', 'tilt_deg', fmt='.2f'):>23} {cells(r, 'geometry', 'azimuth_deg', fmt='.1f'):>27} "
+                    f"{cells(r, 'ls_vs_reported_mps', 'rms', fmt='.4f'):>22} {cells(r, 'beam_noise_mps', fmt='.4f'):>11} "
+                    f"{cells(r, 'covariance', 'ratio', fmt='.2f'):>16}")
+    return "\n".join(rows)
+
+
 def check_table(results: dict[int, dict[str, object]]) -> str:
     """``check_trajectory`` results as a table, a row per trajectory."""
     rows = [f"{'traj':>5} {'d [s]':>6} {'dvl-gt raw x/y/z [m/s]':>22} {'lever arm':>20} {'lever arm, at t+d':>20} "
@@ -96,7 +122,7 @@ def check_table(results: dict[int, dict[str, object]]) -> str:
 def check_json(results: dict[int, dict[str, object]], lever_arm: np.ndarray) -> dict[str, object]:
     """``check_trajectory`` results as JSON: ``{"lever_arm_m": [..], "trajectories": {traj:
     {time_offset_s, dvl_gt_rms_raw, dvl_gt_rms_lever_arm, dvl_gt_rms_after, ins_attitude_drift_deg,
-    imu_rate_rms_dps, flags}}}`` (vectors as x, y, z lists)."""
+    imu_rate_rms_dps, flags, dvl}}}`` (vectors as x, y, z lists; ``dvl`` the DVL by itself, ``dvl_check``)."""
     return {"lever_arm_m": [float(x) for x in lever_arm],
             "trajectories": {str(n): {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                              for n, r in results.items()}}

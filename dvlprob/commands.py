@@ -131,23 +131,31 @@ def check_data_command(args: list[str]) -> int:
     cfg = compose_config(overrides)
     train = load(cfg, list(cfg.data.train))
     test = load(cfg, [n for n in cfg.data.test if n not in cfg.data.train])
-    mount = installation.fit(cfg, train, test)
-    trajs = {t.number: t for t in mount.prepared(train + test)}
-    lever = checks.check_lever_arm(cfg, [trajs[n] for n in cfg.data.train])
-    results = {n: checks.check_trajectory(t, lever) for n, t in trajs.items()}
-    for n, test in mount.tests.items():  # data.installation=calibrated: each trajectory's test of it
-        results[n]["installation_test"] = test
-    print(f"DVL lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}; GT's point from the IMU [m]: "
-          f"{' '.join(f'{x:.3f}' for x in mount.gt_lever_arm)} ({mount.source}); DVL clock offsets: "
-          f"{cfg.data.dvl_time_offsets}")
-    print(checks.check_table(results))
-    if mount.tests:
+    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
+    results: dict[str, dict] = {t.label: {"dvl": checks.dvl_check(t, T), "flags": []} for t in train + test}
+    complete = lambda ts: [t for t in ts if t.gt is not None and t.imu is not None]  # noqa: E731  GT's checks need both
+    lever, mount = np.zeros(3), None
+    print("the DVL by itself (its velocity and beams, no GT or IMU; dvlprob.dvl_report):")
+    print(checks.dvl_table({n: r["dvl"] for n, r in results.items()}))
+    if complete(train):
+        mount = installation.fit(cfg, complete(train), complete(test))
+        trajs = {t.number: t for t in mount.prepared(complete(train + test))}
+        lever = checks.check_lever_arm(cfg, [trajs[t.number] for t in complete(train)])
+        for n, t in trajs.items():
+            results[t.label] |= checks.check_trajectory(t, lever)
+            if n in mount.tests:  # data.installation=calibrated: each trajectory's test of it
+                results[t.label]["installation_test"] = mount.tests[n]
+        print(f"DVL lever arm used [m]: {' '.join(f'{x:.3f}' for x in lever)}; GT's point from the IMU [m]: "
+              f"{' '.join(f'{x:.3f}' for x in mount.gt_lever_arm)} ({mount.source}); DVL clock offsets: "
+              f"{cfg.data.dvl_time_offsets}")
+        print(checks.check_table({n: r for n, r in results.items() if "dvl_gt_rms_raw" in r}))
+    if mount is not None and mount.tests:
         print("each trajectory's own lever arm against the common one (dvlprob.installation_test):")
         print(installation_test.table(mount.tests))
     write_json(opts["--json"], checks.check_json(results, np.asarray(lever)))
     flagged = sorted(n for n, r in results.items() if r["flags"])
     if flagged and not opts["--warn-only"]:
-        print(f"error: check-data flags trajectories {flagged} (--warn-only to exit 0)", file=sys.stderr)
+        print(f"error: check-data flags trajectories [{', '.join(flagged)}] (--warn-only to exit 0)", file=sys.stderr)
         return EXIT_FLAGGED
     return 0
 
@@ -184,8 +192,8 @@ def labels_command(args: list[str]) -> int:
 
 def export_log_command(args: list[str]) -> int:
     """``dvlprob export-log [overrides] --out DIR``: the trajectories of ``data.train`` and
-    ``data.test`` as missions of the log folder DIR (``dvlprob.data.logfolder``), each named
-    ``<data.name><number>`` and keeping its number, with the beams that ``data.beams=synthesized``
+    ``data.test`` as missions of the log folder DIR (``dvlprob.data.logfolder``), each named by
+    its number (A-KIT's and the simulator's numbers are their names) and keeping it, with the beams that ``data.beams=synthesized``
     makes from this config as the recorded beams (eq. (eqn:7) on the DVL velocity; exact ones with
     ``dvl.bias=0 dvl.noise_std=0``) at the configured geometry. A-KIT has no absolute time: its
     missions start at 0 ns."""
@@ -204,7 +212,7 @@ def export_log_command(args: list[str]) -> int:
         lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg)))
     for traj in trajs:
         recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, cfg)[0])
-        name = f"{cfg.data.name}{traj.number}"
+        name = traj.label
         vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), 0,
                                   f"dvlprob export-log {' '.join(overrides)}",
                                   rates={"imu": cfg.data.imu_rate_hz, "dvl": cfg.data.dvl_rate_hz})

@@ -49,14 +49,14 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path, dvlprob):
     client = mlflow.MlflowClient()
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"metrics.json", "config_resolved.json", "ekf", "R"} <= artifacts
-    assert {a.path for a in client.list_artifacts(run.info.run_id, "ekf")} == {"ekf/ekf_traj3.csv", "ekf/ekf_traj3.png", "ekf/ekf_traj3.geojson"}
+    assert {a.path for a in client.list_artifacts(run.info.run_id, "ekf")} == {"ekf/ekf_3.csv", "ekf/ekf_3.png", "ekf/ekf_3.geojson"}
     ekf = metrics["trajectories"]["3"]
     assert set(ekf["ekf_rmse"]) == {"v_north", "v_east", "v_down", "roll_deg", "pitch_deg", "yaw_deg"}
     assert run.data.metrics["traj3/ekf_rmse_v_north"] == pytest.approx(ekf["ekf_rmse"]["v_north"])
     assert run.data.metrics["traj3/position_error_final_m"] == pytest.approx(ekf["position_error_final_m"])
-    frame = pd.read_csv(tmp_path / "run" / "ekf_traj3.csv")
+    frame = pd.read_csv(tmp_path / "run" / "ekf_3.csv")
     assert len(frame) == 59 and np.isfinite(frame[["v_north", "P_yaw_deg", "b_a_x"]].to_numpy()).all()
-    r_trace = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
+    r_trace = pd.read_csv(tmp_path / "run" / "R_3.csv")
     np.testing.assert_allclose(r_trace["std_x"], 0.02)  # LS: the manufacturer's constant R
     # navigation-grade metrics: noise-free beams with a common bias put a constant error on z
     err = ekf["velocity_error"]
@@ -166,7 +166,7 @@ def test_gauss_markov_error_model_end_to_end(tmp_path, dvlprob):
     longer = [*SMALL_SIM, "data.sim.duration_s=200", "data.sim.gt_samples=200"]
     dvlprob(*longer, "error_model=gauss_markov", "error_model.folds=2", "estimator.covariance=propagated",
             "dvl.bias=0.011", "tracking=off")
-    r = pd.read_csv(tmp_path / "run" / "R_traj3.csv")
+    r = pd.read_csv(tmp_path / "run" / "R_3.csv")
     gm = json.loads((tmp_path / "run" / "metrics.json").read_text())["gauss_markov"]
     assert abs(gm["phi"]["x"]) < 0.2 and abs(gm["phi"]["y"]) < 0.2 and gm["phi"]["z"] > 0.5, gm["phi"]
     ls_sd = 0.02 / (np.sqrt(2) * np.sin(np.deg2rad(20)))  # propagated LS std on x, eq. (eqn:99)
@@ -178,8 +178,8 @@ def test_gauss_markov_error_model_end_to_end(tmp_path, dvlprob):
 def test_self_calibrating_ls_with_aiding_and_smoother_end_to_end(tmp_path, dvlprob):
     """``estimator=ls_selfcal`` with depth and position fixes and the RTS smoother: the DVL states'
     estimates, std and truth (the simulated eq. (eqn:7) error; the simulated DVL file has no error
-    of its own) in metrics.json, per ping in ekf_trajN.csv and in MLflow; the smoothed solution in
-    smoothed_trajN.csv and its scores beside the forward ones; the oracle's filter has no DVL state."""
+    of its own) in metrics.json, per ping in ekf_N.csv and in MLflow; the smoothed solution in
+    smoothed_N.csv and its scores beside the forward ones; the oracle's filter has no DVL state."""
     dvlprob(*SMALL_SIM, "estimator=ls_selfcal", "dvl.scale_factor=0.01", "ekf.aiding=[depth,position_fix]",
             "ekf.smoother=rts")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())["trajectories"]["3"]
@@ -191,12 +191,12 @@ def test_self_calibrating_ls_with_aiding_and_smoother_end_to_end(tmp_path, dvlpr
     assert cal["beam_bias"]["truth"] == {str(i): 0.011 for i in range(1, 5)} and set(cal["beam_bias"]["std"]) == set("1234")
     assert set(m["smoothed"]) == {"ekf_rmse", "position_rmse_m", "position_error_final_m"}
     assert m["position_rmse_m"] > 0 and m["ekf_measurements"]["position_fix"] == 6 and "smoothed" in m["oracle"]
-    ekf = pd.read_csv(tmp_path / "run" / "ekf_traj3.csv")
+    ekf = pd.read_csv(tmp_path / "run" / "ekf_3.csv")
     assert ekf["scale_factor"].iloc[-1] == pytest.approx(s["value"]) and ekf["P_scale_factor"].iloc[-1] == pytest.approx(s["std"])
     assert {"beam_bias_4", "P_beam_bias_4", "P_p_north_m"} <= set(ekf.columns)
-    smoothed = pd.read_csv(tmp_path / "run" / "smoothed_traj3.csv")
+    smoothed = pd.read_csv(tmp_path / "run" / "smoothed_3.csv")
     assert len(smoothed) == len(ekf) and (smoothed["P_v_north"] <= ekf["P_v_north"] + 1e-12).all()
     run = logged_metrics(tmp_path)
     assert run.data.metrics["traj3/dvl_calibration_scale_factor_value"] == pytest.approx(s["value"])
     assert run.data.metrics["traj3/smoothed_ekf_rmse_v_north"] == pytest.approx(m["smoothed"]["ekf_rmse"]["v_north"])
-    assert {"ekf/smoothed_traj3.csv", "ekf/ekf_traj3.csv"} <= {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id, "ekf")}
+    assert {"ekf/smoothed_3.csv", "ekf/ekf_3.csv"} <= {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id, "ekf")}

@@ -144,7 +144,7 @@ def test_smoothed_labels_equal_to_the_truth_give_the_truth_trained_model(tmp_pat
     def run(name, *extra):
         proc = run_app(*common, f"cache_dir={tmp_path}/cache_{name}", f"hydra.run.dir={tmp_path}/{name}", *extra)
         assert proc.returncode == 0, proc.stdout + proc.stderr
-        return json.loads((tmp_path / name / "metrics.json").read_text()), (tmp_path / name / "R_traj3.csv").read_text()
+        return json.loads((tmp_path / name / "metrics.json").read_text()), (tmp_path / name / "R_3.csv").read_text()
 
     truth_metrics, truth_r = run("truth")
     monkeypatch.setattr(labels, "smoothed_velocity", lambda traj, beams, cfg: traj.dvl.v)

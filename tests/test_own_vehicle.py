@@ -178,19 +178,19 @@ def test_a_mission_without_gt_is_navigated(sim_root, sim_mission, tmp_path):
         m = json.loads((tmp_path / mission / "metrics.json").read_text())["trajectories"]
         (n, result), = m.items()
         finals[mission] = result
-        ekf = tmp_path / mission / f"ekf_traj{n}.csv"
-        assert ekf.is_file() and (tmp_path / mission / f"ekf_traj{n}.geojson").is_file()
+        ekf = tmp_path / mission / f"ekf_{n}.csv"
+        assert ekf.is_file() and (tmp_path / mission / f"ekf_{n}.geojson").is_file()
     assert finals["no_gt"]["scored"] is False and "without GT" in finals["no_gt"]["reason"]
     assert "ekf_rmse" not in finals["no_gt"] and "ekf_rmse" in finals["with_gt"]
     import pandas as pd
 
     from dvlprob.earth import ned_displacement
 
-    a = pd.read_csv(tmp_path / "with_gt" / "ekf_traj1.csv").iloc[-1]
-    b = pd.read_csv(tmp_path / "no_gt" / "ekf_traj2.csv").iloc[-1]
+    a = pd.read_csv(tmp_path / "with_gt" / "ekf_with_gt.csv").iloc[-1]
+    b = pd.read_csv(tmp_path / "no_gt" / "ekf_no_gt.csv").iloc[-1]
     d = ned_displacement(a.lat, a.lon, a.alt, np.array([b.lat]), np.array([b.lon]), np.array([b.alt]))
     assert np.linalg.norm(d[0, :2]) < 1.0
-    track = json.loads((tmp_path / "no_gt" / "ekf_traj2.geojson").read_text())
+    track = json.loads((tmp_path / "no_gt" / "ekf_no_gt.geojson").read_text())
     assert track["geometry"]["type"] == "LineString" and len(track["geometry"]["coordinates"]) > 10
 
 
@@ -277,5 +277,5 @@ def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tm
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["labels"]["pings"] == 2 * 59 and "no GT" in m["labels"]["reason"]  # each mission's first epoch is its start
-    result = m["trajectories"]["3"]
+    result = m["trajectories"]["m3"]
     assert result["velocity_rmse"]["norm"] < 0.01 and "ekf_rmse" in result

@@ -123,7 +123,7 @@ def test_the_real_dvl_experiment_judges_against_gt_and_reports_the_corrected_flo
     runs = {json.loads((f / "metrics.json").read_text())["estimator"]: (f, json.loads((f / "metrics.json").read_text()))
             for f in (tmp_path / "sweep").glob("[0-9]")}
     honest, calibrated = (runs[k][1]["trajectories"]["12"] for k in ("ls", "ls_calibrated"))
-    pings = pd.read_csv(runs["ls"][0] / "pings_traj12.csv")
+    pings = pd.read_csv(runs["ls"][0] / "pings_12.csv")
     error = np.stack([pings[f"v_{a}"] - pings[f"reference_{a}"] for a in "xyz"], 1)
     np.testing.assert_allclose(np.sqrt(np.nanmean(error**2, 0)), [honest["velocity_rmse"][a] for a in "xyz"], rtol=1e-12)
     assert honest["oracle"]["velocity_rmse"] == pytest.approx(honest["velocity_rmse"], rel=1e-12)

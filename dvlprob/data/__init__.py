@@ -87,10 +87,14 @@ def load_split(cfg: DataConfig, root: Path, max_speed_mps: float | None = None, 
     numbers = list(cfg.train) + list(cfg.test)
     loaded = {n: load_trajectory(root, n, cfg.imu_rate_hz, cfg.dvl_rate_hz, max_speed_mps)
               for n in tqdm(numbers, desc="load", disable=not progress)}
+    no_imu = [(key, t.label) for key in ("train", "test") for n in getattr(cfg, key) if (t := loaded[n]).imu is None]
+    if no_imu:
+        raise DataError("; ".join(f"data.{key}: mission {name} has no IMU stream (imu.parquet): a DVL-only log is "
+                                  "checked (dvlprob check-data), not navigated" for key, name in no_imu))
     for n, t in loaded.items():
         if t.invalid_dvl:
-            log.warning("trajectory %d: %d DVL sample(s) faster than dvl.max_speed_mps=%g are missing pings (at %s s)",
-                        n, len(t.invalid_dvl), max_speed_mps, ", ".join(f"{x:.1f}" for x in t.invalid_dvl[:10]))
+            log.warning("trajectory %s: %d DVL sample(s) faster than dvl.max_speed_mps=%g are missing pings (at %s s)",
+                        t.label, len(t.invalid_dvl), max_speed_mps, ", ".join(f"{x:.1f}" for x in t.invalid_dvl[:10]))
     return [loaded[n] for n in cfg.train], [loaded[n] for n in cfg.test]
 
 

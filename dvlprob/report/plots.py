@@ -104,11 +104,11 @@ def r_std_and_tracks(runs: pd.DataFrame, traj: str, out: Path) -> tuple[Path, Pa
     fig_t, ax_t = plt.subplots(figsize=(FIGSIZE[1], FIGSIZE[1]))
     gt_drawn = False
     for _, row in top.iterrows():
-        r = artifact_csv(row["run_id"], f"R/R_traj{traj}.csv")
+        r = artifact_csv(row["run_id"], f"R/R_{traj}.csv")
         for ax, axis in zip(axes, "xyz"):
             ax.plot(r["t"], r[f"std_{axis}"], lw=0.9, label=row["label"])
             ax.set_ylabel(f"std {axis} [m/s]")
-        ekf = artifact_csv(row["run_id"], f"ekf/ekf_traj{traj}.csv")
+        ekf = artifact_csv(row["run_id"], f"ekf/ekf_{traj}.csv")
         ref = (ekf["gt_lat"].iloc[0], ekf["gt_lon"].iloc[0], ekf["alt"].iloc[0])
         if not gt_drawn:
             ne = ned_displacement(*ref, ekf["gt_lat"], ekf["gt_lon"], ekf["alt"])
@@ -134,11 +134,11 @@ def error_vs_speed(runs: pd.DataFrame, traj: str, out: Path) -> Path:
     """What each model removes of the error against the reference, by speed: per estimator row the
     mean error (estimate - reference) along and across track (x, y) in ``SPEED_BINS`` bins of the
     reference speed with as many pings each, at the bin's mean speed, from its per-ping file
-    (``pings/pings_trajN.csv``). LS's line is the error of the beams as they are; a model's
+    (``pings/pings_N.csv``). LS's line is the error of the beams as they are; a model's
     distance from it is what it removes."""
     fig, axes = plt.subplots(1, 2, figsize=(FIGSIZE[0], FIGSIZE[1] * 0.5), sharex=True)
     for _, row in ordered(runs).iterrows():
-        pings = artifact_csv(row["run_id"], f"pings/pings_traj{traj}.csv")
+        pings = artifact_csv(row["run_id"], f"pings/pings_{traj}.csv")
         speed = np.linalg.norm(pings[[f"reference_{a}" for a in "xyz"]].to_numpy(), axis=1)
         order = np.argsort(speed)
         bins = [b for b in np.array_split(order, SPEED_BINS) if len(b)]

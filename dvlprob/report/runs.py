@@ -53,7 +53,9 @@ def estimator_info(name: str, target: str | None = None) -> tuple[str, bool]:
 
 
 def trajectories(runs: pd.DataFrame) -> list[str]:
-    return sorted({c.split("/")[0][4:] for c in runs.columns if c.startswith("traj") and "/velocity_rmse_" in c}, key=int)
+    """The names of the runs' trajectories (``traj<name>/`` metrics): numbers in order, then names."""
+    names = {c.split("/")[0][4:] for c in runs.columns if c.startswith("traj") and "/velocity_rmse_" in c}
+    return sorted(names, key=lambda n: (not n.isdigit(), int(n) if n.isdigit() else 0, n))
 
 
 def collect(uri: str, experiment: str) -> pd.DataFrame:

@@ -222,7 +222,7 @@ def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], descriptio
                   else navigate_mission(traj, estimator, cfg))
         with phase("outputs"):
             outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
-            metrics["trajectories"][str(traj.number)] = scored.result
+            metrics["trajectories"][traj.label] = scored.result
             outputs.write_metrics(out_dir, metrics)
     metrics["timings"] = timings.as_json()
     log.info("timings [s]: %s", timings.line())

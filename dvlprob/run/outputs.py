@@ -76,26 +76,27 @@ def link_folder(source: Path, folder: Path) -> None:
 
 
 def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config, estimator: str) -> None:
-    """A scored trajectory's files: the estimate and its reference per ping ``pings_trajN.csv``,
-    the R trace ``R_trajN.csv``, the filter's and smoother's time series ``ekf_trajN.csv`` and
-    ``smoothed_trajN.csv`` with their tracks as GeoJSON (``geojson_track``), and their PNGs when
-    ``figures`` (the error plots where there is GT)."""
-    n = traj.number
-    pings_frame(traj.dvl.t, scored.v_hat, scored.reference).to_csv(folder / f"pings_traj{n}.csv", index=False)
+    """A scored trajectory's files: the estimate and its reference per ping ``pings_N.csv``,
+    the R trace ``R_N.csv``, the filter's and smoother's time series ``ekf_N.csv`` and
+    ``smoothed_N.csv`` with their tracks as GeoJSON (``geojson_track``), and their PNGs when
+    ``figures`` (the error plots where there is GT); N is the mission's name (``Trajectory.label``:
+    A-KIT's number, a log's mission name, not its import number)."""
+    n = traj.label
+    pings_frame(traj.dvl.t, scored.v_hat, scored.reference).to_csv(folder / f"pings_{n}.csv", index=False)
     r_trace = r_frame(traj.dvl.t, scored.cov)
-    r_trace.to_csv(folder / f"R_traj{n}.csv", index=False)
+    r_trace.to_csv(folder / f"R_{n}.csv", index=False)
     if cfg.figures:
-        figures.plot_r_trace(r_trace, f"R std, {estimator}, trajectory {n}", folder / f"R_traj{n}.png")
+        figures.plot_r_trace(r_trace, f"R std, {estimator}, trajectory {n}", folder / f"R_{n}.png")
     solutions = {"ekf": scored.filtered, "smoothed": scored.smoothed}
     for name, sol in solutions.items():
         if sol is None:
             continue
         frame = ekf_frame(sol, traj, scored.filtered.layout)
-        frame.to_csv(folder / f"{name}_traj{n}.csv", index=False)
-        (folder / f"{name}_traj{n}.geojson").write_text(json.dumps(geojson_track(sol, f"{estimator}, trajectory {n}")))
+        frame.to_csv(folder / f"{name}_{n}.csv", index=False)
+        (folder / f"{name}_{n}.geojson").write_text(json.dumps(geojson_track(sol, f"{estimator}, trajectory {n}")))
         if cfg.figures and traj.gt is not None:
             title = f"{'EKF' if name == 'ekf' else 'RTS-smoothed'} errors, {estimator}, trajectory {n}"
-            figures.plot_ekf(frame, title, folder / f"{name}_traj{n}.png")
+            figures.plot_ekf(frame, title, folder / f"{name}_{n}.png")
 
 
 def geojson_track(sol: Solution, name: str) -> dict[str, Any]:
@@ -192,8 +193,8 @@ def rmse_table(metrics: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
-def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
-    """MLflow metric names for one trajectory's results: ``traj12/ekf_rmse_yaw_deg``,
+def flat_metrics(n: str, result: dict[str, Any]) -> dict[str, float]:
+    """MLflow metric names for one trajectory's results, by its name ``n``: ``traj12/ekf_rmse_yaw_deg``,
     ``traj12/velocity_error_mean_x``, ``traj12/floor_ekf_rmse_v_north`` etc."""
     def flatten(prefix: str, tree: Any) -> dict[str, float]:
         if isinstance(tree, dict):
@@ -205,7 +206,7 @@ def flat_metrics(n: int, result: dict[str, Any]) -> dict[str, float]:
 
 
 #: Where each file of a run folder goes among the MLflow run's artifacts (by name prefix).
-ARTIFACT_FOLDERS = {"R_traj": "R", "ekf_traj": "ekf", "smoothed_traj": "ekf", "pings_traj": "pings"}
+ARTIFACT_FOLDERS = {"R_": "R", "ekf_": "ekf", "smoothed_": "ekf", "pings_": "pings"}
 
 
 def log_folder(mlrun: tracking.Run, folder: Path) -> None:
@@ -219,7 +220,7 @@ def log_folder(mlrun: tracking.Run, folder: Path) -> None:
     mlrun.set_tags({f"model_{k}": str(v) for k, v in metrics.get("model", {}).items()})
     flat = {f"gauss_markov_{k}_{a}": x for k, d in metrics.get("gauss_markov", {}).items() for a, x in d.items()}
     for n, result in metrics["trajectories"].items():
-        flat.update(flat_metrics(int(n), result))
+        flat.update(flat_metrics(n, result))
     mlrun.log_metrics({**flat, "train_seconds": metrics["train_seconds"]})
     mlrun.set_tags({tracking.NOTE_TAG: headline(metrics)})
     for file in sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")):
