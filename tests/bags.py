@@ -96,10 +96,16 @@ class BagSpec:
     #: (first IMU message, seconds): the IMU's header stamps from that message on moved by the
     #: seconds, its arrival order kept (a driver's clock reset).
     stamp_shift: tuple[int, float] | None = None
+    #: Whether the IMU is written; the span [s] of the DVL, GT, depth and fixes written (a piece of
+    #: a split recording); every stamp's time scaled by ``time_scale`` (a clock that runs fast: the
+    #: rates measured from the stamps jitter from mission to mission).
+    imu: bool = True
+    window: tuple[float, float] | None = None
+    time_scale: float = 1.0
 
 
-def stamp(ts, t: float, seq: int = 0):
-    ns = START_NS + int(round(t * 1e9))
+def stamp(ts, t: float, seq: int = 0, scale: float = 1.0):
+    ns = START_NS + int(round(t * scale * 1e9))
     Time = ts.types["builtin_interfaces/msg/Time"]
     Header = ts.types["std_msgs/msg/Header"]
     time = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
@@ -131,17 +137,20 @@ def write_bag(path: Path, traj: Trajectory, spec: BagSpec) -> Path:
 
     imu = traj.imu
     keep = imu.t <= spec.imu_stop_s if spec.imu_stop_s is not None else np.ones(len(imu.t), bool)
+    keep &= spec.imu
+    inside_window = lambda t: spec.window is None or spec.window[0] <= t < spec.window[1]  # noqa: E731
+    at = lambda t: START_NS + int(t * spec.time_scale * 1e9)  # noqa: E731  the record time of stamp t
     inside = np.clip(imu.t, traj.gt.t[0], traj.gt.t[-1]) if traj.gt is not None else imu.t
     C_imu = euler_to_dcm(traj.gt.at(inside).euler) if spec.orientation else None
     order = list(np.flatnonzero(keep))
-    recorded = [START_NS + int(imu.t[k] * 1e9) for k in order]  # arrival order: a swap is recorded out of order
+    recorded = [at(imu.t[k]) for k in order]  # arrival order: a swap is recorded out of order
     for i in spec.swaps:
         order[i], order[i + 1] = order[i + 1], order[i]
     for j, k in enumerate(order):
         q = quat(ENU @ C_imu[k] @ FLU) if C_imu is not None else np.zeros(4)
         cov = zeros9.copy() if C_imu is not None else np.r_[-1.0, np.zeros(8)]
         shift = spec.stamp_shift[1] if spec.stamp_shift is not None and j >= spec.stamp_shift[0] else 0.0
-        msg = T["sensor_msgs/msg/Imu"](header=stamp(ts, imu.t[k] + shift, j), orientation=Q(q), orientation_covariance=cov,
+        msg = T["sensor_msgs/msg/Imu"](header=stamp(ts, imu.t[k] + shift, j, spec.time_scale), orientation=Q(q), orientation_covariance=cov,
                                        angular_velocity=V3(FLU @ imu.gyro[k]), angular_velocity_covariance=zeros9,
                                        linear_acceleration=V3(FLU @ imu.acc[k]), linear_acceleration_covariance=zeros9)
         data = ser(msg, "sensor_msgs/msg/Imu")
@@ -151,14 +160,18 @@ def write_bag(path: Path, traj: Trajectory, spec: BagSpec) -> Path:
 
     units_flu = spec.T @ FLU
     beams = traj.dvl.v @ spec.T.T  # exact beams of the recorded velocity at the DVL's geometry
+    msgtype = {"marine": "marine_acoustic_msgs/msg/Dvl", "waterlinked": "dvl_msgs/msg/DVL"}.get(
+        spec.dvl_type, "geometry_msgs/msg/TwistWithCovarianceStamped")
     for k, t in enumerate(traj.dvl.t):
+        if not inside_window(t):
+            continue
         v_flu = FLU @ traj.dvl.v[k]
         valid = np.ones(4, bool)
         if k in spec.invalid_pings:
             valid[spec.invalid_beam] = False
         if spec.dvl_type == "marine":
             msg = T["marine_acoustic_msgs/msg/Dvl"](
-                header=stamp(ts, t), velocity_mode=0, dvl_type=0, velocity=V3(v_flu), velocity_covar=zeros9 + 1e-4,
+                header=stamp(ts, t, 0, spec.time_scale), velocity_mode=0, dvl_type=0, velocity=V3(v_flu), velocity_covar=zeros9 + 1e-4,
                 altitude=20.0, course_gnd=0.0, speed_gnd=0.0, sound_speed=1500.0, beam_ranges_valid=1,
                 beam_velocities_valid=1, beam_unit_vec=[V3(u) for u in units_flu], range=np.full(4, 20.0),
                 range_covar=np.zeros(4), beam_quality=np.ones(4), beam_velocity=beams[k],
@@ -167,16 +180,16 @@ def write_bag(path: Path, traj: Trajectory, spec: BagSpec) -> Path:
         elif spec.dvl_type == "waterlinked":
             Beam = T["dvl_msgs/msg/DVLBeam"]
             msg = T["dvl_msgs/msg/DVL"](
-                header=stamp(ts, t), time=0.0, velocity=V3(v_flu), fom=0.01, covariance=zeros9, altitude=20.0,
+                header=stamp(ts, t, 0, spec.time_scale), time=0.0, velocity=V3(v_flu), fom=0.01, covariance=zeros9, altitude=20.0,
                 beams=[Beam(id=i, velocity=float(beams[k, i]), distance=20.0, rssi=-30.0, nsd=-90.0, valid=bool(valid[i]))
                        for i in range(4)], velocity_valid=True, status=0, form="json_v3")
             msgtype = "dvl_msgs/msg/DVL"
         else:
             tw = T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
                 linear=V3(v_flu), angular=V3(np.zeros(3))), covariance=np.zeros(36))
-            msg = T["geometry_msgs/msg/TwistWithCovarianceStamped"](header=stamp(ts, t), twist=tw)
+            msg = T["geometry_msgs/msg/TwistWithCovarianceStamped"](header=stamp(ts, t, 0, spec.time_scale), twist=tw)
             msgtype = "geometry_msgs/msg/TwistWithCovarianceStamped"
-        messages.append(("/dvl", START_NS + int(t * 1e9), ser(msg, msgtype)))
+        messages.append(("/dvl", at(t), ser(msg, msgtype)))
 
     if traj.gt is not None:
         g = traj.gt
@@ -184,23 +197,25 @@ def write_bag(path: Path, traj: Trajectory, spec: BagSpec) -> Path:
         C = euler_to_dcm(g.euler)
         v_flu = np.einsum("ia,kba,kb->ki", FLU, C, g.v_ned)  # FLU C_n^b v^n
         for k, t in enumerate(g.t):
+            if not inside_window(t):
+                continue
             if "gt" in spec.streams:
                 pose = T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
                     position=P3([e[k], n[k], u[k]]), orientation=Q(quat(ENU @ C[k] @ FLU))), covariance=np.zeros(36))
                 twist = T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
                     linear=V3(v_flu[k]), angular=V3(np.zeros(3))), covariance=np.zeros(36))
-                msg = T["nav_msgs/msg/Odometry"](header=stamp(ts, t), child_frame_id="base_link", pose=pose, twist=twist)
-                messages.append(("/odom", START_NS + int(t * 1e9), ser(msg, "nav_msgs/msg/Odometry")))
+                msg = T["nav_msgs/msg/Odometry"](header=stamp(ts, t, 0, spec.time_scale), child_frame_id="base_link", pose=pose, twist=twist)
+                messages.append(("/odom", at(t), ser(msg, "nav_msgs/msg/Odometry")))
             if "depth" in spec.streams:
                 p = 101325.0 + 1025.0 * 9.80665 * (-g.alt[k])
-                msg = T["sensor_msgs/msg/FluidPressure"](header=stamp(ts, t), fluid_pressure=p, variance=0.0)
-                messages.append(("/pressure", START_NS + int(t * 1e9), ser(msg, "sensor_msgs/msg/FluidPressure")))
+                msg = T["sensor_msgs/msg/FluidPressure"](header=stamp(ts, t, 0, spec.time_scale), fluid_pressure=p, variance=0.0)
+                messages.append(("/pressure", at(t), ser(msg, "sensor_msgs/msg/FluidPressure")))
             if "fix" in spec.streams and k % spec.fix_every == 0:
                 msg = T["sensor_msgs/msg/NavSatFix"](
-                    header=stamp(ts, t), status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
+                    header=stamp(ts, t, 0, spec.time_scale), status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
                     latitude=float(np.rad2deg(g.lat[k])), longitude=float(np.rad2deg(g.lon[k])), altitude=float(g.alt[k]),
                     position_covariance=np.diag([4.0, 4.0, 9.0]).ravel(), position_covariance_type=2)
-                messages.append(("/fix", START_NS + int(t * 1e9), ser(msg, "sensor_msgs/msg/NavSatFix")))
+                messages.append(("/fix", at(t), ser(msg, "sensor_msgs/msg/NavSatFix")))
 
     types = {"/imu": "sensor_msgs/msg/Imu", "/dvl": msgtype, "/odom": "nav_msgs/msg/Odometry",
              "/pressure": "sensor_msgs/msg/FluidPressure", "/fix": "sensor_msgs/msg/NavSatFix"}

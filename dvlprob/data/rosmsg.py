@@ -1,4 +1,5 @@
-"""ROS messages as the log's arrays: each stream's accepted types, the conventions of its frames
+"""ROS messages as the log's arrays: each stream's accepted types (the DVL's are matched by their
+fields, ``dvlprob.data.dvlmsg``), the conventions of its frames
 (REP-103 body FLU, REP-105 world ENU, or FRD/NED) turned exactly into the project's FRD/NED, and
 the decoding of one deserialised message, or of a run of ``sensor_msgs/Imu`` messages of one
 length as one array (``decode_imu_block``, checked against rosbags by ``block_agrees``)."""
@@ -11,7 +12,6 @@ from typing import Any
 import numpy as np
 
 from dvlprob.data.akit import DataError
-from dvlprob.dvl import N_BEAMS
 from dvlprob.rotations import dcm_to_euler
 
 #: Nanoseconds per second (header stamps are int64 ns).
@@ -19,10 +19,9 @@ NS = 1_000_000_000
 #: sensor_msgs/Imu after its header: orientation (4), its covariance (9), angular velocity (3),
 #: covariance (9), linear acceleration (3), covariance (9), all float64.
 IMU_DOUBLES = 37
-#: The accepted message types of each stream.
+#: The accepted message types of each stream but the DVL's (``dvlprob.data.dvlmsg``: by its fields).
 TYPES = {
     "imu": ("sensor_msgs/msg/Imu",),
-    "dvl": ("marine_acoustic_msgs/msg/Dvl", "dvl_msgs/msg/DVL", "geometry_msgs/msg/TwistWithCovarianceStamped"),
     "gt": ("nav_msgs/msg/Odometry",),
     "depth": ("sensor_msgs/msg/FluidPressure",),
     "fix": ("geometry_msgs/msg/PoseWithCovarianceStamped", "sensor_msgs/msg/NavSatFix"),
@@ -111,8 +110,6 @@ def decode_message(kind: str, msgtype: str, msg: Any) -> dict[str, Any]:
         return {"q": [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w],
                 "q_cov0": msg.orientation_covariance[0], "gyro": xyz(msg.angular_velocity),
                 "acc": xyz(msg.linear_acceleration)}
-    if kind == "dvl":
-        return decode_dvl(msgtype, msg)
     if kind == "gt":
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
         return {"p": xyz(p), "q": [o.x, o.y, o.z, o.w], "v": xyz(msg.twist.twist.linear)}
@@ -128,28 +125,6 @@ def decode_message(kind: str, msgtype: str, msg: Any) -> dict[str, Any]:
 
 def xyz(v: Any) -> list[float]:
     return [v.x, v.y, v.z]
-
-
-def decode_dvl(msgtype: str, msg: Any) -> dict[str, Any]:
-    """A DVL message's velocity (NaN when the DVL says it is invalid), beam velocities (NaN where a
-    beam is invalid) and beam unit vectors (NaN where the message has none)."""
-    nan4 = [np.nan] * N_BEAMS
-    if msgtype.endswith("TwistWithCovarianceStamped"):
-        return {"v": xyz(msg.twist.twist.linear), "beams": nan4, "units": [nan4[:3]] * N_BEAMS}
-    if msgtype.endswith("DVL"):  # Water Linked: beams[] with velocity and valid
-        beams = [b.velocity if b.valid else np.nan for b in msg.beams[:N_BEAMS]]
-        v = xyz(msg.velocity) if msg.velocity_valid else [np.nan] * 3
-        return {"v": v, "beams": beams + nan4[len(beams):], "units": [nan4[:3]] * N_BEAMS}
-    velocity = np.asarray(msg.beam_velocity, dtype=float)[:N_BEAMS]
-    valid = np.isfinite(velocity)
-    if hasattr(msg, "beam_velocity_covar") and len(msg.beam_velocity_covar):
-        valid &= np.asarray(msg.beam_velocity_covar, dtype=float)[:N_BEAMS] >= 0  # -1: invalid, the convention
-    if hasattr(msg, "beam_velocities_valid"):
-        valid &= bool(msg.beam_velocities_valid)
-    covar = np.asarray(msg.velocity_covar, dtype=float)
-    v = xyz(msg.velocity) if not (covar[0] < 0) else [np.nan] * 3
-    return {"v": v, "beams": np.where(valid, velocity, np.nan).tolist(),
-            "units": [xyz(u) for u in msg.beam_unit_vec[:N_BEAMS]]}
 
 
 def block_agrees(block: tuple[np.ndarray, np.ndarray], msg: Any) -> bool:
