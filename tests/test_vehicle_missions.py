@@ -1,0 +1,85 @@
+"""A vehicle's missions in one log folder (issue 41): rates measured per mission (they jitter), names
+that win over import numbers and name every output, a mission without GT that starts from its one
+surface fix, and a mission recorded in two bags that gives the run of the same mission in one."""
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from tests.bags import BagSpec, write_bag
+from tests.conftest import SMALL_SIM, run_app
+from dvlprob.data import importlog, logfolder
+from dvlprob.data.akit import load_trajectory
+
+TOPICS = ["--topic", "imu=/imu", "--topic", "dvl=/dvl"]
+RUN = ["tracking=off", "figures=false", "cache_dir=null", "estimator=ls_honest"]
+
+
+def sim(sim_root, n: int):
+    from dvlprob import config
+    from dvlprob.config.store import composed
+    from dvlprob.data import resolve_root
+
+    return load_trajectory(resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data), n)
+
+
+def test_missions_with_jittered_rates_share_a_folder_and_come_out_by_name(sim_root, tmp_path):
+    """Three missions whose clocks run 2e-5, -3e-5 and 4.7e-5 fast import into one folder (the
+    rates are each mission's); the mission named 2 (import number 1) and the one named 10 (number
+    2) are data.train=[2] and data.test=[10]: by number, [2] would be the mission named 10. Mission
+    survey has no GT and one fix, before the dive: it starts there and is navigated."""
+    log = tmp_path / "log"
+    specs = {"2": (1, 1 + 2e-5, ("gt",), []), "10": (3, 1 - 3e-5, ("gt",), ["--topic", "gt=/odom"]),
+             "survey": (2, 1 + 4.7e-5, ("gt", "depth", "fix"), ["--topic", "depth=/pressure", "--topic", "fix=/fix"])}
+    for name, (n, scale, streams, extra) in specs.items():
+        gt = ["--topic", "gt=/odom"] if name == "2" else []
+        path = write_bag(tmp_path / name, sim(sim_root, n), BagSpec(storage="mcap", streams=streams, orientation=True,
+                                                                    fix_every=1000, time_scale=scale))
+        assert importlog.main([str(path), "--out", str(log), "--mission", name, *TOPICS, *gt, *extra,
+                               "--origin", "32.86,34.92,0"]) == 0
+    vehicle = json.loads((log / "vehicle.json").read_text())
+    assert vehicle["version"] == 2 and "imu_rate_hz" not in vehicle and "origin" not in vehicle
+    rates = {name: logfolder.mission_info(log, logfolder.mission_number(log, name))["rates"]["imu"] for name in specs}
+    assert len(set(rates.values())) == 3 and all(abs(r - 100.0) < 0.01 for r in rates.values())
+    assert logfolder.missions(log) == {"10": 2, "2": 1, "survey": 3}
+    assert len(pd.read_parquet(log / "missions" / "survey" / "fix.parquet")) == 1
+    r = run_app("data=log", f"data.root={log}", "data.train=[2]", "data.test=[10,survey]", *RUN,
+                f"hydra.run.dir={tmp_path / 'run'}")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())["trajectories"]
+    assert set(m) == {"10", "survey"} and "ekf_rmse" in m["10"] and m["survey"]["scored"] is False
+    for f in ("ekf_10.csv", "pings_10.csv", "R_10.csv", "ekf_survey.csv", "ekf_survey.geojson"):
+        assert (tmp_path / "run" / f).is_file(), f
+    truth = sim(sim_root, 2).gt
+    first = pd.read_csv(tmp_path / "run" / "ekf_survey.csv").iloc[0]
+    assert abs(first.lat - truth.lat[0]) < 1e-6  # at its one fix (GT's first epoch), within ~6 m of it
+    assert "10 " in r.stdout and "survey" in r.stdout
+
+
+def test_a_mission_split_over_two_bags_runs_as_the_same_mission_in_one(sim_root, tmp_path):
+    """The IMU and the first 35 s of DVL and GT in one bag, the DVL and GT from 25 s on in the other
+    (10 s recorded by both): the same tables and the same metrics.json as from one bag."""
+    mission, train = sim(sim_root, 3), sim(sim_root, 1)
+    whole = write_bag(tmp_path / "whole", mission, BagSpec(storage="mcap"))
+    first = write_bag(tmp_path / "first.bag", mission, BagSpec(storage="ros1", window=(0.0, 35.0)))
+    second = write_bag(tmp_path / "second", mission, BagSpec(storage="sqlite3", imu=False, window=(25.0, 1e9)))
+    other = write_bag(tmp_path / "train", train, BagSpec(storage="mcap"))
+    metrics = []
+    for folder, bags in (("one", [whole]), ("two", [first, second])):
+        log = tmp_path / folder
+        assert importlog.main([str(other), "--out", str(log), "--mission", "t", *TOPICS, "--topic", "gt=/odom",
+                               "--origin", "32.86,34.92,0"]) == 0
+        assert importlog.main([*map(str, bags), "--out", str(log), "--mission", "m", *TOPICS, "--topic", "gt=/odom",
+                               "--origin", "32.86,34.92,0"]) == 0
+        r = run_app("data=log", f"data.root={log}", "data.train=[t]", "data.test=[m]", *RUN,
+                    f"hydra.run.dir={tmp_path / ('run_' + folder)}")
+        assert r.returncode == 0, r.stderr
+        metrics.append(json.loads((tmp_path / f"run_{folder}" / "metrics.json").read_text())["trajectories"])
+    streams = json.loads((tmp_path / "two" / "missions" / "m" / "mission.json").read_text())["streams"]
+    assert streams["imu"]["bags"] == [str(first)] and streams["dvl"]["bags"] == [str(first), str(second)]
+    assert streams["dvl"]["repeats"] == 10 and streams["dvl"]["count"] == len(mission.dvl.t)
+    for stream in ("imu", "dvl", "gt"):
+        a, b = (pd.read_parquet(tmp_path / f / "missions" / "m" / f"{stream}.parquet") for f in ("one", "two"))
+        pd.testing.assert_frame_equal(a, b)
+    assert metrics[0] == metrics[1] and np.isfinite(metrics[0]["m"]["ekf_rmse"]["v_north"])
