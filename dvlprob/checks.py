@@ -97,10 +97,11 @@ def dvl_table(reports: dict[str, dict]) -> str:
             return "-"
         return "/".join(format(x, fmt) for x in r) if isinstance(r, list) else format(r, fmt)
 
-    rows = [f"{'traj':>6} {'pings':>6} {'bad v':>5} {'bad beams':>11} {'tilt [deg]':>23} {'azimuth [deg]':>27} "
+    w = max([6, *map(len, reports)])
+    rows = [f"{'traj':>{w}} {'pings':>6} {'bad v':>5} {'bad beams':>11} {'tilt [deg]':>23} {'azimuth [deg]':>27} "
             f"{'LS-DVL rms x/y/z [m/s]':>22} {'noise [m/s]':>11} {'cov/noise x/y/z':>16}"]
     for n, r in reports.items():
-        rows.append(f"{n:>6} {r['pings']:>6} {r['invalid_velocity']:>5} {'/'.join(map(str, r['invalid_beams'])):>11} "
+        rows.append(f"{n:>{w}} {r['pings']:>6} {r['invalid_velocity']:>5} {'/'.join(map(str, r['invalid_beams'])):>11} "
                     f"{cells(r, 'geometry', 'tilt_deg', fmt='.2f'):>23} {cells(r, 'geometry', 'azimuth_deg', fmt='.1f'):>27} "
                     f"{cells(r, 'ls_vs_reported_mps', 'rms', fmt='.4f'):>22} {cells(r, 'beam_noise_mps', fmt='.4f'):>11} "
                     f"{cells(r, 'covariance', 'ratio', fmt='.2f'):>16}")

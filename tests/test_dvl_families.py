@@ -36,11 +36,13 @@ def imported(tmp_path, name: str, *args: str) -> tuple[int, str]:
     return importlog.main([*args, "--out", str(tmp_path / "log"), "--mission", name]), name
 
 
-@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "ros2"])
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+#: Every family in ROS 1 and ROS 2 (each Water Linked driver is for one of them).
+CASES = [(f, ros1) for f in sorted(FAMILIES) for ros1 in (True, False)
+         if not (f == "waterlinked_ros1" and not ros1) and not (f == "waterlinked_ros2" and ros1)]
+
+
+@pytest.mark.parametrize("family, ros1", CASES, ids=[f"{f}-{'ros1' if r else 'ros2'}" for f, r in CASES])
 def test_each_dvl_family_imports_by_its_fields_with_its_validity(family, ros1, tmp_path, capsys):
-    if (family == "waterlinked_ros1" and not ros1) or (family == "waterlinked_ros2" and ros1):
-        pytest.skip("each Water Linked driver is for one ROS")
     t, v = motion(60)
     path = write_dvl_bag(tmp_path / ("d.bag" if ros1 else "d"), t, v, A50, family, ros1, BAD_BEAMS, BAD_VELOCITY)
     assert importlog.main([str(path), "--out", str(tmp_path / "log"), "--mission", "m", "--topic", "dvl=/dvl"]) == 0

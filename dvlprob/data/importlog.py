@@ -31,7 +31,7 @@ from dvlprob.data.bag import KINDS, Stream, read_streams
 from dvlprob.data.dvlmsg import NAMES
 from dvlprob.data.rosmsg import NS, Frames
 from dvlprob.data.trajectory import Depth, DVLData, GroundTruth, IMUData, PositionFixes, Trajectory
-from dvlprob.dvl import N_BEAMS
+from dvlprob.dvl import N_BEAMS, UNIT_TOLERANCE
 from dvlprob.dvl_report import BeamGeometry, angle_deg, fit_beam_geometry
 from dvlprob.rotations import euler_to_dcm
 
@@ -139,8 +139,11 @@ def parse(args: list[str]) -> Options:
     units = None
     if a.beam_unit_vectors:
         units = [floats(r, 3, "--beam-unit-vectors", problems) for r in a.beam_unit_vectors.split(";")]
+        norms = np.linalg.norm(np.asarray(units, dtype=float), axis=1)
         if len(units) != N_BEAMS:
             problems.append(f"--beam-unit-vectors: {N_BEAMS} rows X,Y,Z separated by ';', got {len(units)}")
+        elif np.abs(norms - 1.0).max() > UNIT_TOLERANCE:
+            problems.append(f"--beam-unit-vectors: every row must be a unit vector, norms {np.round(norms, 6).tolist()}")
     return Options(a.bags, a.out, a.mission, topics, frames,
                    tuple(floats(a.origin, 3, "--origin", problems)) if a.origin else None, a.water_density,
                    a.air_pressure, floats(a.lever_arm, 3, "--lever-arm", problems),
@@ -248,7 +251,7 @@ def beam_geometry(traj: Trajectory, carried: np.ndarray | None, opts: Options) -
         print("beam geometry fitted on the DVL's velocity and beams (dvlprob.dvl_report), pooled over the vehicle's missions:")
         print(fit.table())
         if (fit.T[:, 2] < 0).any():
-            warnings.append(f"the fitted beams {[i + 1 for i in np.flatnonzero(fit.T[:, 2] < 0)]} point up (z < 0 in FRD): "
+            warnings.append(f"the fitted beams {[int(i) + 1 for i in np.flatnonzero(fit.T[:, 2] < 0)]} point up (z < 0 in FRD): "
                             "the DVL's frame is not the one assumed (--frame dvl=flu|frd)")
     if traj.dvl.beams is None:
         return None, "none", warnings
@@ -298,14 +301,17 @@ def summary_table(rows: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def import_bags(opts: Options) -> tuple[int, dict[str, dict[str, Any]], list[str]]:
-    """Read the bags, write their mission; returns the mission's number, the summary and the warnings."""
+def import_bags(opts: Options) -> tuple[int, dict[str, dict[str, Any]]]:
+    """Read the bags, write their mission (the warnings printed as found); returns the mission's
+    number and the summary."""
     streams = read_streams(opts.bags, opts.topics, opts.fields, opts.problems)
     streams["dvl"], dropped = joined_json(streams["dvl"], streams.get("dvl_json"), opts.dvl_stamp)
     traj, start, carried = mission(streams, opts)
     T, source, warnings = beam_geometry(traj, carried, opts)
     if dropped:
         warnings.append(f"--dvl-stamp validity: {dropped} ping(s) without a joined JSON report's time_of_validity dropped")
+    for w in warnings:  # before the vehicle file may refuse the mission
+        print(f"warning: {w}", file=sys.stderr)
     rows = summary(streams)
     vehicle = logfolder.Vehicle(beam_unit_vectors=T, beam_geometry=source, lever_arm_m=opts.lever_arm,
                                 mounting_deg=opts.mounting)
@@ -314,7 +320,7 @@ def import_bags(opts: Options) -> tuple[int, dict[str, dict[str, Any]], list[str
     origin = None if opts.origin is None else dict(zip(("lat_deg", "lon_deg", "alt_m"), opts.origin))
     number = logfolder.write_mission(opts.out, opts.mission, traj, start, ", ".join(str(b.resolve()) for b in opts.bags),
                                      rows, rates=rates, origin=origin)
-    return number, rows, warnings
+    return number, rows
 
 
 def main(args: list[str]) -> int:
@@ -322,13 +328,11 @@ def main(args: list[str]) -> int:
     exit 2 listing every problem at once."""
     try:
         opts = parse(args)
-        number, rows, warnings = import_bags(opts)
+        number, rows = import_bags(opts)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(summary_table(rows))
-    for w in warnings:
-        print(f"warning: {w}", file=sys.stderr)
     navigable = "" if "imu" in rows else " (no IMU: a mission to check with check-data, not to navigate)"
     print(f"mission {opts.mission} (number {number}) written to {opts.out}{navigable}")
     return 0

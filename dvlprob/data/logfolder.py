@@ -112,11 +112,12 @@ def read_vehicle(root: Path | str) -> Vehicle:
 def write_vehicle(root: Path, vehicle: Vehicle) -> None:
     """Write ``vehicle.json``; a folder that has one keeps it only when it describes the same DVL
     (geometry, installation): one folder is one vehicle, else a DataError. A fitted geometry is
-    replaced by the newer fit (pooled over more missions); a version 1 file is written as version 2."""
+    replaced by a newer fit (pooled over more missions) or by unit vectors given or carried by the
+    messages; a version 1 file is written as version 2."""
     path = Path(root) / VEHICLE_FILE
     if path.is_file():
         old = read_vehicle(root)
-        refit = old.beam_geometry == "fitted" and vehicle.beam_geometry == "fitted"
+        refit = old.beam_geometry == "fitted"  # a fit gives way to a newer fit, or to vectors given or carried
         same = ((old.beam_unit_vectors is None) == (vehicle.beam_unit_vectors is None)
                 and (refit or old.beam_unit_vectors is None
                      or np.allclose(old.beam_unit_vectors, vehicle.beam_unit_vectors, atol=1e-12))
@@ -128,7 +129,7 @@ def write_vehicle(root: Path, vehicle: Vehicle) -> None:
             for name in missions(root):
                 legacy_mission(Path(root) / MISSIONS / name / MISSION_FILE, old.legacy)
         vehicle = Vehicle(vehicle.beam_unit_vectors if refit else old.beam_unit_vectors, old.lever_arm_m,
-                          old.mounting_deg, old.beam_geometry)
+                          old.mounting_deg, vehicle.beam_geometry if refit else old.beam_geometry)
     Path(root).mkdir(parents=True, exist_ok=True)
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps(vehicle.as_json(), indent=2))
