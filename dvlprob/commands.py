@@ -29,6 +29,7 @@ from dvlprob.config import Config
 from dvlprob.config.store import composed
 from dvlprob.dvl import beam_matrix
 from dvlprob.data import load_trajectory, resolve_missions, resolve_root, trajectory_spans
+from dvlprob.data.trajectory import label_order
 
 
 #: Exit status of ``check-data`` when it flags a trajectory (bad input is 2, a tracking store down 3).
@@ -153,7 +154,7 @@ def check_data_command(args: list[str]) -> int:
         print("each trajectory's own lever arm against the common one (dvlprob.installation_test):")
         print(installation_test.table(mount.tests))
     write_json(opts["--json"], checks.check_json(results, np.asarray(lever)))
-    flagged = sorted(n for n, r in results.items() if r["flags"])
+    flagged = sorted((n for n, r in results.items() if r["flags"]), key=label_order)
     if flagged and not opts["--warn-only"]:
         print(f"error: check-data flags trajectories [{', '.join(flagged)}] (--warn-only to exit 0)", file=sys.stderr)
         return EXIT_FLAGGED

@@ -49,6 +49,19 @@ def test_log_so3_inverts_the_rotation_vector():
     np.testing.assert_allclose(log_so3(rotvec_to_dcm(phi)), phi, atol=1e-12)
 
 
+def check_rows(stdout: str) -> dict[str, str]:
+    """The rows of check-data's GT check table by trajectory (the DVL's own table comes before it,
+    the installation test's after it)."""
+    lines = stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if "dvl-gt raw" in line) + 1
+    rows = {}
+    for line in lines[start:]:
+        if not (line.split() and line.split()[0].isdigit()):
+            break
+        rows[line.split()[0]] = line
+    return rows
+
+
 def test_check_data_flags_a_corrupted_trajectory(tmp_path):
     """A copy of a clean simulated trajectory with a 0.5 deg/s gyro offset: the IMU checks flag
     it and name the failed check; the clean one passes."""
@@ -61,7 +74,7 @@ def test_check_data_flags_a_corrupted_trajectory(tmp_path):
     proc = run_app("check-data", "data=akit", f"data.root={tmp_path}", "data.train=[1]", "data.test=[2]",
                    f"dvl.lever_arm_m=[{','.join(map(str, LEVER))}]", "data.installation=configured", "--warn-only")
     assert proc.returncode == 0, proc.stderr
-    rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()}
+    rows = check_rows(proc.stdout)
     assert rows["1"].rstrip().endswith("ok")
     assert "IMU-GT rate RMS" in rows["2"] and "pure-INS attitude drift" in rows["2"]
     flagged = run_app("check-data", "data=akit", f"data.root={tmp_path}", "data.train=[1]", "data.test=[2]",
@@ -84,10 +97,7 @@ def test_akit_lever_arm_is_behind_the_imu_and_the_test_trajectories_pass(akit_ro
     assert "ekf.constraint_std_mps=[0.234,0.051] ekf.constraint_time_s=[28.6,3.8]" in proc.stdout
     proc = run_app("check-data", "data=akit", f"data.root={akit_root}", "data.train=[4]", "data.test=[12,13]",
                    "dvl.lever_arm_m=[-1.5,0,-0.3]", f"cache_dir={tmp_path}")
-    rows = {}  # the check table's rows (the installation test's come after them)
-    for line in proc.stdout.splitlines():
-        if line.split() and line.split()[0].isdigit():
-            rows.setdefault(line.split()[0], line)
+    rows = check_rows(proc.stdout)
     assert rows["12"].rstrip().endswith("ok") and rows["13"].rstrip().endswith("ok")
     assert "pure-INS attitude drift" in rows["4"]  # PROVENANCE.md: the rebuilt IMU of 4 disagrees with GT
 

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from tests.bags import BagSpec, write_bag
 from tests.conftest import SMALL_SIM, run_app
@@ -57,13 +58,17 @@ def test_missions_with_jittered_rates_share_a_folder_and_come_out_by_name(sim_ro
     assert "10 " in r.stdout and "survey" in r.stdout
 
 
-def test_a_mission_split_over_two_bags_runs_as_the_same_mission_in_one(sim_root, tmp_path):
-    """The IMU and the first 35 s of DVL and GT in one bag, the DVL and GT from 25 s on in the other
-    (10 s recorded by both): the same tables and the same metrics.json as from one bag."""
+@pytest.mark.parametrize("split", ["overlap", "processes"])
+def test_a_mission_split_over_two_bags_runs_as_the_same_mission_in_one(sim_root, tmp_path, split):
+    """``overlap``: the IMU and the first 35 s of DVL and GT in one bag, the DVL and GT from 25 s on
+    in the other (10 s recorded by both); ``processes``: the IMU in one bag, the DVL and GT in the
+    other. The same tables and the same metrics.json as from one bag."""
     mission, train = sim(sim_root, 3), sim(sim_root, 1)
     whole = write_bag(tmp_path / "whole", mission, BagSpec(storage="mcap"))
-    first = write_bag(tmp_path / "first.bag", mission, BagSpec(storage="ros1", window=(0.0, 35.0)))
-    second = write_bag(tmp_path / "second", mission, BagSpec(storage="sqlite3", imu=False, window=(25.0, 1e9)))
+    window, repeats = ((0.0, 35.0), (25.0, 1e9)) if split == "overlap" else ((0.0, 0.0), (0.0, 1e9)), \
+        (10 if split == "overlap" else 0)
+    first = write_bag(tmp_path / "first.bag", mission, BagSpec(storage="ros1", window=window[0]))
+    second = write_bag(tmp_path / "second", mission, BagSpec(storage="sqlite3", imu=False, window=window[1]))
     other = write_bag(tmp_path / "train", train, BagSpec(storage="mcap"))
     metrics = []
     for folder, bags in (("one", [whole]), ("two", [first, second])):
@@ -77,9 +82,43 @@ def test_a_mission_split_over_two_bags_runs_as_the_same_mission_in_one(sim_root,
         assert r.returncode == 0, r.stderr
         metrics.append(json.loads((tmp_path / f"run_{folder}" / "metrics.json").read_text())["trajectories"])
     streams = json.loads((tmp_path / "two" / "missions" / "m" / "mission.json").read_text())["streams"]
-    assert streams["imu"]["bags"] == [str(first)] and streams["dvl"]["bags"] == [str(first), str(second)]
-    assert streams["dvl"]["repeats"] == 10 and streams["dvl"]["count"] == len(mission.dvl.t)
+    assert streams["imu"]["bags"] == [str(first)]
+    assert streams["dvl"]["bags"] == ([str(first), str(second)] if split == "overlap" else [str(second)])
+    assert streams["dvl"]["repeats"] == repeats and streams["dvl"]["count"] == len(mission.dvl.t)
     for stream in ("imu", "dvl", "gt"):
         a, b = (pd.read_parquet(tmp_path / f / "missions" / "m" / f"{stream}.parquet") for f in ("one", "two"))
         pd.testing.assert_frame_equal(a, b)
     assert metrics[0] == metrics[1] and np.isfinite(metrics[0]["m"]["ekf_rmse"]["v_north"])
+
+
+def test_a_dvl_only_mission_is_checked_not_navigated_and_a_version_1_folder_still_reads(sim_root, tmp_path):
+    """A bag with the DVL alone imports as a mission that check-data reports on; a run that would
+    navigate it exits 2 naming the mission and the stream it lacks. A folder of layout version 1
+    (the rates and origin in vehicle.json) reads as before, and the next import writes version 2."""
+    log = tmp_path / "log"
+    train = write_bag(tmp_path / "t", sim(sim_root, 1), BagSpec(storage="mcap"))
+    dvl_only = write_bag(tmp_path / "d", sim(sim_root, 2), BagSpec(storage="mcap", imu=False))
+    assert importlog.main([str(train), "--out", str(log), "--mission", "t", *TOPICS]) == 0
+    assert importlog.main([str(dvl_only), "--out", str(log), "--mission", "dvl_only", "--topic", "dvl=/dvl"]) == 0
+    r = run_app("data=log", f"data.root={log}", "data.train=[t]", "data.test=[dvl_only]", *RUN,
+                f"hydra.run.dir={tmp_path / 'run'}")
+    assert r.returncode == 2 and "data.test: mission dvl_only has no IMU stream" in r.stderr, r.stderr
+    r = run_app("check-data", "data=log", f"data.root={log}", "data.train=[t]", "data.test=[dvl_only]", "cache_dir=null",
+                "--json", str(tmp_path / "c.json"), "--warn-only")
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "c.json").read_text())["trajectories"]
+    assert report["dvl_only"]["dvl"]["pings"] == len(sim(sim_root, 2).dvl.t) and "dvl_gt_rms_raw" not in report["dvl_only"]
+    # version 1: the rates and origin in vehicle.json, none in mission.json
+    tree = json.loads((log / "vehicle.json").read_text())
+    tree.update(version=1, imu_rate_hz=100.0, dvl_rate_hz=1.0, origin=None)
+    (log / "vehicle.json").write_text(json.dumps(tree))
+    for name in ("t", "dvl_only"):
+        path = log / "missions" / name / "mission.json"
+        mission = json.loads(path.read_text())
+        del mission["rates"], mission["origin"]
+        path.write_text(json.dumps(mission))
+    traj = logfolder.load_mission(log, logfolder.mission_number(log, "t"))
+    assert logfolder.mission_info(log, 1)["rates"] == {"imu": 100.0, "dvl": 1.0} and len(traj.imu.t) == 6000
+    assert importlog.main([str(train), "--out", str(log), "--mission", "t2", *TOPICS]) == 0
+    assert json.loads((log / "vehicle.json").read_text())["version"] == 2
+    assert json.loads((log / "missions" / "t" / "mission.json").read_text())["rates"] == {"imu": 100.0, "dvl": 1.0}

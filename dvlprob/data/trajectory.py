@@ -166,6 +166,11 @@ class PositionFixes:
     std: np.ndarray
 
 
+def label_order(label: str) -> tuple[bool, int, str]:
+    """A sort key for trajectory names (``Trajectory.label``): numbers in their order, then names."""
+    return (not label.isdigit(), int(label) if label.isdigit() else 0, label)
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """One trajectory's IMU, GT and DVL, and the stamps of the DVL samples its loader found

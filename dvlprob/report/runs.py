@@ -11,6 +11,7 @@ import pandas as pd
 from omegaconf import OmegaConf
 
 from dvlprob.config.store import CONF_DIR
+from dvlprob.data.trajectory import label_order
 from dvlprob.tracking import BASELINE_TAG, TITLE_TAG
 
 #: Estimator settings a kernel ablation varies; runs that differ in them get the ablation table.
@@ -55,7 +56,7 @@ def estimator_info(name: str, target: str | None = None) -> tuple[str, bool]:
 def trajectories(runs: pd.DataFrame) -> list[str]:
     """The names of the runs' trajectories (``traj<name>/`` metrics): numbers in order, then names."""
     names = {c.split("/")[0][4:] for c in runs.columns if c.startswith("traj") and "/velocity_rmse_" in c}
-    return sorted(names, key=lambda n: (not n.isdigit(), int(n) if n.isdigit() else 0, n))
+    return sorted(names, key=label_order)
 
 
 def collect(uri: str, experiment: str) -> pd.DataFrame:
