@@ -101,6 +101,7 @@ class BeamsNet(Estimator):
         mse = nn.MSELoss()
         self.history = fit(self.net, lambda batch: mse(self.net(batch[0], batch[1]), batch[2]), self.cfg.trainer,
                            data=(bw, iw, y), progress=self.progress, desc="beamsnet")
+        self.training = self.history.record()
         # constant R from the validation residuals (the same seeded split as the trainer's)
         _, val_idx = split(len(y), self.cfg.trainer.val_fraction, self.cfg.trainer.seed)
         idx = val_idx if len(val_idx) >= 2 * N_OUTPUTS else torch.arange(len(y))

@@ -142,6 +142,23 @@ def warm_start(model: MOGPRModel, state: dict) -> None:
     model.load_state_dict(taken, strict=False)
 
 
+#: The jitter a fit that cannot go on resumes with: the noise variance floor (standardised
+#: targets), gpytorch's ``psd_safe_cholesky``'s last float64 jitter (1e-8, times 10 on each of its
+#: 3 tries).
+JITTER_NOISE = 1e-6
+
+
+def add_jitter(model: MOGPRModel) -> None:
+    """Raise every noise variance of ``model``'s likelihood to at least ``JITTER_NOISE`` (jitter on
+    the diagonal of K + sigma^2 I): ``training.fit``'s ``jitter``."""
+    lik = model.likelihood
+    with torch.no_grad():
+        if lik.has_global_noise:
+            lik.noise = torch.clamp(lik.noise, min=JITTER_NOISE)
+        if lik.has_task_noise:
+            lik.task_noises = torch.clamp(lik.task_noises, min=JITTER_NOISE)
+
+
 def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: bool = False,
           desc: str = "gp", warm: tuple[dict, str] | None = None) -> History:
     """The configured optimiser on the exact NLL with the configured engine, or on the sparse
@@ -157,8 +174,9 @@ def train(model: MOGPRModel, cfg: GPConfig, inference: str = "exact", progress: 
     history = train_from_here(model, cfg, inference, progress, desc)
     history.warm_start = None if warm is None else warm[1]
     if first is not None:
-        history.start = {"every": every, "factorisations": first.evaluations, "loss": min(first.loss),
-                         "converged": first.converged, "seconds": first.seconds}
+        history.start = {"every": every, "factorisations": first.evaluations, "loss": first.record()["loss"],
+                         "converged": first.converged, "seconds": first.seconds, "rejected": first.rejected,
+                         "fallback": first.fallback or None}
         history.seconds += first.seconds
     return history
 
@@ -177,7 +195,8 @@ def subset_start(model: MOGPRModel, cfg: GPConfig, every: int) -> History:
     target (NLL / (n t)), so the hyperparameters it ends at are those of the same data seen less
     densely, and the fit on all n goes on from there."""
     ws = Workspace(len(model.train_targets[::every]), DTYPE)
-    return fit(model, lambda _: fast_nll(model, list(cfg.kernels), ws, every=every), cfg.trainer)
+    return fit(model, lambda _: fast_nll(model, list(cfg.kernels), ws, every=every), cfg.trainer,
+               jitter=lambda: add_jitter(model))
 
 
 def train_from_here(model: MOGPRModel, cfg: GPConfig, inference: str, progress: bool, desc: str) -> History:
@@ -192,7 +211,7 @@ def train_from_here(model: MOGPRModel, cfg: GPConfig, inference: str, progress: 
         loss = lambda _: fast_nll(model, list(cfg.kernels), ws)  # noqa: E731
     else:  # gpytorch
         loss = lambda _: gpytorch_loss(model)  # noqa: E731
-    return fit(model, loss, cfg.trainer, progress=progress, desc=desc)
+    return fit(model, loss, cfg.trainer, progress=progress, desc=desc, jitter=lambda: add_jitter(model))
 
 
 def kernel_spec(model: MOGPRModel, kernels: list[str], kept: list[bool] | None = None) -> KernelSpec:
