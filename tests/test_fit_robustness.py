@@ -117,7 +117,6 @@ SETS = {"slow": (0.2, 0.8, 0.02, 0.01), "hover": (-0.2, 0.2, 0.02, 0.01), "noisy
         "scale_3pct": (0.8, 2.2, 0.02, 0.03)}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("model", ["mogpr_sensor", "mogpr"])
 @pytest.mark.parametrize("name", sorted(SETS))
 def test_default_fits_on_sets_unlike_akit_end_finite_and_at_least_as_good_as_ls(name, model):
