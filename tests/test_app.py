@@ -130,8 +130,9 @@ def test_learned_estimators_run_end_to_end(tmp_path, dvlprob, estimator, extra):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["estimator"] == estimator and metrics["train_seconds"] > 0
     training = metrics["training"]  # the fit's record: L-BFGS (the GPs' default) stops on 5 iterations, unconverged; Adam's is a budget
-    if estimator == "beamsnet":
-        assert training is None
+    if estimator == "beamsnet":  # its epochs (the budget's, early stopping off), nothing rejected
+        assert training["optimizer"] == "adam" and training["iterations"] == 200 and training["rejected"] == 0
+        assert training["fallback"] is None
     else:
         assert training["optimizer"] == ("lbfgs" if estimator == "mogpr" else "adam") and training["iterations"] == 5
         assert training["factorisations"] >= 5 and training["converged"] is (False if estimator == "mogpr" else None)
