@@ -155,25 +155,24 @@ def joined_json(dvl: Stream, reports: Stream | None, stamp: str) -> tuple[Stream
     FOM and altitude where the message has none, the time of validity; with ``stamp="validity"``
     that time as each ping's stamp, the pings without one dropped (their count returned)."""
     values = dict(dvl.values)
-    values["validity_ns"] = np.full(len(dvl.stamps), -1.0)
+    values["validity_us"] = np.full(len(dvl.stamps), -1.0)
     if reports is None:
         return dvl, 0
     idx = wljson.join(dvl.record, dvl.values["v_raw"], reports.record, reports.values["v"])
     hit = idx >= 0
-    for key in ("cov", "fom", "altitude", "validity_ns"):
+    for key in ("cov", "fom", "altitude", "validity_us"):
         own = values[key]
         theirs = reports.values[key][np.maximum(idx, 0)]
-        missing = ~np.isfinite(own) if key != "validity_ns" else np.ones(own.shape, bool)
+        missing = ~np.isfinite(own) if key != "validity_us" else np.ones(own.shape, bool)
         values[key] = np.where(hit.reshape(-1, *[1] * (own.ndim - 1)) & missing, theirs, own)
-    dropped = 0
-    stamps = dvl.stamps
+    dropped, stamps, record = 0, dvl.stamps, dvl.record
     if stamp == "validity":
-        ok = values["validity_ns"] > 0
+        ok = values["validity_us"] > 0
         dropped = int(np.count_nonzero(~ok))
-        order = np.argsort(values["validity_ns"][ok], kind="stable")
-        values = {k: v[ok][order] for k, v in values.items()}
-        stamps = values["validity_ns"].astype(np.int64)
-    return Stream(dvl.kind, dvl.topic, dvl.msgtype, stamps, values, dvl.record, dvl.repeats, dvl.reordered, dvl.bags,
+        keep = np.flatnonzero(ok)[np.argsort(values["validity_us"][ok], kind="stable")]
+        values, record = {k: v[keep] for k, v in values.items()}, record[keep]
+        stamps = values["validity_us"].astype(np.int64) * wljson.NS_PER_US
+    return Stream(dvl.kind, dvl.topic, dvl.msgtype, stamps, values, record, dvl.repeats, dvl.reordered, dvl.bags,
                   dvl.family), dropped
 
 
@@ -199,12 +198,13 @@ def mission(streams: dict[str, Stream], opts: Options) -> tuple[Trajectory, int,
     filled = np.isfinite(beams).any() and not (np.nan_to_num(beams) == 0).all()  # UUV Simulator leaves them 0
     C = frames("dvl").vector(np.eye(3))  # a covariance into FRD: C S C^T
     cov = dvl.values["cov"].reshape(-1, 3, 3)
-    validity = dvl.values.get("validity_ns", np.full(len(dvl.stamps), -1.0))
+    validity = dvl.values.get("validity_us", np.full(len(dvl.stamps), -1.0))
     dvl_data = DVLData(t=sec(dvl.stamps), v=frames("dvl").vector(dvl.values["v"]), beams=beams if filled else None,
                        covariance=C @ cov @ C.T if np.isfinite(cov).any() else None,
                        fom=dvl.values["fom"] if np.isfinite(dvl.values["fom"]).any() else None,
                        altitude=dvl.values["altitude"] if np.isfinite(dvl.values["altitude"]).any() else None,
-                       t_validity=np.where(validity > 0, (validity - start) / NS, np.nan) if (validity > 0).any() else None)
+                       t_validity=np.where(validity > 0, (validity.astype(np.int64) * wljson.NS_PER_US - start) / NS, np.nan)
+                       if (validity > 0).any() else None)
     gt = None
     if "gt" in streams:
         g = streams["gt"]

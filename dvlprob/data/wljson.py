@@ -20,13 +20,14 @@ import numpy as np
 JOIN_FRACTION = 0.5
 #: A report's velocity and its ping's agree to this [m/s] (the driver copies the report's floats).
 SAME_VELOCITY_MPS = 1e-9
-US = 1_000
+#: Nanoseconds per microsecond (the reports' times are us).
+NS_PER_US = 1_000
 
 
 def parse(text: str) -> dict[str, np.ndarray] | None:
     """One report's velocity (3,), velocity_valid, covariance (9,) (NaN without), fom, altitude (NaN
-    when the DVL says -1) and time_of_validity [ns since the epoch] (-1 without); None for a
-    report that is not a velocity report or not JSON."""
+    when the DVL says -1) and time_of_validity [us since the epoch, exact in a float64 until 2255]
+    (-1 without); None for a report that is not a velocity report or not JSON."""
     try:
         r = json.loads(text)
     except (json.JSONDecodeError, TypeError):
@@ -37,7 +38,7 @@ def parse(text: str) -> dict[str, np.ndarray] | None:
     altitude = float(r.get("altitude", -1.0))
     return {"v": np.array([r["vx"], r["vy"], r["vz"]], dtype=float), "velocity_valid": float(bool(r.get("velocity_valid"))),
             "cov": cov, "fom": float(r.get("fom", np.nan)), "altitude": altitude if altitude >= 0 else np.nan,
-            "validity_ns": float(int(r["time_of_validity"]) * US) if "time_of_validity" in r else -1.0}
+            "validity_us": float(int(r["time_of_validity"])) if "time_of_validity" in r else -1.0}
 
 
 def join(ping_record_ns: np.ndarray, ping_v: np.ndarray, report_record_ns: np.ndarray, report_v: np.ndarray) -> np.ndarray:
