@@ -66,11 +66,12 @@ def test_each_dvl_family_imports_by_its_fields_with_its_validity(family, ros1, t
     assert np.abs(ls[good] - v[good]).max() < 1e-5
 
 
-def test_an_a50_like_dvl_gets_its_geometry_and_noise_from_its_own_log(tmp_path):
+def test_an_a50_like_dvl_gets_its_geometry_and_noise_from_its_own_log(tmp_path, capsys):
     """The A50's geometry, beam order and 3 mm/s beam noise, its velocity the LS of its noisy beams
     (as a DVL reports it), no unit vectors in its messages: the fitted beams within 0.3 deg, and
     check-data's MAD noise within 15% of 3 mm/s; its JSON reports joined (their covariance kept in
-    dvl.parquet and compared with the noise's), their time of validity as the stamps on request."""
+    dvl.parquet and compared with the noise's), their time of validity as the stamps on request; a
+    given geometry off the fit, and a wrong frame, warned of."""
     noise = 0.003
     t, v = motion(400, seed=1)
     rng = np.random.default_rng(2)
@@ -92,6 +93,14 @@ def test_an_a50_like_dvl_gets_its_geometry_and_noise_from_its_own_log(tmp_path):
     info = logfolder.mission_info(tmp_path / "log", logfolder.mission_number(tmp_path / "log", "a50_tov"))
     first = json.loads((tmp_path / "log" / "missions" / "a50" / "mission.json").read_text())
     assert info["start_ns"] == first["start_ns"] - 200_000_000
+    # a given geometry 2 deg off the fit, and a frame that turns the fitted beams up, are warned of
+    tilted = np.stack([unit(np.deg2rad(24.5), np.deg2rad(a)) for a in (135.0, -135.0, -45.0, 45.0)])
+    given = ";".join(",".join(f"{x:.12f}" for x in row) for row in tilted)
+    capsys.readouterr()
+    assert imported(tmp_path / "other", "a50", str(path), "--topic", "dvl=/dvl", f"--beam-unit-vectors={given}")[0] == 0
+    assert "given beam unit vectors are 2.00, 2.00, 2.00, 2.00 deg from the ones fitted" in capsys.readouterr().err
+    assert imported(tmp_path / "frd", "a50", str(path), "--topic", "dvl=/dvl", "--frame", "dvl=frd")[0] == 0
+    assert "the fitted beams [1, 2, 3, 4] point up" in capsys.readouterr().err
     r = run_app("check-data", "data=log", f"data.root={tmp_path / 'log'}", "data.train=[a50_tov]", "data.test=[a50]",
                 "cache_dir=null", "--json", str(tmp_path / "c.json"))
     assert r.returncode == 0, r.stderr
