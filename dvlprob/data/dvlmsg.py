@@ -38,8 +38,8 @@ DS_BEAM_COORDINATES = 0
 
 @dataclass(frozen=True)
 class Family:
-    """One DVL message family: the types known to carry it (for the docs and messages; matching is
-    by ``paths``), the paths of dvlprob's names in its definition (all must resolve), optional
+    """One DVL message family: the types known to carry it (docs/own_vehicle.md; matching is by
+    ``paths``), the paths of dvlprob's names in its definition (all must resolve), optional
     paths (read where they resolve), and its validity conventions: a negative covariance means
     invalid (``negative_covariance="invalid"``, the UUV Simulator/REP convention) or unknown; a
     velocity component at or below ``invalid_below`` is the vendor's invalid value; a beam range
@@ -51,7 +51,6 @@ class Family:
     optional: dict[str, str] = field(default_factory=dict)
     negative_covariance: str = "invalid"
     invalid_below: float | None = None
-    frame: str = "the DVL's own frame, z along its axis (down when mounted looking down)"
 
 
 #: The DVL message families, in the order they are tried.
@@ -75,8 +74,7 @@ FAMILIES: tuple[Family, ...] = (
     Family("nortek_dvl", ("nortek_dvl/msg/Dvl",), {"velocity": "velocity", "fom": "figureOfMerit"},
            invalid_below=NORTEK_INVALID_MPS),
     Family("twist", ("geometry_msgs/msg/TwistWithCovarianceStamped",),
-           {"velocity": "twist.twist.linear", "velocity_covariance": "twist.covariance"},
-           frame="the message's frame (REP-103 FLU unless --frame dvl=frd)"),
+           {"velocity": "twist.twist.linear", "velocity_covariance": "twist.covariance"}),
 )
 
 
