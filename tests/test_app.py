@@ -71,7 +71,6 @@ def test_ls_run_on_simulator_logs_to_mlflow(tmp_path, dvlprob):
     assert run.data.metrics["traj3/oracle_position_error_final_m"] == pytest.approx(ekf["oracle"]["position_error_final_m"])
 
 
-@pytest.mark.slow
 def test_ls_run_on_akit_in_the_papers_setup_is_the_pipeline_of_before_the_dvls_clock(tmp_path, dvlprob, akit_root):
     """LS on A-KIT (nothing to train, so data.train=[1]) in the paper's setup: one clock
     (``data.dvl_time_offsets=none``), GT at its own point with its velocity as recorded and no

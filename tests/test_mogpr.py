@@ -174,7 +174,6 @@ def test_mogpr_beats_ls_on_real_data_and_round_trips(akit_root, tmp_path):
     np.testing.assert_allclose(c2, cov, rtol=1e-8)
 
 
-@pytest.mark.slow
 def test_distribution_shift_ls_mean_falls_back_to_ls():
     """Trained on slow simulated missions (1.0-1.4 m/s), tested on fast ones (2.1-2.5 m/s): the
     LS-mean GP with a local residual kernel stays within 5% of LS; the zero-mean GP reverts

@@ -9,7 +9,7 @@ and v_E RMSE and its position RMSE of
   ``mogpr_sensor_smoothed``) and the perfect-model bound (``ls_honest data.truth=gt``): the table
   "The real DVL's own error, judged against GT";
 - the paper sweep's LS and MOGPR at the paper's bias 0.011 m/s: LS as in "The paper sweep", MOGPR
-  on every 4th training ping (n = 1100; the sweep's n = 4400 fit takes 325 s cold, beyond this
+  on every 8th training ping (n = 550; the sweep's n = 4400 fit takes 325 s cold, beyond this
   tier's budget): the same setup, the same code path.
 
 ``TOLERANCE``: 1% relative. A run reproduces its metrics to ~1e-9 on one machine; the tolerance
@@ -41,9 +41,17 @@ REFERENCE = {
                                {"12": (0.05806, 0.01439, 0.00849, 1.832), "13": (0.05995, 0.02014, 0.0144, 2.066)}),
     "paper/ls": (PAPER + ["estimator=ls"],
                  {"12": (0.0591, 0.01718, 0.01933, 2.88), "13": (0.06122, 0.01519, 0.01582, 2.229)}),
-    "paper/mogpr_n1100": (PAPER + ["estimator=mogpr", "estimator.subsample=4"],
-                          {"12": (0.04878, 0.02204, 0.00949, 5.276), "13": (0.05151, 0.02336, 0.01281, 4.041)}),
+    "paper/mogpr_n550": (PAPER + ["estimator=mogpr", "estimator.subsample=8"],
+                         {"12": (0.05323, 0.02487, 0.0106, 6.181), "13": (0.05425, 0.02164, 0.01115, 3.593)}),
 }
+
+
+@pytest.fixture(scope="session")
+def shared_cache(tmp_path_factory) -> str:
+    """One cache folder for the pinned runs: a calibration, a label set or a loaded trajectory is
+    computed once for all of them (the caches are keyed by what they are made from, so a run
+    reads back what it would compute)."""
+    return str(tmp_path_factory.mktemp("reference_cache"))
 
 
 def headline(result: dict) -> tuple[float, float, float, float]:
@@ -52,10 +60,11 @@ def headline(result: dict) -> tuple[float, float, float, float]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("reference_metrics")  # one process: A-KIT loaded and the floor navigated once
 @pytest.mark.parametrize("name", sorted(REFERENCE))
-def test_the_results_tables_headline_metrics_are_where_they_were_recorded(name, akit_root, tmp_path):
+def test_the_results_tables_headline_metrics_are_where_they_were_recorded(name, akit_root, tmp_path, shared_cache):
     overrides, pinned = REFERENCE[name]
-    r = run_app(*overrides, f"data.root={akit_root}", "tracking=off", "figures=false", "cache_dir=null",
+    r = run_app(*overrides, f"data.root={akit_root}", "tracking=off", "figures=false", f"cache_dir={shared_cache}",
                 f"hydra.run.dir={tmp_path}")
     assert r.returncode == 0, r.stderr
     got = json.loads((tmp_path / "metrics.json").read_text())["trajectories"]

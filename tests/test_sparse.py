@@ -170,7 +170,6 @@ def test_sparse_estimators_save_and_load(cls, inference):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.slow
 def test_sparse_sensor_is_as_accurate_as_the_exact_one():
     """n = 1000 simulated pings with a bias and a 1% scale factor: SGPR with 64 inducing points
     is within 3% of the exact sensor's velocity RMSE, and both are calibrated."""
