@@ -20,7 +20,7 @@ deserialised message by message. Every other stream is deserialised message by m
 from __future__ import annotations
 
 import sqlite3
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -221,8 +221,8 @@ def ordered(stream: Stream, raw: list[bytes]) -> Stream:
     for i in np.flatnonzero(repeat):
         repeat[i] = raw[order[i]] == raw[order[i - 1]]
     keep = order[~repeat]
-    return Stream(kind, topic, stream.msgtype, ts[~repeat], {k: v[keep] for k, v in stream.values.items()},
-                  stream.record[keep], int(repeat.sum()), int(np.count_nonzero(t < latest)), stream.bags, stream.family)
+    return replace(stream, stamps=ts[~repeat], values={k: v[keep] for k, v in stream.values.items()},
+                   record=stream.record[keep], repeats=int(repeat.sum()), reordered=int(np.count_nonzero(t < latest)))
 
 
 def merge(pieces: list[Stream]) -> Stream:
@@ -238,7 +238,6 @@ def merge(pieces: list[Stream]) -> Stream:
     flat = np.column_stack([values[k][order].reshape(len(t), -1) for k in values])
     same = np.concatenate([[False], (t[1:] == t[:-1]) & np.all((flat[1:] == flat[:-1]) | (np.isnan(flat[1:]) & np.isnan(flat[:-1])), 1)])
     keep = order[~same]
-    first = pieces[0]
-    return Stream(first.kind, first.topic, first.msgtype, t[~same], {k: v[keep] for k, v in values.items()}, record[keep],
-                  sum(p.repeats for p in pieces) + int(same.sum()), sum(p.reordered for p in pieces),
-                  [b for p in pieces for b in p.bags], first.family)
+    return replace(pieces[0], stamps=t[~same], values={k: v[keep] for k, v in values.items()}, record=record[keep],
+                   repeats=sum(p.repeats for p in pieces) + int(same.sum()), reordered=sum(p.reordered for p in pieces),
+                   bags=[b for p in pieces for b in p.bags])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -172,8 +172,7 @@ def joined_json(dvl: Stream, reports: Stream | None, stamp: str) -> tuple[Stream
         keep = np.flatnonzero(ok)[np.argsort(values["validity_us"][ok], kind="stable")]
         values, record = {k: v[keep] for k, v in values.items()}, record[keep]
         stamps = values["validity_us"].astype(np.int64) * wljson.NS_PER_US
-    return Stream(dvl.kind, dvl.topic, dvl.msgtype, stamps, values, record, dvl.repeats, dvl.reordered, dvl.bags,
-                  dvl.family), dropped
+    return replace(dvl, stamps=stamps, values=values, record=record), dropped
 
 
 def mission(streams: dict[str, Stream], opts: Options) -> tuple[Trajectory, int, np.ndarray | None]:

@@ -135,12 +135,19 @@ def write_vehicle(root: Path, vehicle: Vehicle) -> None:
         tmp.write_text(json.dumps(vehicle.as_json(), indent=2))
 
 
+def with_legacy(tree: dict, legacy: dict) -> dict:
+    """A mission file's tree with the rates and origin of a version 1 vehicle file where it has none."""
+    if "rates" not in tree:
+        tree = {**tree, "rates": {"imu": legacy.get("imu_rate_hz"), "dvl": legacy.get("dvl_rate_hz")},
+                "origin": legacy.get("origin")}
+    return tree
+
+
 def legacy_mission(path: Path, legacy: dict) -> None:
     """A version 1 mission file given the rates and origin its vehicle file held."""
     tree = json.loads(path.read_text())
     if "rates" not in tree:
-        tree["rates"] = {"imu": legacy.get("imu_rate_hz"), "dvl": legacy.get("dvl_rate_hz")}
-        tree["origin"] = legacy.get("origin")
+        tree = with_legacy(tree, legacy)
         with atomic_write(path) as tmp:
             tmp.write_text(json.dumps(tree, indent=2))
 
@@ -149,11 +156,7 @@ def mission_info(root: Path | str, number: int) -> dict:
     """Mission ``number``'s ``mission.json``, with its rates [Hz] (``rates``: imu, dvl) and origin
     (from a version 1 vehicle file where the mission has none)."""
     tree = json.loads((mission_folder(root, number) / MISSION_FILE).read_text())
-    if "rates" not in tree:
-        legacy = read_vehicle(root).legacy
-        tree["rates"] = {"imu": legacy.get("imu_rate_hz"), "dvl": legacy.get("dvl_rate_hz")}
-        tree["origin"] = legacy.get("origin")
-    return tree
+    return tree if "rates" in tree else with_legacy(tree, read_vehicle(root).legacy)
 
 
 def missions(root: Path | str) -> dict[str, int]:
