@@ -23,13 +23,13 @@ from typing import Callable
 
 import numpy as np
 
+from dvlprob.build import filter_setup
 from dvlprob.config import AIDS, DVL_STATES, EKFConfig, SimConfig
 from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import LeastSquares
 from dvlprob.nav import aiding
-from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMount, beam_updates, velocity_updates
 from dvlprob.nav.smoother import smooth
@@ -64,8 +64,8 @@ def main() -> None:
     beam_meas = beam_updates(beams, np.full(beams.shape, 0.02**2), janus_matrix(), mount)
     start = NavState.from_ground_truth(traj.gt, first_epoch(traj.imu, traj.gt))
     full = dataclasses.replace(EKFConfig(), dvl_states=list(DVL_STATES), aiding=list(AIDS), update="beams")
-    aids = aiding.simulate(traj.gt_at_pings, full, np.random.default_rng(0))
-    ekf12, ekf23 = INSDVLFilter(EKFConfig()), INSDVLFilter(full)
+    aids = aiding.simulate(traj.gt_at_pings, filter_setup(full).aiding, np.random.default_rng(0))
+    ekf12, ekf23 = filter_setup(EKFConfig()).filter(), filter_setup(full).filter()
     cases = {
         "12 states, velocity update": lambda: ekf12.run(traj.imu, start, traj.dvl.t, velocity_updates(v, R, mount, beams)),
         "12 states, beam update": lambda: ekf12.run(traj.imu, start, traj.dvl.t, beam_meas),

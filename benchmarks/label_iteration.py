@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from dvlprob import labels
 from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, DataConfig, DVLConfig, LSConfig, SimConfig
-from dvlprob.config.store import CONF_DIR
+from dvlprob.config.registry import CONF_DIR
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix
 from dvlprob.estimators import MOGPRSensor

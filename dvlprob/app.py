@@ -15,8 +15,8 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from dvlprob import config
-from dvlprob.config.store import CONF_DIR, register
-from dvlprob.data import DataError
+from dvlprob.config.registry import CONF_DIR, register
+from dvlprob.core import DataError
 
 log = logging.getLogger("dvlprob")
 #: Exit status for bad input (data or config values): distinct from Hydra's 1 for a crash.

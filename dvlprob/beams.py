@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from dvlprob.config import Config
-from dvlprob.data.akit import DataError
+from dvlprob.core import DataError
 from dvlprob.data.context import Context, build_context
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl import beam_matrix, drop_beams, error_scenario, simulate_beams
-from dvlprob.streams import BEAM_NOISE, MISSING_BEAMS, stream
+from dvlprob.random_streams import BEAM_NOISE, MISSING_BEAMS, stream
 
 
 def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:

@@ -24,11 +24,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from dvlprob import calibrate, checks, config, installation, installation_test, motion
+from dvlprob import config
+from dvlprob.calibration import calibrate, checks, installation, acceptance, motion
 from dvlprob.config import Config
-from dvlprob.config.store import composed
+from dvlprob.config.registry import composed
 from dvlprob.dvl import beam_matrix
-from dvlprob.data import load_trajectory, resolve_missions, resolve_root, trajectory_spans
+from dvlprob.data import load_trajectory
+from dvlprob.datasets import resolve_missions, resolve_root, trajectory_spans
 from dvlprob.data.trajectory import label_order
 
 
@@ -103,11 +105,11 @@ def calibrate_command(args: list[str]) -> int:
     cal = calibrate.cached_calibration(cfg.cache_dir, trajs, not opts["--fix-time-offsets"])
     std, tau = motion.motion_statistics(trajs)
     print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
-          f"(eq. (1) of dvlprob.calibrate):")
+          f"(eq. (1) of dvlprob.calibration.calibrate):")
     print(cal.table())
-    tests = installation_test.installation_tests(cfg.cache_dir, trajs, cal, list(cfg.data.train),
+    tests = acceptance.installation_tests(cfg.cache_dir, trajs, cal, list(cfg.data.train),
                                                  not opts["--fix-time-offsets"])
-    print(installation_test.table(tests))
+    print(acceptance.table(tests))
     warnings = checks.lever_arm_warnings(cal)
     warnings += [f"trajectory {n}'s own data reject the common lever arm (p = {r['p_value']:.2g})"
                  for n, r in tests.items() if r["rejects_common"]]
@@ -151,8 +153,8 @@ def check_data_command(args: list[str]) -> int:
               f"{cfg.data.dvl_time_offsets}")
         print(checks.check_table({n: r for n, r in results.items() if "dvl_gt_rms_raw" in r}))
     if mount is not None and mount.tests:
-        print("each trajectory's own lever arm against the common one (dvlprob.installation_test):")
-        print(installation_test.table(mount.tests))
+        print("each trajectory's own lever arm against the common one (dvlprob.calibration.acceptance):")
+        print(acceptance.table(mount.tests))
     write_json(opts["--json"], checks.check_json(results, np.asarray(lever)))
     flagged = sorted((n for n, r in results.items() if r["flags"]), key=label_order)
     if flagged and not opts["--warn-only"]:

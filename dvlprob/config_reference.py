@@ -17,7 +17,7 @@ from pathlib import Path
 
 from dvlprob import config
 from dvlprob.config.estimator import schema_tree
-from dvlprob.config.store import CONF_DIR
+from dvlprob.config.registry import CONF_DIR
 
 #: The schema of each conf group (``estimator`` has one per built-in, with the parts they share;
 #: ``dropout`` sets ``dvl`` keys, ``dvl_error`` too, and ``experiment`` whole sweeps, so they have

@@ -13,28 +13,28 @@ the smoothed velocity at the DVL's point in its configured frame,
 ``data.labels.source=gt`` gives GT there instead: what a perfect post-processing would give, the
 bound on what any self-supervised label can do for a model.
 
-A trajectory that ``check-data`` flags (``dvlprob.checks.check_trajectory``) is left out of the labelled
+A trajectory that ``check-data`` flags (``dvlprob.calibration.checks.check_trajectory``) is left out of the labelled
 set unless ``data.labels.include_flagged`` lists it. ``label_quality`` compares the labels with
 GT, where GT exists, so that every result can be traced to the quality of its labels.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from typing import Any
 
 import numpy as np
 
-from dvlprob.checks import check_lever_arm, check_trajectory
+from dvlprob.build import dvl_mount, filter_setup
+from dvlprob.calibration.checks import check_lever_arm, check_trajectory
 from dvlprob.config import Config, LSCovariance
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl import beam_matrix, least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.estimators.ls import LeastSquares
-from dvlprob.nav.measurements import DVLMount, beam_updates
+from dvlprob.nav.measurements import beam_updates
 from dvlprob.nav.mission import navigate, simulate_aiding, start_state
-from dvlprob.streams import LABEL_AIDING, stream
+from dvlprob.random_streams import LABEL_AIDING, stream
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +86,7 @@ def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarr
 def gt_labels(traj: Trajectory, cfg: Config) -> np.ndarray:
     """GT's velocity at the DVL in its configured frame when each ping measures
     (``Trajectory.gt_at_dvl``), ``(M, 3)`` [m/s]."""
-    mount = DVLMount.from_config(cfg.dvl)
+    mount = dvl_mount(cfg.dvl)
     return traj.gt_at_dvl(mount.lever_arm, mount.C_bd)
 
 
@@ -96,16 +96,16 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     (M, 3) [m/s], NaN on pings before the filter starts (the first epoch is its GT start). The
     beams go into the filter as LS with its honest R sees them, or corrected by ``sensor``'s
     ``predict_beams`` with its variances (an EM-style second pass, ``benchmarks/label_iteration.py``)."""
-    ekf = dataclasses.replace(cfg.ekf, update="beams", dvl_states=list(cfg.data.labels.dvl_states),
-                              aiding=list(cfg.data.labels.aiding), smoother="rts")
+    setup = filter_setup(cfg.ekf, update="beams", dvl_states=list(cfg.data.labels.dvl_states),
+                         aiding=list(cfg.data.labels.aiding), smoother="rts")
     if sensor is None:
         sensor = LeastSquares(covariance=LSCovariance.propagated, beam_noise_std=cfg.dvl.noise_std,
                               beam_pitch_deg=cfg.dvl.beam_pitch_deg, beam_unit_vectors=cfg.dvl.beam_unit_vectors)
     corrected, variance = sensor.predict_beams(beams)
-    mount = DVLMount.from_config(cfg.dvl)
-    aids = simulate_aiding(traj, ekf, stream(LABEL_AIDING, cfg.seed, traj.number))
+    mount = dvl_mount(cfg.dvl)
+    aids = simulate_aiding(traj, setup, stream(LABEL_AIDING, cfg.seed, traj.number))
     T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
-    _, sm = navigate(traj, beam_updates(corrected, variance, T, mount), ekf, aids,
+    _, sm = navigate(traj, beam_updates(corrected, variance, T, mount), setup, aids,
                      start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)

@@ -51,7 +51,7 @@ T = TypeVar("T")
 #: MLflow's limit on a parameter value's length (characters).
 MAX_PARAM_LENGTH = 6000
 CONFIG_KEY_TAG = "dvlprob.config_key"
-#: The content of the data files a run was made from (``dvlprob.run.store.data_key``).
+#: The content of the data files a run was made from (``dvlprob.run.cache.data_key``).
 DATA_KEY_TAG = "dvlprob.data_key"
 HEARTBEAT_TAG, HOST_TAG, PID_TAG = "dvlprob.heartbeat", "dvlprob.host", "dvlprob.pid"
 SWEEP_DIR_TAG = "dvlprob.sweep_dir"

@@ -4,7 +4,8 @@ import shutil
 import numpy as np
 import pytest
 
-from dvlprob.data.akit import DataError, load_trajectory, trajectory_files
+from dvlprob.data.akit import load_trajectory, trajectory_files
+from dvlprob.core import DataError
 
 
 def test_loads_real_trajectory(akit_root):

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from dvlprob import calibrate, motion
+from dvlprob.calibration import calibrate, motion
 from dvlprob.config import SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.sim import simulate_trajectory
@@ -129,8 +129,8 @@ def test_a_trajectory_installed_elsewhere_rejects_the_common_installation_and_is
     (the dispersion phi from the six themselves), and ``Installation.prepared`` moves GT of the
     six to the IMU's point by the common lever arm but leaves the seventh's GT at its configured
     point."""
-    from dvlprob.installation import Installation, TimeOffset
-    from dvlprob.installation_test import installation_tests
+    from dvlprob.calibration.installation import Installation, TimeOffset
+    from dvlprob.calibration.acceptance import installation_tests
 
     sim = SimConfig(duration_s=200.0, gt_samples=200, dvl_noise_std=0.01, lever_arm_m=[-1.5, 0.0, 0.3])
     shared = [simulate_trajectory(n, sim) for n in range(1, 7)]

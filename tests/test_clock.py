@@ -6,9 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from dvlprob import config, installation
+from dvlprob import config
+from dvlprob.calibration import installation
 from dvlprob.config import SimConfig
-from dvlprob.config.store import composed
+from dvlprob.config.registry import composed
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.rotations import cross
 from tests.conftest import run_app

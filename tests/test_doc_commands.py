@@ -131,7 +131,7 @@ def check_job(overrides: list[str], test_set: bool = True) -> int:
     config's checks (``data.test`` only with ``test_set``: calibrate does not use it) and the
     estimator's constructor; the number of jobs."""
     from dvlprob import config
-    from dvlprob.config.store import CONF_DIR, register
+    from dvlprob.config.registry import CONF_DIR, register
     from dvlprob.run.job import build_estimator
 
     register()

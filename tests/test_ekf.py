@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from dvlprob.build import state_layout, dvl_mount, filter_setup
 from dvlprob.config import AIDS, DVL_STATES, DVLConfig, EKFConfig, SimConfig
 from dvlprob.data.akit import load_trajectory
 from dvlprob.data.sim import simulate_trajectory
@@ -17,7 +18,7 @@ from dvlprob.nav.ekf import INSDVLFilter
 from dvlprob.nav.aiding import DepthMeasurement, PositionFix
 from dvlprob.nav.measurements import (BeamUpdate, DVLMount, MotionConstraint, VelocityUpdate, beam_updates,
                                      velocity_updates)
-from dvlprob.nav.states import DVLCalibration, FilterState, IMUSample, StateLayout
+from dvlprob.nav.states import DVLCalibration, FilterState, IMUSample
 from dvlprob.nav.ins import NavState, mechanize
 from dvlprob.rotations import euler_to_dcm, rotvec_to_dcm
 
@@ -90,10 +91,10 @@ def test_measurement_matrix_is_the_jacobian(lever_arm, mounting_deg):
     (1 + s) Exp(-[phi x]) C_b^d a^b, by rows of T for the beams, and zero for the other models."""
     C, v = euler_to_dcm(np.array([0.1, -0.05, 2.0])), np.array([1.2, -1.5, 0.1])
     w, a = np.array([0.01, -0.02, 0.05]), np.array([0.03, -0.02, 0.01])  # true body rate and dv^b/dt
-    layout = StateLayout.from_config(FULL)
+    layout = state_layout(FULL)
     x = FilterState(NavState(0.0, np.array([0.57, 0.61, -20.0]), v, C), layout, np.zeros(6),
                     DVLCalibration(0.01, np.deg2rad([0.3, -0.2, 1.0]), np.array([0.01, -0.01, 0.005, 0.0]), 0.3))
-    mount = DVLMount.from_config(DVLConfig(lever_arm_m=lever_arm, mounting_deg=mounting_deg))
+    mount = dvl_mount(DVLConfig(lever_arm_m=lever_arm, mounting_deg=mounting_deg))
     T = janus_matrix()
     models = {"velocity": VelocityUpdate(np.zeros(3), np.eye(3), mount),
               "beams": BeamUpdate.received(np.array([1.0, np.nan, 1.0, 1.0]), np.ones(4), T, mount),
@@ -130,7 +131,7 @@ def test_an_aid_is_predicted_at_the_time_it_was_taken():
     horizontally in the turns), where the epoch's own position is up to 0.27 m (depth) and 1.7 m
     (fix) away."""
     gt = simulate_trajectory(12, SimConfig()).gt
-    lag, layout = 0.7, StateLayout.from_config(dataclasses.replace(EKFConfig(), aiding=["depth"]))
+    lag, layout = 0.7, state_layout(dataclasses.replace(EKFConfig(), aiding=["depth"]))
     worst, moved = np.zeros(2), np.zeros(2)
     for i in range(1, len(gt.t)):
         x = FilterState(NavState.from_ground_truth(gt, i), layout)
@@ -153,7 +154,7 @@ def test_transition_matches_the_nonlinear_ins():
     est = NavState(start.t, start.pos, start.v + dx[:3], rotvec_to_dcm(dx[3:6]) @ start.C)
     truth_w = mechanize(start, imu_t, acc, gyro)
     est_w = mechanize(est, imu_t, acc - dx[6:9], gyro - dx[9:12])  # f_hat = f~ - b_hat, db = b_hat - b
-    f = INSDVLFilter(EKFConfig(covariance_interval_s=0.01))
+    f = filter_setup(EKFConfig(covariance_interval_s=0.01)).filter()
     Phi = np.linalg.multi_dot(f.discretize(start, truth_w)[0][::-1])
     predicted = Phi @ dx
     actual_dv = est_w.v[-1] - truth_w.v[-1]
@@ -215,7 +216,7 @@ def test_bad_imu_is_a_clear_error(damage):
         acc[700, 1] = np.nan
         match = r"IMU sample at t = 7.01 s is not finite"
     imu = type(traj.imu)(t=t, acc=acc, gyro=traj.imu.gyro)
-    f = INSDVLFilter(MATCHED)
+    f = filter_setup(MATCHED).filter()
     with pytest.raises(ValueError, match=match):
         f.run(imu, NavState.from_ground_truth(traj.gt, 0), traj.dvl.t,
               velocity_updates(traj.dvl.v, np.tile(1e-4 * np.eye(3), (30, 1, 1)), DVLMount()))
@@ -243,7 +244,7 @@ def test_without_extra_states_the_filter_is_todays(akit_root):
     traj = load_trajectory(akit_root, 12)
     beams = simulate_beams(traj.dvl.v, 0.011, 0.01, 0.02, np.random.default_rng(0))
     ls = LeastSquares(covariance="propagated", beam_noise_std=0.02)
-    mount = DVLMount.from_config(DVLConfig(lever_arm_m=[-1.6, 0.0, -0.7], mounting_deg=[0.0, 0.0, 0.5]))
+    mount = dvl_mount(DVLConfig(lever_arm_m=[-1.6, 0.0, -0.7], mounting_deg=[0.0, 0.0, 0.5]))
     updates = {"velocity": velocity_updates(*ls.predict(beams), mount, beams),
                "beams": beam_updates(*ls.predict_beams(beams), janus_matrix(), mount)}
     for name, measurements in updates.items():
@@ -264,31 +265,32 @@ def test_a_filter_run_is_made_once_per_process_for_the_same_inputs(monkeypatch):
 
     monkeypatch.setattr(mission, "solutions", memo.Remembered(mission.REMEMBERED_BYTES))
     runs = []
-    run = INSDVLFilter.run
-    monkeypatch.setattr(INSDVLFilter, "run", lambda self, *a, **k: runs.append(1) or run(self, *a, **k))
+    start = INSDVLFilter.start  # once per run
+    monkeypatch.setattr(INSDVLFilter, "start", lambda self, *a, **k: runs.append(1) or start(self, *a, **k))
+    setup = filter_setup(MATCHED)
     traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60, seed=3))
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(3)))
-    first, _ = mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
+    first, _ = mission.navigate(traj, velocity_updates(v, R, DVLMount()), setup)
     expected = first.v_ned.copy()
     first.v_ned[:] = 0.0
-    again, _ = mission.navigate(copy.deepcopy(traj), velocity_updates(v.copy(), R.copy(), DVLMount()), MATCHED)
+    again, _ = mission.navigate(copy.deepcopy(traj), velocity_updates(v.copy(), R.copy(), DVLMount()), setup)
     assert len(runs) == 1
     np.testing.assert_array_equal(again.v_ned, expected)
-    np.testing.assert_array_equal(again.P, mission.run_filter(traj, velocity_updates(v, R, DVLMount()), MATCHED)[0].P)
+    np.testing.assert_array_equal(again.P, mission.run_filter(traj, velocity_updates(v, R, DVLMount()), setup)[0].P)
     runs.clear()
     other = R.copy()
     other[5] *= 2.0
-    mission.navigate(traj, velocity_updates(v, other, DVLMount()), MATCHED)
-    _, smoothed = mission.navigate(traj, velocity_updates(v, R, DVLMount()), dataclasses.replace(MATCHED, smoother="rts"))
+    mission.navigate(traj, velocity_updates(v, other, DVLMount()), setup)
+    _, smoothed = mission.navigate(traj, velocity_updates(v, R, DVLMount()), filter_setup(MATCHED, smoother="rts"))
     assert len(runs) == 2 and smoothed is not None
     assert len(mission.solutions.results) == 3
     state = NavState(0.0, np.zeros(3), np.zeros(3), np.eye(3))
     assert memo.array_bytes((np.zeros(5), [state, state])) == 8 * (5 + 2 * (3 + 3 + 9))  # arrays in lists and fields
     monkeypatch.setattr(mission.solutions, "max_bytes", 0)  # a new run leaves only itself
-    mission.navigate(traj, velocity_updates(v, 3.0 * R, DVLMount()), MATCHED)
+    mission.navigate(traj, velocity_updates(v, 3.0 * R, DVLMount()), setup)
     assert len(runs) == 3 and len(mission.solutions.results) == 1
-    mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
-    mission.navigate(traj, velocity_updates(v, R, DVLMount()), MATCHED)
+    mission.navigate(traj, velocity_updates(v, R, DVLMount()), setup)
+    mission.navigate(traj, velocity_updates(v, R, DVLMount()), setup)
     assert len(runs) == 4 and len(mission.solutions.results) == 1
 
 

@@ -96,11 +96,48 @@ def test_the_library_layers_import_no_hydra_and_no_mlflow():
             seen.add(m)
             todo += edges[m]
     offenders = {m: sorted(external_imports(files[m]) & set(APP_ONLY)) for m in sorted(seen)}
-    assert "dvlprob.config.store" not in seen and "dvlprob.nav.ekf" in seen
+    assert "dvlprob.config.registry" not in seen and "dvlprob.nav.ekf" in seen
     assert not {m: bad for m, bad in offenders.items() if bad}
-    assert external_imports(files["dvlprob.config.store"]) & {"hydra"}  # the walk sees what it looks for
+    assert external_imports(files["dvlprob.config.registry"]) & {"hydra"}  # the walk sees what it looks for
 
 
 def test_no_module_is_longer_than_a_sitting():
     lengths = {module_name(p): len(p.read_text().splitlines()) for p in PACKAGE.rglob("*.py")}
     assert max(lengths.values()) > 250 and not {m: n for m, n in lengths.items() if n > MAX_MODULE_LINES}
+
+
+#: The layers, lowest first: a module may import from its own layer and those below, never from one
+#: above (docs/architecture.md). Each module is in the layer of the longest prefix listed.
+LAYERS = (
+    ("dvlprob.core", "dvlprob.units", "dvlprob.rotations", "dvlprob.earth", "dvlprob.files", "dvlprob.memo",
+     "dvlprob.timings", "dvlprob.random_streams"),
+    ("dvlprob.dvl", "dvlprob.dvl_report"),
+    ("dvlprob.data",),
+    ("dvlprob.metrics",),
+    ("dvlprob.nav",),
+    ("dvlprob.config",),
+    ("dvlprob.build", "dvlprob.datasets"),
+    ("dvlprob.calibration",),
+    ("dvlprob.estimators",),
+    ("dvlprob.beams", "dvlprob.labels"),
+    ("dvlprob.run", "dvlprob.commands", "dvlprob.figures", "dvlprob.tracking", "dvlprob.report", "dvlprob.sweep"),
+    ("dvlprob.app", "dvlprob.__main__", "dvlprob.config_reference", "dvlprob"),
+)
+
+
+def layer(module: str) -> int:
+    """The layer of ``module``: that of the longest prefix in ``LAYERS`` it starts with."""
+    best = max((p for ps in LAYERS for p in ps if module == p or module.startswith(p + ".")), key=len)
+    return next(i for i, ps in enumerate(LAYERS) if best in ps)
+
+
+def test_no_module_imports_one_from_a_layer_above_it():
+    edges = graph()
+    upward = sorted(f"{m} ({layer(m)}) -> {d} ({layer(d)})" for m, ds in edges.items() for d in ds if layer(d) > layer(m))
+    assert not upward, "\n".join(upward)
+    assert layer("dvlprob.nav.navigator") < layer("dvlprob.config") and layer("dvlprob.data.sim") < layer("dvlprob.config")
+
+
+def test_the_layer_test_sees_an_upward_import():
+    assert layer("dvlprob.nav.ekf") > layer("dvlprob.data.trajectory") and layer("dvlprob.run.job") > layer("dvlprob.nav")
+    assert layer("dvlprob.calibration.installation") == layer("dvlprob.calibration")

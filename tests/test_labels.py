@@ -179,8 +179,9 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
     from omegaconf import OmegaConf
 
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.run import job, store
+    from dvlprob.config.registry import composed
+    from dvlprob.run import job
+    from dvlprob.run import cache
 
     keys, models = [], []
     ungated = "ekf.gate_probability=null"  # the filter before issue 25
@@ -193,9 +194,9 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
                       [*one_clock, "estimator=beamsnet", "+dropout=p25"]):
         node = composed(overrides)
         params = OmegaConf.to_container(node, resolve=True)
-        keys.append(store.result_key(params, 1))
+        keys.append(cache.result_key(params, 1))
         # a root that resolves to itself anywhere, so that the model keys do not depend on the checkout
-        models.append(store.model_key(params, Path("/data/A-KIT"), job.build_estimator(config.load(node))))
+        models.append(cache.model_key(params, Path("/data/A-KIT"), job.build_estimator(config.load(node))))
     # result keys from the commit before issue 19, model keys from the one before issue 23
     assert keys == ["8a911f136ed1d155", "607999eeb676a6b9", "34c835bf9245cad4", "a751cdf4cf5b29ff"]
     assert models == ["84a7f524bc2fca8c", "e5dd3460ba2c18f6", "74c89bb5d9d9fa83", "76d569020adc6258"]

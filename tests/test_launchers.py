@@ -6,7 +6,7 @@ end to end through submitit_local in tests/test_tracking.py."""
 import pytest
 from hydra import compose, initialize_config_dir
 
-from dvlprob.config.store import CONF_DIR, register
+from dvlprob.config.registry import CONF_DIR, register
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 LAUNCHERS = {"joblib": "JoblibLauncher", "submitit_local": "LocalLauncher", "slurm": "SlurmLauncher"}

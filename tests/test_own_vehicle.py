@@ -108,8 +108,8 @@ def test_a_run_on_the_exported_log_equals_akit(akit_root, tmp_path):
 def sim_mission(sim_root):
     """Simulated mission 3 of the small set (60 s) with GT."""
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.data import resolve_root
+    from dvlprob.config.registry import composed
+    from dvlprob.datasets import resolve_root
 
     root = resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data)
     return load_trajectory(root, 3)
@@ -240,8 +240,8 @@ def test_the_simulator_records_eq7_beams(sim_root):
     common beam bias b reads as b / cos(20 deg) on LS's z, noise 0.02 per beam), in a simulated set
     of its own; the default set records none."""
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.data import resolve_root
+    from dvlprob.config.registry import composed
+    from dvlprob.datasets import resolve_root
     from dvlprob.dvl import janus_matrix
 
     cfg = config.load(composed([*SMALL_SIM, f"data.root={sim_root}", "data.beams=recorded", "dvl.bias=0.05"]))
@@ -261,8 +261,8 @@ def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tm
     is scored on mission 3, which has GT. The recorded beams are exact (the bag's T v), so the
     learned model's per-ping error is the labels' alone."""
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.data import resolve_root
+    from dvlprob.config.registry import composed
+    from dvlprob.datasets import resolve_root
 
     root = resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data)
     log = tmp_path / "log"

@@ -15,7 +15,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from dvlprob import config
-from dvlprob.config.store import composed
+from dvlprob.config.registry import composed
 from dvlprob.run.job import preflight
 
 from tests.conftest import SMALL_SIM, run_app
@@ -81,8 +81,8 @@ def test_a_users_estimator_runs_end_to_end_from_its_own_package_and_conf(tmp_pat
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert metrics["estimator"] == "toy" and metrics["complete"]
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.data import resolve_root
+    from dvlprob.config.registry import composed
+    from dvlprob.datasets import resolve_root
 
     v = load_trajectory(resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data), 3).dvl.v
     rmse = metrics["trajectories"]["3"]["velocity_rmse"]

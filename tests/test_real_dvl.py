@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dvlprob import calibrate
+from dvlprob.calibration import calibrate
 from dvlprob.config import SimConfig
-from dvlprob.correction import fit_correction
+from dvlprob.calibration.correction import fit_correction
 from dvlprob.data.sim import simulate_trajectory
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.estimators import CalibratedLeastSquares, LeastSquares

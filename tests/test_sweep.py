@@ -13,7 +13,7 @@ import pytest
 
 from dvlprob import report
 from dvlprob.estimators import LeastSquares
-from dvlprob.run import store
+from dvlprob.run import cache
 from tests.conftest import SMALL_SIM, run_app
 
 
@@ -51,9 +51,9 @@ def test_rerun_fills_in_only_what_is_missing_and_reuses_trained_models(tmp_path,
 
 
 def cached_ls(tmp_path, key, fit):
-    """``store.cached_model`` of an LS model with this key under ``tmp_path/cache``, trained by
+    """``cache.cached_model`` of an LS model with this key under ``tmp_path/cache``, trained by
     ``fit`` (which returns the training time)."""
-    return store.cached_model(str(tmp_path / "cache"), key, LeastSquares(), LeastSquares, fit, "data")
+    return cache.cached_model(str(tmp_path / "cache"), key, LeastSquares(), LeastSquares, fit, "data")
 
 
 def test_parallel_jobs_that_share_a_model_train_it_once(tmp_path):
@@ -173,7 +173,7 @@ def test_a_cached_model_of_an_older_format_is_trained_again(tmp_path, caplog):
     path = tmp_path / "cache" / "ls-old.pt"
     path.parent.mkdir()
     torch.save({"T": torch.eye(3)}, path)  # a state without the keys the current LS saves
-    store.record_data(path, "data")  # made from the same data
+    cache.record_data(path, "data")  # made from the same data
     with caplog.at_level("WARNING", logger="dvlprob"):
         _, seconds = cached_ls(tmp_path, "old", fit)
     assert "does not load" in caplog.text and fits == [1] and seconds == 1.0

@@ -168,12 +168,12 @@ def test_a_model_cache_write_killed_midway_is_never_loaded(tmp_path):
     the next job finds no model, trains and writes one that loads. (The writer is a child forked
     from this process, whose save writes the first bytes of a torch file and then SIGKILLs it.)"""
     from dvlprob.estimators import LeastSquares
-    from dvlprob.run import store
+    from dvlprob.run import cache
 
     fits = []
 
     def cached():
-        return store.cached_model(str(tmp_path / "cache"), "k", LeastSquares(), LeastSquares,
+        return cache.cached_model(str(tmp_path / "cache"), "k", LeastSquares(), LeastSquares,
                                   lambda est: fits.append(1) or 1.0, "data")
 
     pid = os.fork()

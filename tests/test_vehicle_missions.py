@@ -19,8 +19,8 @@ RUN = ["tracking=off", "figures=false", "cache_dir=null", "estimator=ls_honest"]
 
 def sim(sim_root, n: int):
     from dvlprob import config
-    from dvlprob.config.store import composed
-    from dvlprob.data import resolve_root
+    from dvlprob.config.registry import composed
+    from dvlprob.datasets import resolve_root
 
     return load_trajectory(resolve_root(config.load(composed([*SMALL_SIM, f"data.root={sim_root}"])).data), n)
 

@@ -2,7 +2,7 @@
 # A vehicle's own logs: a folder of the dvlprob-log layout (docs/own_vehicle.md), made by
 # `python -m dvlprob import-log BAG --out DIR --mission NAME ...` or `python -m dvlprob export-log data=akit --out DIR`.
 # Schema: dvlprob.config.DataConfig. The DVL's beam geometry and installation are the vehicle's,
-# from DIR/vehicle.json (the ${vehicle:...} resolver, dvlprob.config.store; data comes after dvl
+# from DIR/vehicle.json (the ${vehicle:...} resolver, dvlprob.config.registry; data comes after dvl
 # in conf/config.yaml, so these win over dvl/janus.yaml, and a command-line dvl.* over them).
 data:
   name: log

@@ -6,7 +6,7 @@ train: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
 test: [12, 13]
 truth: dvl
 reference: dvl     # what per-ping scores judge against: dvl (the recorded DVL, the paper's) | gt (GT at the DVL)
-dvl_time_offsets: none   # none | gt | imu: each trajectory's DVL clock offset (dvlprob.installation)
+dvl_time_offsets: none   # none | gt | imu: each trajectory's DVL clock offset (dvlprob.calibration.installation)
 installation: configured # configured (dvl.lever_arm_m) | calibrated (dvlprob calibrate on data.train)
 gt_velocity: recorded    # recorded | track (GT's velocity scaled and turned onto GT's positions)
 beams: synthesized       # synthesized (eq. 7 on the truth velocity) | recorded (the simulated DVL's own beams)

@@ -1,5 +1,5 @@
 # LS with a correction of the DVL's systematic error fitted on the run's training labels and applied
-# as a fixed one (dvlprob.estimators.ls_calibrated, dvlprob.correction): mounting = scale factor and
+# as a fixed one (dvlprob.estimators.ls_calibrated, dvlprob.calibration.correction): mounting = scale factor and
 # misalignment (the classical DVL calibration), linear = a 3x3 matrix and an offset. On GT labels it
 # is ls_calibrated. Schema: dvlprob.config.estimator.CalibratedLSConfig.
 defaults:

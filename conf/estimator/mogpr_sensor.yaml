@@ -1,5 +1,5 @@
 # MOGPRSensor: the GP as the DVL's forward error model, velocity -> beam residual, inverted per
-# ping by weighted Gauss-Newton (dvlprob.estimators.mogpr_sensor). Schema: dvlprob.config.estimator.MOGPRSensorConfig.
+# ping by weighted Gauss-Newton (dvlprob.estimators.mogpr.sensor). Schema: dvlprob.config.estimator.MOGPRSensorConfig.
 defaults:
   - schema_mogpr_sensor
 _target_: dvlprob.estimators.MOGPRSensor

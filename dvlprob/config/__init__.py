@@ -9,7 +9,9 @@ allowed values and check, so that every option is checked before any data is loa
 The YAML files under ``conf/`` hold the values; these classes hold the schema and defaults.
 """
 
-from dvlprob.config.data import PAPER_TEST, PAPER_TRAIN, DataConfig, IMUErrorConfig, LabelsConfig, SimConfig, VelocityTruth
+from dvlprob.config.data import PAPER_TEST, PAPER_TRAIN, DataConfig, LabelsConfig
+from dvlprob.data.sim import IMUErrorConfig, SimConfig
+from dvlprob.data.trajectory import VelocityTruth
 from dvlprob.config.dvl import DVLConfig
 from dvlprob.config.ekf import AIDS, DVL_STATES, EKFConfig
 from dvlprob.config.error_model import ErrorModelConfig

@@ -4,12 +4,13 @@ the regression target and the self-supervised labels, and its check."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any, List, Optional
 
 from omegaconf import MISSING
 
 from dvlprob.config.ekf import AIDS, DVL_STATES
+from dvlprob.data.sim import MANOEUVRES, SimConfig
+from dvlprob.data.trajectory import VelocityTruth
 from dvlprob.config.rules import at_least, names, one_of
 
 #: A-KIT split used by the paper: train on trajectories 1-11, test on 12 and 13.
@@ -17,10 +18,8 @@ PAPER_TRAIN = list(range(1, 12))
 PAPER_TEST = [12, 13]
 #: Where the self-supervised labels come from (``data.labels.source``).
 LABEL_SOURCES = ("smoother", "gt")
-#: What the simulator's mission planner can draw between straight legs (``data.sim.manoeuvres``).
-MANOEUVRES = ("turn", "speed", "depth")
 #: Where each trajectory's DVL clock offset comes from (``data.dvl_time_offsets``) and the DVL's
-#: lever arm (``data.installation``; ``dvlprob.installation``).
+#: lever arm (``data.installation``; ``dvlprob.calibration.installation``).
 TIME_OFFSET_SOURCES = ("none", "gt", "imu")
 INSTALLATIONS = ("configured", "calibrated")
 #: GT's velocity as recorded or on its track (``data.gt_velocity``).
@@ -29,89 +28,6 @@ GT_VELOCITIES = ("recorded", "track")
 REFERENCES = ("dvl", "gt")
 #: Which beams the estimators see (``data.beams``): eq. (eqn:7) on the truth velocity, or the DVL's own.
 BEAM_SOURCES = ("synthesized", "recorded")
-
-
-class VelocityTruth(str, Enum):
-    """Which velocity is the regression target and the reference for velocity RMSE."""
-
-    dvl = "dvl"  # the recorded DVL velocity (the paper's training pairs (beams, v^DVL))
-    gt = "gt"  # GT velocity rotated into the body frame, C_n^b v^n
-    # self-supervised: beams and test reference as ``dvl``; the training labels are the RTS-smoothed
-    # velocity of the self-calibrating filter on each training trajectory (``dvlprob.labels``)
-    smoothed = "smoothed"
-
-
-@dataclass
-class IMUErrorConfig:
-    """Navigation-grade IMU errors of the simulator; 1-sigma values of the navigation-grade class
-    in Groves 2013, Tables 4.1-4.3 (bias 0.01 deg/h and 50 ug; ARW 0.002 deg/sqrt(h); VRW
-    30 ug/sqrt(Hz))."""
-
-    #: Off: an error-free IMU (the truth's specific force and rate).
-    enabled: bool = True
-    #: Constant gyro bias std [deg/h], drawn per axis and trajectory.
-    gyro_bias_dph: float = 0.01
-    #: Gyro angle random walk [deg/sqrt(h)].
-    gyro_arw_dpsh: float = 0.002
-    #: Constant accelerometer bias std [ug], drawn per axis and trajectory.
-    accel_bias_ug: float = 50.0
-    #: Accelerometer velocity random walk [ug/sqrt(Hz)].
-    accel_vrw_ug_rthz: float = 30.0
-    #: Output resolution (A-KIT logs 4 decimals: 1e-4); 0 disables quantisation.
-    quantization: float = 0.0
-
-
-@dataclass
-class SimBeamsConfig:
-    """What the simulated DVL records as its beams (``data.beams=recorded`` on ``data=sim``): eq.
-    (eqn:7) on its recorded velocity at its geometry, with the run's ``dvl`` error (``config.load``
-    copies it here, so that only such a run has a simulated set of its own)."""
-
-    bias: float = 0.0
-    scale_factor: float = 0.0
-    noise_std: float = 0.0
-    beam_pitch_deg: float = 20.0
-    beam_unit_vectors: Optional[List[Any]] = None
-
-
-@dataclass
-class SimConfig:
-    """Snapir-like mission simulator (``dvlprob.data.sim``)."""
-
-    #: Missions to simulate (numbered 1..n, each from its own seeded stream).
-    n_trajectories: int = 13
-    #: Length of each mission [s].
-    duration_s: float = 400.0
-    #: IMU sampling rate [Hz].
-    imu_rate_hz: float = 100.0
-    #: GT/DVL samples per trajectory; null: one per second of ``duration_s``, as A-KIT (400 over
-    #: 400 s, dt = 400/399 s), so that long missions (``duration_s``) keep the 1 Hz DVL.
-    gt_samples: Optional[int] = None
-    #: Manoeuvres the mission planner draws between straight legs: ``turn``, ``speed`` (speed
-    #: changes), ``depth`` (depth changes, with pitch). Empty: one straight leg at constant speed
-    #: and depth, where a DVL scale factor is not observable online.
-    manoeuvres: List[str] = field(default_factory=lambda: list(MANOEUVRES))
-    #: Missions flown without manoeuvres whatever ``manoeuvres`` says: one straight leg at
-    #: constant speed and depth, as a survey line (a test mission that does not observe the DVL).
-    straight: List[int] = field(default_factory=list)
-    #: Range of the mission's forward speeds [m/s] (A-KIT: 1-2.5).
-    speed_min: float = 1.0
-    speed_max: float = 2.5
-    #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
-    dvl_noise_std: float = 0.0
-    #: The simulated DVL's clock offset [s]: its sample stamped t is the velocity at t + d (the YAML
-    #: ties it to ``dvl.true_time_offset_s``).
-    dvl_time_offset_s: float = 0.0
-    #: Where the simulated DVL sits (body frame, m) and how it is turned (roll, pitch, yaw of
-    #: its frame, deg); the DVL file then holds ``C_b^d (v^b + w_ib^b x l)`` (the YAML ties
-    #: both to ``dvl.*``).
-    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    #: Seed of the missions' plans and IMU errors (mission n uses the stream (seed, n)).
-    seed: int = 0
-    imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
-    #: The DVL's recorded beams (null: it records its velocity only, as A-KIT's DVL files).
-    beams: Optional[SimBeamsConfig] = None
 
 
 @dataclass
@@ -170,14 +86,14 @@ class DataConfig:
     #: ``configured`` (``gt_lever_arm_m`` as given) or ``calibrated``: GT's point from ``python -m dvlprob
     #: calibrate`` on the training trajectories (eq. (1) sees the DVL against GT, ``dvl.lever_arm_m``
     #: minus GT's point; fitted jointly with the clock offsets unless ``dvl_time_offsets=none``;
-    #: ``dvlprob.installation``).
+    #: ``dvlprob.calibration.installation``).
     installation: str = "configured"
     #: GT's velocity ``recorded`` (as the file has it) or on its ``track``: per trajectory, its
     #: horizontal part scaled and turned to agree with GT's own positions (``GroundTruth.track_fit``;
     #: on A-KIT they disagree by -0.8% to +0.5% and -0.2 to +0.1 deg per trajectory, and the DVL
-    #: against the track has one error on all of them; ``dvlprob.installation``).
+    #: against the track has one error on all of them; ``dvlprob.calibration.installation``).
     gt_velocity: str = "recorded"
-    #: Each trajectory's DVL clock offset d (its sample stamped t measures at t + d; ``dvlprob.installation``):
+    #: Each trajectory's DVL clock offset d (its sample stamped t measures at t + d; ``dvlprob.calibration.installation``):
     #: ``none`` (d = 0, one clock), ``gt`` (fitted against GT jointly with the installation,
     #: ``python -m dvlprob calibrate``: a data-preparation step like the IMU files' clock fix) or ``imu`` (from
     #: the DVL and the IMU alone, no GT: the filter's clock-offset state, iterated). ``dvl.time_offset_s``

@@ -42,7 +42,7 @@ LINEAR_MEANS = ("common", "mounting", "per_beam")
 NOISE_MODELS = ("constant", "speed")
 #: MOGPRSensor's ``noise_level``: the beam noise of its R from the GP's likelihood or the error velocity.
 NOISE_LEVELS = ("likelihood", "error_velocity")
-#: ``estimator.correction`` of the calibrated LS: the models of ``dvlprob.correction``.
+#: ``estimator.correction`` of the calibrated LS: the models of ``dvlprob.calibration.correction``.
 CORRECTIONS = ("mounting", "linear")
 #: BeamsNet's ``version``.
 BEAMSNET_VERSIONS = ("v1", "v2")
@@ -92,7 +92,7 @@ class LSConfig(EstimatorConfig):
 
 @dataclass
 class CalibratedLSConfig(LSConfig):
-    """LS with the DVL's installation calibrated on the training pairs (``dvlprob.correction``),
+    """LS with the DVL's installation calibrated on the training pairs (``dvlprob.calibration.correction``),
     with its honest R by default."""
 
     _target_: str = "dvlprob.estimators.CalibratedLeastSquares"
@@ -245,7 +245,7 @@ class MOGPRConfig(GPConfig):
 
 @dataclass
 class MOGPRSensorConfig(GPConfig):
-    """MOGPRSensor (``dvlprob.estimators.mogpr_sensor``): the GP as the DVL's forward error
+    """MOGPRSensor (``dvlprob.estimators.mogpr.sensor``): the GP as the DVL's forward error
     model, velocity -> beam residual, inverted per ping by weighted Gauss-Newton. One noise
     level for the four beams by default (one transducer type; one factorisation per step)."""
 

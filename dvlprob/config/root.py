@@ -9,7 +9,8 @@ from typing import Any, Optional
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from dvlprob.config import data, dvl, ekf, error_model, estimator, tracking
-from dvlprob.config.data import DataConfig, SimBeamsConfig
+from dvlprob.config.data import DataConfig
+from dvlprob.data.sim import SimBeamsConfig
 from dvlprob.config.dvl import DVLConfig
 from dvlprob.config.ekf import EKFConfig
 from dvlprob.config.error_model import ErrorModelConfig

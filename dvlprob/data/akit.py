@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dvlprob.core import GAP_FACTOR, DataError
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
 
 IMU_COLUMNS = ["Time [s]", "ACC X [m/s^2]", "ACC Y [m/s^2]", "ACC Z [m/s^2]",
@@ -23,18 +24,12 @@ DVL_COLUMNS = ["Time [s]", "DVL X [m/s]", "DVL Y [m/s]", "DVL Z [m/s]"]
 BEAM_COLUMNS = [f"Beam {i} [m/s]" for i in range(1, 5)]
 #: Accepted deviation of the median sampling interval from the nominal one.
 RATE_TOLERANCE = 0.05
-#: An interval longer than this many nominal intervals is a gap.
-GAP_FACTOR = 1.5
 #: GT and DVL are logged with the same time vector; their timestamps may differ by at most this [s].
 EPOCH_TOLERANCE_S = 1e-6
 #: How far the IMU's span may fall short of GT's at either end, in GT sampling intervals: as a gap
 #: (``GAP_FACTOR``). A-KIT's IMU files start and end up to 1.06 s off GT's by their clock fix.
 SPAN_TOLERANCE_SAMPLES = GAP_FACTOR
 HEADER_LINES = 1
-
-
-class DataError(ValueError):
-    """A data file that cannot be used as it is; the message names the file and line."""
 
 
 def trajectory_files(root: Path, n: int) -> dict[str, Path]:

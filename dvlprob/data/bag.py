@@ -27,7 +27,7 @@ from typing import Any, Callable
 import numpy as np
 
 from dvlprob.data import dvlmsg, mcap, wljson
-from dvlprob.data.akit import DataError
+from dvlprob.core import DataError
 from dvlprob.data.rosmsg import (NS, TYPES, block_agrees, decode_imu_block, decode_message, imu_values, normalise_type,
                                  stacked, stamp_ns)
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dvlprob.data.akit import DataError
+from dvlprob.core import DataError
 from dvlprob.dvl import MIN_BEAMS, N_BEAMS
 
 #: dvlprob's names for what a DVL message carries (the module's docstring).

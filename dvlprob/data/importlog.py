@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from dvlprob.data import logfolder, wljson
-from dvlprob.data.akit import GAP_FACTOR, DataError
+from dvlprob.core import GAP_FACTOR, DataError
 from dvlprob.data.bag import KINDS, Stream, read_streams
 from dvlprob.data.dvlmsg import NAMES
 from dvlprob.data.rosmsg import NS, Frames

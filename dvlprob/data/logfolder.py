@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dvlprob.data.akit import DataError, check_times, impossible_missing
+from dvlprob.data.akit import check_times, impossible_missing
+from dvlprob.core import DataError
 from dvlprob.data.trajectory import Depth, DVLData, GroundTruth, IMUData, PositionFixes, Trajectory
 from dvlprob.dvl import N_BEAMS
 from dvlprob.files import atomic_write

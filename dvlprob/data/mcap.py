@@ -14,7 +14,7 @@ from pathlib import Path
 
 from rosbags.rosbag2.storage_mcap import decompress
 
-from dvlprob.data.akit import DataError
+from dvlprob.core import DataError
 
 MAGIC = b"\x89MCAP0\r\n"
 #: Record opcodes (mcap.dev/spec): channel, message, chunk, data end.

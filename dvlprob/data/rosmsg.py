@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from dvlprob.data.akit import DataError
+from dvlprob.core import DataError
 from dvlprob.rotations import dcm_to_euler
 
 #: Nanoseconds per second (header stamps are int64 ns).

@@ -16,19 +16,97 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any, List, Optional
 
 import numpy as np
 
 from dvlprob import earth
-from dvlprob.config.data import MANOEUVRES, SimConfig
 from dvlprob.data.akit import write_trajectory
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
 from dvlprob.dvl import beam_matrix, mounting_dcm, simulate_beams, velocity_at_dvl
 from dvlprob.files import digest
 from dvlprob.rotations import euler_rates_to_body_rate, euler_to_dcm, wrap_angle
 from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
+
+
+#: What the simulator's mission planner can draw between straight legs (``data.sim.manoeuvres``).
+MANOEUVRES = ("turn", "speed", "depth")
+
+
+@dataclass
+class IMUErrorConfig:
+    """Navigation-grade IMU errors of the simulator; 1-sigma values of the navigation-grade class
+    in Groves 2013, Tables 4.1-4.3 (bias 0.01 deg/h and 50 ug; ARW 0.002 deg/sqrt(h); VRW
+    30 ug/sqrt(Hz))."""
+
+    #: Off: an error-free IMU (the truth's specific force and rate).
+    enabled: bool = True
+    #: Constant gyro bias std [deg/h], drawn per axis and trajectory.
+    gyro_bias_dph: float = 0.01
+    #: Gyro angle random walk [deg/sqrt(h)].
+    gyro_arw_dpsh: float = 0.002
+    #: Constant accelerometer bias std [ug], drawn per axis and trajectory.
+    accel_bias_ug: float = 50.0
+    #: Accelerometer velocity random walk [ug/sqrt(Hz)].
+    accel_vrw_ug_rthz: float = 30.0
+    #: Output resolution (A-KIT logs 4 decimals: 1e-4); 0 disables quantisation.
+    quantization: float = 0.0
+
+
+@dataclass
+class SimBeamsConfig:
+    """What the simulated DVL records as its beams (``data.beams=recorded`` on ``data=sim``): eq.
+    (eqn:7) on its recorded velocity at its geometry, with the run's ``dvl`` error (``config.load``
+    copies it here, so that only such a run has a simulated set of its own)."""
+
+    bias: float = 0.0
+    scale_factor: float = 0.0
+    noise_std: float = 0.0
+    beam_pitch_deg: float = 20.0
+    beam_unit_vectors: Optional[List[Any]] = None
+
+
+@dataclass
+class SimConfig:
+    """Snapir-like mission simulator (``dvlprob.data.sim``)."""
+
+    #: Missions to simulate (numbered 1..n, each from its own seeded stream).
+    n_trajectories: int = 13
+    #: Length of each mission [s].
+    duration_s: float = 400.0
+    #: IMU sampling rate [Hz].
+    imu_rate_hz: float = 100.0
+    #: GT/DVL samples per trajectory; null: one per second of ``duration_s``, as A-KIT (400 over
+    #: 400 s, dt = 400/399 s), so that long missions (``duration_s``) keep the 1 Hz DVL.
+    gt_samples: Optional[int] = None
+    #: Manoeuvres the mission planner draws between straight legs: ``turn``, ``speed`` (speed
+    #: changes), ``depth`` (depth changes, with pitch). Empty: one straight leg at constant speed
+    #: and depth, where a DVL scale factor is not observable online.
+    manoeuvres: List[str] = field(default_factory=lambda: list(MANOEUVRES))
+    #: Missions flown without manoeuvres whatever ``manoeuvres`` says: one straight leg at
+    #: constant speed and depth, as a survey line (a test mission that does not observe the DVL).
+    straight: List[int] = field(default_factory=list)
+    #: Range of the mission's forward speeds [m/s] (A-KIT: 1-2.5).
+    speed_min: float = 1.0
+    speed_max: float = 2.5
+    #: Recorded-DVL white noise std [m/s] on top of the true velocity (0: DVL file = truth).
+    dvl_noise_std: float = 0.0
+    #: The simulated DVL's clock offset [s]: its sample stamped t is the velocity at t + d (the YAML
+    #: ties it to ``dvl.true_time_offset_s``).
+    dvl_time_offset_s: float = 0.0
+    #: Where the simulated DVL sits (body frame, m) and how it is turned (roll, pitch, yaw of
+    #: its frame, deg); the DVL file then holds ``C_b^d (v^b + w_ib^b x l)`` (the YAML ties
+    #: both to ``dvl.*``).
+    lever_arm_m: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mounting_deg: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: Seed of the missions' plans and IMU errors (mission n uses the stream (seed, n)).
+    seed: int = 0
+    imu_errors: IMUErrorConfig = field(default_factory=IMUErrorConfig)
+    #: The DVL's recorded beams (null: it records its velocity only, as A-KIT's DVL files).
+    beams: Optional[SimBeamsConfig] = None
+
 
 #: Mission start area: off Haifa, where the Snapir trials took place (A-KIT GT).
 START_LAT_DEG, START_LON_DEG = 32.86, 34.92

@@ -4,13 +4,23 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
-from dvlprob.config import VelocityTruth
 from dvlprob.dvl import velocity_at_dvl
 from dvlprob.earth import geodetic_offset, ned_displacement
 from dvlprob.rotations import cross, dcm_to_euler, euler_to_dcm, log_so3, rotvec_to_dcm
+
+
+class VelocityTruth(str, Enum):
+    """Which velocity is the regression target and the reference for velocity RMSE."""
+
+    dvl = "dvl"  # the recorded DVL velocity (the paper's training pairs (beams, v^DVL))
+    gt = "gt"  # GT velocity rotated into the body frame, C_n^b v^n
+    # self-supervised: beams and test reference as ``dvl``; the training labels are the RTS-smoothed
+    # velocity of the self-calibrating filter on each training trajectory (``dvlprob.labels``)
+    smoothed = "smoothed"
 
 
 @dataclass(frozen=True)

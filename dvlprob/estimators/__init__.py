@@ -14,7 +14,7 @@ from dvlprob.estimators.beamsnet import BeamsNet
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.estimators.ls_calibrated import CalibratedLeastSquares
 from dvlprob.estimators.mogpr import MOGPR
-from dvlprob.estimators.mogpr_sensor import MOGPRSensor
+from dvlprob.estimators.mogpr.sensor import MOGPRSensor
 
 __all__ = ["BeamsNet", "CalibratedLeastSquares", "Estimator", "LeastSquares", "MOGPR", "MOGPRSensor", "estimator_class"]
 

@@ -41,6 +41,9 @@ class Estimator(ABC):
     #: frame; None: the configured Janus matrix (every model but the oracle, which knows the
     #: DVL's true mounting).
     beam_matrix: np.ndarray | None = None
+    #: Whether ``predict`` reads the IMU samples before each ping (``Context.imu_window``), which
+    #: the navigator's per-ping model does not give (``dvlprob.run.pings``).
+    needs_imu_window: bool = False
     #: What the fit that made the trained model did (``dvlprob.estimators.training.History.record``),
     #: saved with it: metrics.json's ``training``; None for a model without a training loop.
     training: dict[str, Any] | None = None

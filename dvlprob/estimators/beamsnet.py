@@ -72,6 +72,10 @@ class BeamsNet(Estimator):
         self.name = self.cfg.name
         self.history: History | None = None
 
+    @property
+    def needs_imu_window(self) -> bool:
+        return self.cfg.version == "v1"
+
     def _network(self, history: int, imu_window: int) -> nn.Module:
         net = BeamsNetV2(history) if self.cfg.version == "v2" else BeamsNetV1(imu_window)
         self.windows = (history, imu_window)

@@ -1,5 +1,5 @@
 """R for estimators whose errors are correlated in time: a first-order Gauss-Markov model per
-axis (``dvlprob.ar1``), identified on held-out training trajectories, and the R that makes a
+axis (``dvlprob.calibration.ar1``), identified on held-out training trajectories, and the R that makes a
 filter treat it right.
 
 A first-order Gauss-Markov error sampled at the ping interval dt is AR(1),
@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from dvlprob.ar1 import GaussMarkov, identify
+from dvlprob.calibration.ar1 import GaussMarkov, identify
 from dvlprob.data.context import Context
 from dvlprob.estimators.base import Estimator
 

@@ -10,13 +10,13 @@ import numpy as np
 import torch
 
 from dvlprob.config.estimator import DVL_MANUFACTURER_STD, CalibratedLSConfig, LSCovariance
-from dvlprob.correction import PARAMETERS, VelocityCorrection, fit_correction
+from dvlprob.calibration.correction import PARAMETERS, VelocityCorrection, fit_correction
 from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, least_squares
 from dvlprob.estimators.ls import LeastSquares
 
 
 class CalibratedLeastSquares(LeastSquares):
-    """LS, eq. (eqn:99), then the fitted correction of ``dvlprob.correction`` applied as a fixed
+    """LS, eq. (eqn:99), then the fitted correction of ``dvlprob.calibration.correction`` applied as a fixed
     one: ``u = M^-1 (v_LS - c)`` with covariance ``M^-1 R M^-T`` (R of LS, ``covariance``). ``fit``
     fits ``v_LS = M u + c`` on the training pairs (beams, reference velocity at the DVL in its
     configured frame: GT labels, ``data.labels.source=gt``): ``correction=mounting`` the scale factor

@@ -29,10 +29,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvlprob.config import EKFConfig
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.earth import geodetic_offset, ned_displacement
 from dvlprob.nav.states import FilterState, IMUSample
+
+
+@dataclass(frozen=True)
+class AidingSensors:
+    """Which aiding sensors a filter has (``depth``, ``position_fix``) and their noise: the depth
+    sensor's std [m], a fix's std per horizontal axis [m] where it reports none, and the interval
+    of simulated fixes [s] (the ``ekf`` group's ``aiding``, ``depth_std_m``, ``fix_std_m``,
+    ``fix_interval_s``)."""
+
+    sensors: tuple[str, ...] = ()
+    depth_std_m: float = 0.05
+    fix_std_m: float = 2.0
+    fix_interval_s: float = 10.0
 
 
 @dataclass
@@ -83,23 +95,23 @@ class PositionFix:
         return x.layout.matrix(2, {"p": np.eye(3)[:2], "v": -(x.nav.t - self.t) * np.eye(3)[:2]})
 
 
-def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[list]:
-    """The aiding of ``cfg.aiding`` at the times of ``gt`` (GT when each DVL ping measures, E): a
+def simulate(gt: GroundTruth, cfg: AidingSensors, rng: np.random.Generator) -> list[list]:
+    """The aiding of ``cfg.sensors`` at the times of ``gt`` (GT when each DVL ping measures, E): a
     depth at each, a position fix at the first of each ``fix_interval_s`` from the first, both GT
     plus white noise (``depth_std_m``, ``fix_std_m`` per axis), taken at GT's times. One list of
     measurements per ping."""
     t = gt.t
     depth_noise = cfg.depth_std_m * rng.standard_normal(len(t))
     fix_noise = cfg.fix_std_m * rng.standard_normal((len(t), 2))
-    slot = np.floor((t - t[0]) / cfg.fix_interval_s) if "position_fix" in cfg.aiding else np.zeros(len(t))
+    slot = np.floor((t - t[0]) / cfg.fix_interval_s) if "position_fix" in cfg.sensors else np.zeros(len(t))
     new_slot = np.r_[True, np.diff(slot) > 0]
     out: list[list] = []
     for j in range(len(t)):
         aids: list = []
-        if "depth" in cfg.aiding:
+        if "depth" in cfg.sensors:
             aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]]),
                                          float(t[j])))
-        if "position_fix" in cfg.aiding and new_slot[j]:
+        if "position_fix" in cfg.sensors and new_slot[j]:
             pos = np.array([gt.lat[j], gt.lon[j], gt.alt[j]])
             lat, lon, _ = pos + geodetic_offset(pos, np.r_[fix_noise[j], 0.0])
             aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2), float(t[j])))
@@ -107,22 +119,19 @@ def simulate(gt: GroundTruth, cfg: EKFConfig, rng: np.random.Generator) -> list[
     return out
 
 
-def recorded(traj: Trajectory, cfg: EKFConfig) -> list[list]:
-    """The aiding of ``cfg.aiding`` from a log's own sensors at the trajectory's DVL epochs: its
-    depth interpolated at each epoch inside the depth sensor's span, each position fix, at its own
-    time, with the first epoch at or after it (R from the fix's reported std, else ``fix_std_m``).
-    One list per epoch."""
-    t = traj.dvl.epochs
-    out: list[list] = [[] for _ in t]
-    if "depth" in cfg.aiding and traj.depth is not None:
+def recorded(traj: Trajectory, cfg: AidingSensors) -> list:
+    """The aiding of ``cfg.sensors`` from a log's own sensors, each sample at its own time: every
+    depth (std ``depth_std_m``) and every position fix (R from the fix's reported std, else
+    ``fix_std_m``). A DVL epoch updates with the newest depth and every fix since the DVL sample
+    before it (``dvlprob.nav.navigator``), as a vehicle's navigator would have them."""
+    out: list = []
+    if "depth" in cfg.sensors and traj.depth is not None:
         d = traj.depth
-        for j in np.flatnonzero((t >= d.t[0]) & (t <= d.t[-1])):
-            out[j].append(DepthMeasurement(np.array([np.interp(t[j], d.t, d.depth)]), np.array([[cfg.depth_std_m**2]]),
-                                           float(t[j])))
-    if "position_fix" in cfg.aiding and traj.fixes is not None:
+        out += [DepthMeasurement(np.array([d.depth[k]]), np.array([[cfg.depth_std_m**2]]), float(d.t[k]))
+                for k in range(len(d.t))]
+    if "position_fix" in cfg.sensors and traj.fixes is not None:
         f = traj.fixes
-        for k, j in enumerate(np.searchsorted(t, f.t)):
-            if j < len(t):
-                std = f.std[k] if np.isfinite(f.std[k]) else cfg.fix_std_m
-                out[j].append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2), float(f.t[k])))
+        for k in range(len(f.t)):
+            std = f.std[k] if np.isfinite(f.std[k]) else cfg.fix_std_m
+            out.append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2), float(f.t[k])))
     return out

@@ -31,28 +31,29 @@ the power series of F over each propagation interval and updated in Joseph form.
 measurements (depth, position fixes) update after the DVL at the same epoch. Each epoch keeps
 what a fixed-interval smoother needs (``dvlprob.nav.smoother``): the window's Phi, P before and
 after the update, the correction fed back, the corrected nominal state.
+
+The filter has filterpy's step form: ``predict(imu, epoch)`` mechanizes the nominal state to the
+epoch and propagates P, ``update(m)`` applies one measurement model; ``step`` is one DVL epoch
+(predict, the DVL update, the aiding updates) and ``run`` a loop of steps over a trajectory's
+arrays. The navigator (``dvlprob.nav.navigator``) drives the same steps one sample at a time.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
 from typing import Protocol
 
 import numpy as np
 from scipy.special import chdtri
 
 from dvlprob import earth
-from dvlprob.config import EKFConfig
-from dvlprob.data.akit import GAP_FACTOR
+from dvlprob.core import GAP_FACTOR
 from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, window_steps
+from dvlprob.nav.results import EKFResult, Epoch
 from dvlprob.nav.states import FilterState, IMUSample, StateLayout
-from dvlprob.rotations import dcm_to_euler, skew
+from dvlprob.rotations import skew
 
-#: What happened to a measurement: used in full (a velocity, or 3-4 beams), used with 1-2 beams
-#: (``partial``), used with no DVL beam (``constraint``: the motion constraint alone), nothing
-#: usable (``nan``), an invalid R, rejected by the gate.
-STATUSES = ("updated", "partial", "constraint", "nan", "bad_R", "gated")
 #: Span [s] over which the INS's body acceleration at an epoch is taken (``IMUSample.a``,
 #: ``Window.body_acceleration``): what the clock-offset state's H is made of. One 100 Hz
 #: accelerometer sample carries 3e-3 m/s^2 of white noise (30 ug/sqrt(Hz)), not much less than a
@@ -139,65 +140,62 @@ def joseph_update(P: np.ndarray, H: np.ndarray, R: np.ndarray, dz: np.ndarray) -
     return 0.5 * (P + P.T), K @ dz
 
 
-@dataclass
-class Solution:
-    """A navigation solution at the measurement epochs: t (E,), which measurement each epoch
-    updated with ``ping`` (E,) (its index in the filter's input, the DVL sample), pos (E, 3), v_ned (E, 3), euler
-    (E, 3) [rad] and C (E, 3, 3), b_a (E, 3), b_g (E, 3), the DVL calibration estimates ``dvl``
-    (E, 9) = [s, phi (3) [rad], beta (4) [m/s], tau [s]] (zero where not estimated) and P (E, n, n): the
-    filter's (``EKFResult``) or the smoother's (``dvlprob.nav.smoother``)."""
-
-    t: np.ndarray
-    ping: np.ndarray
-    pos: np.ndarray
-    v_ned: np.ndarray
-    euler: np.ndarray
-    C: np.ndarray
-    b_a: np.ndarray
-    b_g: np.ndarray
-    dvl: np.ndarray
-    P: np.ndarray
-
-
-@dataclass
-class EKFResult(Solution):
-    """The filter at each measurement epoch, after its updates (``Solution``), under ``layout``,
-    and what happened to each DVL measurement: ``status`` (E,) in ``STATUSES``, the beams it used
-    ``beams`` (E,) (3 for a velocity update), its normalised innovation squared ``nis`` (E,),
-    ``dz^T S^-1 dz`` (NaN where no innovation was formed) and the innovation's degrees of
-    freedom ``dof`` (E,); the aiding updates applied (``counts``: ``depth``, ``position_fix``).
-    For the smoother: the start state, P before the epoch's updates ``P_prior`` (E, n, n), the
-    window's transition ``Phi`` (E, n, n) (from the previous epoch, or the start) and the
-    correction ``dx`` (E, n) fed back at the epoch."""
-
-    status: np.ndarray
-    beams: np.ndarray
-    nis: np.ndarray
-    dof: np.ndarray
-    layout: StateLayout
-    start: NavState
-    P_prior: np.ndarray
-    Phi: np.ndarray
-    dx: np.ndarray
-    counts: dict[str, int] = field(default_factory=dict)
-
-
 class INSDVLFilter:
-    """Closed-loop INS/DVL EKF over the error state ``layout`` (default: from ``cfg``). ``run``
+    """Closed-loop INS/DVL EKF over the error state ``layout``, with P propagated in intervals of
+    about ``covariance_interval_s`` and the chi-square innovation gate of ``gate_probability``
+    (None: off). Its state is the nominal ``x`` (``FilterState``) and ``P``; ``start`` sets them,
+    ``predict`` and ``update`` step them (filterpy's shape), ``step`` is one DVL epoch and ``run``
     drives it through one trajectory."""
 
-    def __init__(self, cfg: EKFConfig, layout: StateLayout | None = None):
-        self.cfg = cfg
-        self.layout = layout if layout is not None else StateLayout.from_config(cfg)
-        self.Qc = self.layout.Qc
+    def __init__(self, layout: StateLayout, covariance_interval_s: float, gate_probability: float | None):
+        self.layout = layout
+        self.Qc = layout.Qc
+        self.covariance_interval_s = covariance_interval_s
         # chi-square quantiles by the inverse survival function (scipy.stats costs 1 s to import)
-        self.gate = {k: chdtri(k, 1.0 - cfg.gate_probability) for k in range(1, 5)} if cfg.gate_probability else None
+        self.gate = {k: chdtri(k, 1.0 - gate_probability) for k in range(1, 5)} if gate_probability else None
+        self.x: FilterState | None = None
+        self.P: np.ndarray | None = None
+        #: The last ``predict``'s window transition, P before the updates, and the IMU at the
+        #: epoch (the gyro sample, and the body acceleration with a clock-offset state).
+        self.Phi: np.ndarray | None = None
+        self.P_prior: np.ndarray | None = None
+        self.epoch_imu: tuple[np.ndarray, np.ndarray | None] | None = None
+
+    @property
+    def with_offset(self) -> bool:
+        """Whether the layout has the clock-offset state, the only one whose H reads the body
+        acceleration (and so the IMU past the epoch)."""
+        return "time_offset" in self.layout
+
+    def start(self, state: NavState) -> None:
+        """x at ``state`` with no bias or DVL calibration estimate, P = P0."""
+        self.x, self.P = FilterState(copy_state(state), self.layout), self.layout.P0
+
+    def state_dict(self) -> dict:
+        """x, P and the last predict's products (a copy): what ``load_state_dict`` resumes from."""
+        return copy.deepcopy({k: getattr(self, k) for k in STEP_STATE})
+
+    def load_state_dict(self, state: dict) -> None:
+        for k in STEP_STATE:
+            setattr(self, k, copy.deepcopy(state[k]))
+
+    def epoch(self, t_meas: float) -> float:
+        """When a measurement stamped ``t_meas`` updates: with a clock-offset state at
+        ``t_meas + tau_hat``, the offset estimated so far (its nominal value enters through the
+        epoch, as Li & Mourikis 2014 process a camera frame at its estimated time), not by
+        extrapolating the velocity over tau_hat."""
+        return float(t_meas) + self.x.dvl.time_offset
+
+    def imu_needed(self, epoch: float) -> float:
+        """The IMU time [s] ``predict`` to ``epoch`` reads up to: the epoch, and with a
+        clock-offset state ``ACCELERATION_SPAN_S / 2`` past it."""
+        return epoch + ACCELERATION_SPAN_S / 2 if self.with_offset else epoch
 
     def discretize(self, start: NavState, w: Window) -> tuple[np.ndarray, np.ndarray]:
         """Phi and Q_d over one INS window, in intervals of about ``covariance_interval_s``
         with F at each interval's mid attitude and mean specific force. ``(C, n, n) x 2``."""
         dt = w.dt
-        n = max(1, int(round(self.cfg.covariance_interval_s * len(w.t) / (w.t[-1] - start.t))))
+        n = max(1, int(round(self.covariance_interval_s * len(w.t) / (w.t[-1] - start.t))))
         ends = np.arange(n - 1, len(w.t) + n - 1, n)
         ends[-1] = len(w.t) - 1  # the last interval ends at the window's end
         starts = np.concatenate([[0], ends[:-1] + 1])
@@ -220,81 +218,90 @@ class INSDVLFilter:
             Phi_window = Phi_k @ Phi_window
         return P, Phi_window
 
-    def update(self, x: FilterState, P: np.ndarray, m: Measurement, imu: IMUSample
-               ) -> tuple[np.ndarray, str, float, np.ndarray | None]:
+    def predict(self, imu: IMUData, epoch: float) -> None:
+        """Mechanize x from its time to ``epoch`` through the IMU steps of ``imu`` between them
+        (``window_steps``; the samples after x's time, up to the one that straddles the epoch,
+        and with a clock-offset state on to ``imu_needed(epoch)`` or the IMU's end, for the body
+        acceleration centred on the epoch) and propagate P by eq. (eqn:pred); keeps the window's
+        Phi, P before the updates and the IMU at the epoch for ``update``."""
+        x = self.x
+        t, sample = window_steps(imu.t, x.nav.t, epoch)
+        k = len(t) - 1  # the epoch's step
+        if self.with_offset and epoch < imu.t[-1]:  # on past the epoch, for its centred acceleration
+            t_on, sample_on = window_steps(imu.t, epoch, min(self.imu_needed(epoch), imu.t[-1]))
+            t, sample = np.concatenate([t, t_on]), np.concatenate([sample, sample_on])
+        b = x.imu_bias
+        run_on = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
+        w = run_on.until(k)
+        self.P, self.Phi = self.propagate(self.P, *self.discretize(x.nav, w))
+        x.nav, self.P_prior = w.state(), self.P
+        a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2) if self.with_offset else None
+        self.epoch_imu = (imu.gyro[sample[k]], a_body)
+
+    def update(self, m: Measurement) -> tuple[str, float, np.ndarray | None]:
         """Eqs. (gain), (postriori) in Joseph form, (dz) for the measurement model m given the
-        corrected IMU at the epoch, and the closed-loop feedback into ``x``. Returns the new P, the
-        status, the normalised innovation squared (NaN when no innovation was formed) and the
-        correction dx fed back (None when there was none)."""
+        corrected IMU at the epoch, and the closed-loop feedback into x. Returns the status, the
+        normalised innovation squared (NaN when no innovation was formed) and the correction dx
+        fed back (None when there was none)."""
         if not m.usable():
-            return P, "nan", np.nan, None
+            return "nan", np.nan, None
         R = m.R
         if not valid_covariance(R):
-            return P, "bad_R", np.nan, None
+            return "bad_R", np.nan, None
+        x, P = self.x, self.P
+        imu = x.corrected(*self.epoch_imu)
         H = m.H(x, imu)
         dz = m.h(x, imu) - m.z
         nis = float(dz @ np.linalg.solve(H @ P @ H.T + R, dz))
         if self.gate is not None and nis > self.gate[len(dz)]:
-            return P, "gated", nis, None
-        P, dx = joseph_update(P, H, R, dz)
+            return "gated", nis, None
+        self.P, dx = joseph_update(P, H, R, dz)
         x.correct(dx)
-        return P, ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis, dx
+        return ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis, dx
+
+    def step(self, imu: IMUData, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
+        """One DVL epoch: ``predict`` to it, ``update`` with the DVL model m, then with each aiding
+        measurement. ``imu`` covers the epoch (``imu_needed``, or its end)."""
+        self.predict(imu, epoch)
+        status, nis, dx = self.update(m)
+        dx_total = np.zeros(self.layout.n) if dx is None else dx
+        applied = []
+        for aid in aiding:
+            _, _, dx = self.update(aid)
+            if dx is not None:
+                dx_total = dx_total + dx
+                applied.append(aid.name)
+        x = self.x
+        return Epoch(t=epoch, ping=ping, pos=x.nav.pos, v_ned=x.nav.v, C=x.nav.C, b=x.imu_bias.copy(), dvl=x.dvl.vector(),
+                     P=self.P, status=status, beams=m.beams if status in ("updated", "partial") else 0, nis=nis,
+                     dof=len(m.z), P_prior=self.P_prior, Phi=self.Phi, dx=dx_total, aids=tuple(applied))
 
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement],
             aiding: list[list[Measurement]] | None = None, end: float | None = None) -> EKFResult:
         """Filter from ``start`` through one DVL measurement model per epoch at times t_meas (E,),
-        each followed by that epoch's aiding measurements (``aiding[j]``, default none). With a
-        clock-offset state, measurement j updates at ``t_meas[j] + tau_hat``, the offset estimated
-        so far (the state's nominal value enters through the epoch, as Li & Mourikis 2014 process
-        a camera frame at its estimated time), not by extrapolating the velocity over tau_hat.
-        Epochs that do not lie after the previous one and inside the IMU's coverage, up to ``end``
-        when given, are dropped (``EKFResult.ping`` keeps the index of each one kept)."""
+        each followed by that epoch's aiding measurements (``aiding[j]``, default none): a loop of
+        ``step``. Epochs (``epoch``) that do not lie after the previous one and inside the IMU's
+        coverage, up to ``end`` when given, are dropped (``EKFResult.ping`` keeps the index of
+        each one kept)."""
         check_imu(imu)
         aiding = aiding if aiding is not None else [[]] * len(t_meas)
-        L = self.layout
-        with_offset = "time_offset" in L  # the only state whose H reads the body acceleration
         t_end = imu.t[-1] if end is None else min(end, imu.t[-1])
-        x, P = FilterState(start, L), L.P0
-        keys = ("t", "ping", "pos", "v_ned", "C", "b", "dvl", "P", "status", "beams", "nis", "dof", "P_prior", "Phi", "dx")
-        out: dict[str, list] = {k: [] for k in keys}
-        aids: dict[str, int] = {}
+        self.start(start)
+        epochs = []
         for j, (t_j, m) in enumerate(zip(t_meas, measurements)):
-            epoch = float(t_j) + x.dvl.time_offset
-            if not x.nav.t < epoch <= t_end:
-                continue
-            t, sample = window_steps(imu.t, x.nav.t, epoch)
-            k = len(t) - 1  # the epoch's step
-            if with_offset and epoch < imu.t[-1]:  # on past the epoch, for its centred acceleration
-                t_on, sample_on = window_steps(imu.t, epoch, min(epoch + ACCELERATION_SPAN_S / 2, imu.t[-1]))
-                t, sample = np.concatenate([t, t_on]), np.concatenate([sample, sample_on])
-            b = x.imu_bias
-            run_on = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
-            w = run_on.until(k)
-            P, Phi = self.propagate(P, *self.discretize(x.nav, w))
-            x.nav, P_prior = w.state(), P
-            last = sample[k]
-            a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2) if with_offset else None
-            P, status, nis, dx = self.update(x, P, m, x.corrected(imu.gyro[last], a_body))
-            dx_total = np.zeros(L.n) if dx is None else dx
-            for aid in aiding[j]:
-                P, _, _, dx = self.update(x, P, aid, x.corrected(imu.gyro[last], a_body))
-                if dx is not None:
-                    dx_total = dx_total + dx
-                    aids[aid.name] = aids.get(aid.name, 0) + 1
-            used = m.beams if status in ("updated", "partial") else 0
-            for key, val in (("t", epoch), ("ping", j), ("pos", x.nav.pos), ("v_ned", x.nav.v), ("C", x.nav.C),
-                             ("b", x.imu_bias.copy()), ("dvl", x.dvl.vector()), ("P", P), ("status", status),
-                             ("beams", used), ("nis", nis), ("dof", len(m.z)), ("P_prior", P_prior), ("Phi", Phi),
-                             ("dx", dx_total)):
-                out[key].append(val)
-        status = np.array(out["status"], dtype=str)
-        bias, C = np.array(out["b"]).reshape(-1, 6), np.array(out["C"]).reshape(-1, 3, 3)
-        arrays = {k: np.array(out[k]) for k in ("t", "ping", "pos", "v_ned", "dvl", "P", "beams", "nis", "dof",
-                                                "P_prior", "Phi", "dx")}
-        return EKFResult(**arrays, euler=dcm_to_euler(C), C=C, b_a=bias[:, :3], b_g=bias[:, 3:], status=status,
-                         layout=L, start=start,
-                         counts={**{s: int((status == s).sum()) for s in STATUSES},
-                                 "beams_used": int(np.sum(out["beams"])), **aids})
+            epoch = self.epoch(t_j)
+            if self.x.nav.t < epoch <= t_end:
+                epochs.append(self.step(imu, epoch, j, m, aiding[j]))
+        return EKFResult.of(epochs, self.layout, start)
+
+
+#: What ``INSDVLFilter.state_dict`` holds.
+STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu")
+
+
+def copy_state(state: NavState) -> NavState:
+    """A NavState that shares no array with ``state``."""
+    return NavState(float(state.t), state.pos.copy(), state.v.copy(), state.C.copy())
 
 
 def check_imu(imu: IMUData) -> None:

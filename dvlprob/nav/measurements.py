@@ -54,24 +54,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import block_diag
 
-from dvlprob.config import DVLConfig
-from dvlprob.dvl import MIN_BEAMS, mounting_dcm, velocity_at_dvl
+from dvlprob.dvl import MIN_BEAMS, velocity_at_dvl
 from dvlprob.nav.states import FilterState, IMUSample
 from dvlprob.rotations import left_jacobian, rotvec_to_dcm, skew
 
 
 @dataclass(frozen=True)
 class DVLMount:
-    """Where the DVL is: lever arm l (3,) [m, body frame] and C_b^d (3, 3) (body to DVL frame)."""
+    """Where the DVL is: lever arm l (3,) [m, body frame] and C_b^d (3, 3) (body to DVL frame);
+    the configured one is ``dvlprob.build.dvl_mount``."""
 
     lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     C_bd: np.ndarray = field(default_factory=lambda: np.eye(3))
-
-    @classmethod
-    def from_config(cls, dvl: DVLConfig) -> "DVLMount":
-        """The configured installation: ``dvl.lever_arm_m`` and ``dvl.mounting_deg`` (roll, pitch,
-        yaw of the DVL frame in the body frame)."""
-        return cls(np.asarray(dvl.lever_arm_m, dtype=float), mounting_dcm(dvl.mounting_deg))
 
     def acceleration(self, x: FilterState, imu: IMUSample) -> np.ndarray:
         """u' of eq. (2): the DVL frame's rate of change of the body velocity, (3,) [m/s^2]."""

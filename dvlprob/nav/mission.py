@@ -1,34 +1,64 @@
 """The filter over one trajectory, and the smoother when asked: from GT at its first covered
 epoch, through one DVL measurement model per ping (with the motion constraint below pings of
 fewer than 3 beams), and the aiding sensors simulated from GT. Shared by the scored runs
-(``dvlprob.run.scores``) and the self-supervised labels (``dvlprob.labels``). A process makes
-each filter run once (``dvlprob.memo``)."""
+(``dvlprob.run.scores``) and the self-supervised labels (``dvlprob.labels``). The batch run is
+the navigator's (``dvlprob.nav.navigator``): the trajectory's samples pushed in stamp order. A
+process makes each filter run once (``dvlprob.memo``)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from dvlprob import memo
-from dvlprob.config import EKFConfig
+from dataclasses import dataclass, field
+
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.nav import aiding
-from dvlprob.nav.ekf import EKFResult, INSDVLFilter, Measurement, Solution
+from dvlprob.nav.aiding import AidingSensors
+from dvlprob.nav.ekf import INSDVLFilter, Measurement, check_imu
 from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
+from dvlprob.nav.navigator import Navigator
+from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.smoother import smooth
+from dvlprob.nav.states import StateLayout
 from dvlprob.rotations import euler_to_dcm
 from dvlprob.timings import phase
 
 
-def simulate_aiding(traj: Trajectory, cfg: EKFConfig, rng: np.random.Generator) -> list[list[Measurement]] | None:
-    """The aiding of ``cfg.aiding`` at the trajectory's DVL epochs (when its samples measure),
+@dataclass(frozen=True)
+class FilterSetup:
+    """What a navigation run is made of besides its data (``dvlprob.build.filter_setup`` makes it
+    from the ``ekf`` group): the error state ``layout``, the covariance interval [s] and the
+    innovation gate's probability (None: off) of ``INSDVLFilter``; the motion constraint's body
+    y, z std [m/s] and correlation time [s] (``MotionConstraint.from_statistics``; None: off); the
+    aiding sensors; whether the RTS smoother runs."""
+
+    layout: StateLayout
+    covariance_interval_s: float = 1.0
+    gate_probability: float | None = None
+    constraint: tuple[tuple[float, float], tuple[float, float]] | None = None
+    aiding: AidingSensors = field(default_factory=AidingSensors)
+    smoother: bool = False
+
+    def filter(self) -> INSDVLFilter:
+        """A new filter of this setup."""
+        return INSDVLFilter(self.layout, self.covariance_interval_s, self.gate_probability)
+
+    def motion_constraint(self, dt: float) -> MotionConstraint | None:
+        """The motion constraint over a ping interval dt [s], or None when off."""
+        return None if self.constraint is None else MotionConstraint.from_statistics(*self.constraint, dt)
+
+
+def simulate_aiding(traj: Trajectory, setup: FilterSetup, rng: np.random.Generator) -> list[Measurement] | None:
+    """The aiding of ``setup.aiding`` at the trajectory's DVL epochs (when its samples measure),
     from GT with the noise of ``rng`` (``aiding.simulate``), or a mission without GT its own
-    recorded depth and fixes (``aiding.recorded``); None without aiding."""
-    if not cfg.aiding:
+    recorded depth and fixes (``aiding.recorded``), each at its own time; None without aiding."""
+    if not setup.aiding.sensors:
         return None
     if traj.gt is None:
-        return aiding.recorded(traj, cfg)
-    return aiding.simulate(traj.gt_at_pings, cfg, rng)
+        return aiding.recorded(traj, setup.aiding)
+    return [m for ms in aiding.simulate(traj.gt_at_pings, setup.aiding, rng) for m in ms]
 
 
 #: Seconds of IMU samples a static alignment averages (roll and pitch from the specific force,
@@ -90,33 +120,54 @@ REMEMBERED_BYTES = 256 * 2**20
 solutions = memo.Remembered(REMEMBERED_BYTES)
 
 
-def navigate(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
-             aids: list[list[Measurement]] | None = None, start: NavState | None = None
+def navigate(traj: Trajectory, measurements: list[DVLMeasurement], setup: FilterSetup,
+             aids: list[Measurement] | None = None, start: NavState | None = None
              ) -> tuple[EKFResult, Solution | None]:
-    """``INSDVLFilter(cfg).run`` over the trajectory from ``start`` (default ``start_state``), with
-    ``ekf.motion_constraint`` on pings whose DVL model has fewer than 3 beams and each epoch's
-    aiding ``aids``; and its RTS-smoothed solution with ``ekf.smoother=rts`` (else None). A run
-    this process made from the same inputs is not made again: a copy of it is returned."""
-    return solutions.get((traj, measurements, cfg, aids, start), lambda: run_filter(traj, measurements, cfg, aids, start))
+    """The filter of ``setup`` over the trajectory from ``start`` (default ``start_state``), with
+    the motion constraint on pings whose DVL model has fewer than 3 beams and the aiding ``aids``
+    (each at its own time ``m.t``); and its RTS-smoothed solution when ``setup.smoother`` (else
+    None). A run this process made from the same inputs is not made again: a copy of it is returned."""
+    return solutions.get((traj, measurements, setup, aids, start), lambda: run_filter(traj, measurements, setup, aids, start))
 
 
-def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], cfg: EKFConfig,
-               aids: list[list[Measurement]] | None = None, start: NavState | None = None
+def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: FilterSetup,
+               aids: list[Measurement] | None = None, start: NavState | None = None
                ) -> tuple[EKFResult, Solution | None]:
-    """What ``navigate`` computes, every time."""
+    """What ``navigate`` computes, every time: the trajectory's IMU, DVL models (at their epochs,
+    ``DVLData.epochs``) and aiding pushed into a ``Navigator`` in stamp order."""
     if start is None:
         start = start_state(traj)
-    if cfg.motion_constraint:
-        constraint = MotionConstraint.from_statistics(cfg.constraint_std_mps, cfg.constraint_time_s,
-                                                      float(np.median(np.diff(traj.dvl.t))))
+    constraint = setup.motion_constraint(float(np.median(np.diff(traj.dvl.t))))
+    if constraint is not None:
         measurements = constrain(measurements, constraint)
     with phase("filter"):
         # not past GT, where nothing would judge the epoch (as ``Trajectory.with_dvl_time_offset``
         # drops a sample whose known offset puts it there): a clock-offset state moves the epochs
-        res = INSDVLFilter(cfg).run(traj.imu, start, traj.dvl.epochs, measurements, aids,
-                                    end=traj.gt.t[-1] if traj.gt is not None else None)
+        check_imu(traj.imu)
+        navigator = Navigator(setup.filter(), start, aiding=setup.aiding, end=traj.gt.t[-1] if traj.gt is not None else None)
+        epochs = feed(navigator, traj.imu, traj.dvl.epochs, measurements, aids or [])
+        res = EKFResult.of(epochs, navigator.filt.layout, start)
     if not len(res.t):
         raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
     with phase("smoother"):
-        return res, smooth(res) if cfg.smoother == "rts" else None
+        return res, smooth(res) if setup.smoother else None
+
+
+def feed(navigator: Navigator, imu, t_dvl: np.ndarray, measurements: list[Measurement], aids: list[Measurement]
+         ) -> list:
+    """Push a trajectory's samples into ``navigator`` in stamp order, as a vehicle would: the DVL
+    models at their stamps t_dvl (E,), the aiding at their own times, the IMU in blocks between
+    them (at equal stamps the IMU first, then the aiding, then the DVL), then ``finish``. Returns
+    the navigator's epochs."""
+    events = sorted([(float(m.t), 1, k, m) for k, m in enumerate(aids)] +
+                    [(float(t), 2, j, m) for j, (t, m) in enumerate(zip(t_dvl, measurements))], key=lambda e: e[:3])
+    out, sent = [], 0
+    for t, kind, _, m in events:
+        upto = int(np.searchsorted(imu.t, t, side="right"))
+        if upto > sent:
+            out += navigator.push_imu(imu.t[sent:upto], imu.acc[sent:upto], imu.gyro[sent:upto])
+            sent = upto
+        out += navigator.push_aid(t, m) if kind == 1 else navigator.push_measurement(t, m)
+    out += navigator.push_imu(imu.t[sent:], imu.acc[sent:], imu.gyro[sent:]) if sent < len(imu.t) else []
+    return out + navigator.finish()

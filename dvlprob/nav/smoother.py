@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from dvlprob import earth
-from dvlprob.nav.ekf import EKFResult, Solution
+from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.ins import NavState
 from dvlprob.nav.states import DVLCalibration, FilterState
 from dvlprob.rotations import dcm_to_euler

@@ -29,11 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dvlprob.config import EKFConfig
 from dvlprob.earth import geodetic_offset
 from dvlprob.nav.ins import NavState
 from dvlprob.rotations import rotvec_to_dcm
-from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
 
 #: The paper's 12 error states (eq. (eqn:dx)).
 CORE = ("v", "psi", "b_a", "b_g")
@@ -61,9 +59,18 @@ class Block:
         return len(self.p0_std)
 
 
+def block(name: str, p0_std, density) -> Block:
+    """The block ``name`` (a key of ``LABELS``) with each element's P0 std and noise density, each
+    a number or one per element (SI)."""
+    size = len(LABELS[name])
+    return Block(name, tuple(np.broadcast_to(np.asarray(p0_std, dtype=float), (size,))),
+                 tuple(np.broadcast_to(np.asarray(density, dtype=float), (size,))))
+
+
 @dataclass(frozen=True)
 class StateLayout:
-    """The blocks of the error state in order. ``layout["v"]`` is a block's slice."""
+    """The blocks of the error state in order. ``layout["v"]`` is a block's slice. Made from the
+    ``ekf`` group by ``dvlprob.build.state_layout``, or from blocks (``block``)."""
 
     blocks: tuple[Block, ...]
     slices: dict[str, slice] = field(init=False, repr=False)
@@ -71,27 +78,6 @@ class StateLayout:
     def __post_init__(self) -> None:
         ends = np.cumsum([0] + [b.size for b in self.blocks])
         object.__setattr__(self, "slices", {b.name: slice(int(a), int(e)) for b, a, e in zip(self.blocks, ends, ends[1:])})
-
-    @classmethod
-    def from_config(cls, cfg: EKFConfig) -> "StateLayout":
-        """The core 12 states, then position (with any aiding) and the DVL states of ``cfg``."""
-        def block(name: str, p0, density) -> Block:
-            size = len(LABELS[name])
-            return Block(name, tuple(np.broadcast_to(np.asarray(p0, dtype=float), (size,))),
-                         tuple(np.broadcast_to(np.asarray(density, dtype=float), (size,))))
-
-        blocks = [block("v", cfg.p0_velocity, cfg.accel_vrw_ug_rthz * UG),
-                  block("psi", np.deg2rad(cfg.p0_attitude_deg), cfg.gyro_arw_dpsh * DEG_PER_SQRT_HOUR),
-                  block("b_a", cfg.p0_accel_bias_ug * UG, cfg.accel_bias_rw_ug_rts * UG),
-                  block("b_g", cfg.p0_gyro_bias_dph * DEG_PER_HOUR, cfg.gyro_bias_rw_dph_rts * DEG_PER_HOUR)]
-        if cfg.aiding:
-            blocks.append(block("p", cfg.p0_position_m, 0.0))
-        dvl = {"scale_factor": (cfg.p0_scale_factor, cfg.scale_factor_rw_rts),
-               "misalignment": (np.deg2rad(cfg.p0_misalignment_deg), np.deg2rad(cfg.misalignment_rw_deg_rts)),
-               "beam_bias": (cfg.p0_beam_bias_mps, cfg.beam_bias_rw_mps_rts),
-               "time_offset": (cfg.p0_time_offset_s, cfg.time_offset_rw_s_rts)}
-        blocks += [block(name, *dvl[name]) for name in SIZES if name in cfg.dvl_states]
-        return cls(tuple(blocks))
 
     @property
     def n(self) -> int:

@@ -10,7 +10,7 @@ import mlflow
 import pandas as pd
 from omegaconf import OmegaConf
 
-from dvlprob.config.store import CONF_DIR
+from dvlprob.config.registry import CONF_DIR
 from dvlprob.data.trajectory import label_order
 from dvlprob.tracking import BASELINE_TAG, TITLE_TAG
 

@@ -15,16 +15,18 @@ import numpy as np
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 
-from dvlprob import installation, labels, tracking
+from dvlprob import labels, tracking
+from dvlprob.calibration import installation
 from dvlprob.beams import synthesize_beams
 from dvlprob.config import Config, VelocityTruth, check
 from dvlprob.config.dvl import check_outages
-from dvlprob.data import Trajectory, load_split, resolve_missions, resolve_root, trajectory_spans
+from dvlprob.data import Trajectory
+from dvlprob.datasets import load_split, resolve_missions, resolve_root, trajectory_spans
 from dvlprob.data.context import Context
 from dvlprob.estimators import Estimator, estimator_class
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.files import file_lock
-from dvlprob.run import outputs, store
+from dvlprob.run import cache, outputs
 from dvlprob.run.scores import corrected_dvl, navigate_mission, score_trajectory
 from dvlprob.timings import Timings, phase
 
@@ -68,7 +70,7 @@ def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Tr
     used, left_out = labels.select(train, cfg)
     pairs = [synthesize_beams(t, cfg) for t in used]
     numbers = [t.number for t in used]
-    velocity = store.cached_labels(cfg.cache_dir, store.labels_key(params, root, numbers), numbers,
+    velocity = cache.cached_labels(cfg.cache_dir, cache.labels_key(params, root, numbers), numbers,
                                    lambda: [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)], data)
     info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
             "trajectories": numbers, "left_out": {str(n): f for n, f in left_out.items()}}
@@ -91,11 +93,11 @@ def fit(estimator: Estimator, pairs: Pairs) -> float:
 def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs, estimator: Estimator,
                       data: str) -> tuple[Estimator, float]:
     """``estimator`` (``build_estimator``) trained on ``pairs``, or loaded from the model cache
-    (``store.cached_model``; ``data``: the training files' content; a warm start from the nearest
-    cached model of a sweep's other DVL errors, ``store.WarmSpot``); and its training time (0 when cached)."""
-    return store.cached_model(cfg.cache_dir, store.model_key(params, root, estimator), estimator,
+    (``cache.cached_model``; ``data``: the training files' content; a warm start from the nearest
+    cached model of a sweep's other DVL errors, ``cache.WarmSpot``); and its training time (0 when cached)."""
+    return cache.cached_model(cfg.cache_dir, cache.model_key(params, root, estimator), estimator,
                               lambda: build_estimator(cfg), lambda e: fit(e, pairs), data,
-                              store.WarmSpot.of(params, root, estimator))
+                              cache.WarmSpot.of(params, root, estimator))
 
 
 @contextmanager
@@ -112,7 +114,7 @@ def job_lock(cache_dir: str | None, key: str) -> Iterator[None]:
 def preflight(cfg: Config) -> type[Estimator]:
     """Every check of a job before any data is read, simulated or loaded (a ValueError naming the
     key): each group's options (``config.check``), the missions a log folder names
-    (``data.resolve_missions``), the estimator's class and its own checks (built
+    (``datasets.resolve_missions``), the estimator's class and its own checks (built
     once, untrained), the trajectories there and the outages in them. Returns the estimator's class."""
     check(cfg)
     resolve_missions(cfg.data)
@@ -137,17 +139,17 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     with the TrackingUnavailable that names the store.
     """
     cls = preflight(cfg)
-    key = store.result_key(params, cls.training_version)
+    key = cache.result_key(params, cls.training_version)
     timings = Timings()
     with timings.active(), phase("load"):  # a simulated set is simulated on first use, and every file read
-        data = store.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
+        data = cache.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
     tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data,
             tracking.TITLE_TAG: cls.title or cfg.estimator["name"], tracking.BASELINE_TAG: str(cls.baseline)}
     name = outputs.run_name(cfg, overrides)
     with job_lock(cfg.cache_dir, key):
         tracker = tracking.Tracker(cfg.tracking)
         done = tracker.finished(key, data)
-        folder = store.completed_folder(cfg.cache_dir, key, data)
+        folder = cache.completed_folder(cfg.cache_dir, key, data)
         if done:
             log.info("config %s already finished on the same data as MLflow run %s: skipped", key, done)
             if folder is not None:  # this run's folder holds its run too
@@ -167,7 +169,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
                 metrics = compute(cfg, out_dir, params, name, timings)
             finally:
                 outputs.log_folder(mlrun, out_dir)  # what was done, also when the job fails
-        store.record_completed(cfg.cache_dir, key, out_dir, data)
+        cache.record_completed(cfg.cache_dir, key, out_dir, data)
     tracker.raise_if_unavailable()
     return metrics
 
@@ -191,7 +193,7 @@ def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], descriptio
         root = resolve_root(cfg.data)
         log.info("data from %s", root)
         train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
-        data = store.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
+        data = cache.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
     with phase("calibrate", absorb=True):
         mount = installation.fit(cfg, train, test)
         train, test = mount.prepared(train), mount.prepared(test)

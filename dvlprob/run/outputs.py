@@ -17,7 +17,7 @@ from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.files import atomic_write
 from dvlprob.metrics import NAV_KEYS
-from dvlprob.nav.ekf import EKFResult, Solution
+from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.states import DVL_VECTOR, LABELS, StateLayout
 from dvlprob.rotations import wrap_angle
 from dvlprob.run.scores import Scored

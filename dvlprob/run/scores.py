@@ -3,18 +3,18 @@ the yardsticks beside it: the calibrated-LS oracle and the perfect-aiding floor.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from dvlprob import installation
+from dvlprob.build import dvl_mount, filter_setup
+from dvlprob.calibration import installation
 from dvlprob.beams import synthesize_beams
-from dvlprob.calibrate import recorded_dvl_error
-from dvlprob.checks import check_trajectory
-from dvlprob.correction import VelocityCorrection, fit_correction
+from dvlprob.calibration.calibrate import recorded_dvl_error
+from dvlprob.calibration.checks import check_trajectory
+from dvlprob.calibration.correction import VelocityCorrection, fit_correction
 from dvlprob.config import Config, VelocityTruth
 from dvlprob.data.context import Context
 from dvlprob.data.trajectory import Trajectory
@@ -25,13 +25,14 @@ from dvlprob.labels import gt_labels, select
 from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed, dead_reckoning_error_final,
                              horizontal_error_final, horizontal_error_rmse, navigation_rmse, nees, velocity_error_stats,
                              velocity_rmse)
-from dvlprob.nav.ekf import EKFResult, Measurement, Solution
+from dvlprob.nav.ekf import Measurement
+from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.ins import dead_reckon
-from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
+from dvlprob.nav.measurements import DVLMeasurement, beam_updates, velocity_updates
 from dvlprob.nav.mission import navigate, simulate_aiding, start_state
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
-from dvlprob.streams import AIDING, stream
+from dvlprob.random_streams import AIDING, stream
 from dvlprob.timings import phase
 
 log = logging.getLogger(__name__)
@@ -66,7 +67,7 @@ def reference_velocity(traj: Trajectory, v: np.ndarray, cfg: Config) -> np.ndarr
 
 
 def corrected_dvl(train: list[Trajectory], cfg: Config) -> VelocityCorrection:
-    """The recorded DVL's linear correction (``dvlprob.correction``, ``linear``) fitted against GT
+    """The recorded DVL's linear correction (``dvlprob.calibration.correction``, ``linear``) fitted against GT
     at the DVL on the training trajectories whose DVL agrees with GT (``labels.select`` for GT
     labels): the DVL of the corrected-DVL floor."""
     used, _ = select(train, cfg, source="gt")
@@ -92,12 +93,13 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
     if flags:
         log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", traj.number, "; ".join(flags))
     result["data_check_flags"] = len(flags)
-    aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
+    setup = filter_setup(cfg.ekf)
+    aids = simulate_aiding(traj, setup, stream(AIDING, cfg.seed, traj.number))
     scored = Scored(result, v_hat, cov, reference)
     if cfg.ekf.enabled:
         with phase("predict"):
             measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
-        scored.filtered, scored.smoothed = navigate(traj, measurements, cfg.ekf, aids)
+        scored.filtered, scored.smoothed = navigate(traj, measurements, setup, aids)
         with phase("ins"):
             pure_ins = ins_rmse(traj)
         result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=pure_ins)
@@ -107,7 +109,7 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
     if told is not traj:
         same = np.isin(traj.dvl.t, told.dvl.t)
         beams, v, reference, context = beams[same], v[same], reference[same], context[same]
-        aids = simulate_aiding(told, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
+        aids = simulate_aiding(told, setup, stream(AIDING, cfg.seed, traj.number))
     result.update(references(told, beams, context, v, reference, cfg, aids, correction))
     return scored
 
@@ -125,9 +127,10 @@ def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
     with phase("predict"):
         v_hat, cov = estimator.predict(beams, context)
         measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
-    aids = simulate_aiding(traj, cfg.ekf, stream(AIDING, cfg.seed, traj.number))
-    start = start_state(traj, cfg.data.start, cfg.data.start_heading_deg, DVLMount.from_config(cfg.dvl).C_bd)
-    filtered, smoothed = navigate(traj, measurements, cfg.ekf, aids, start)
+    setup = filter_setup(cfg.ekf)
+    aids = simulate_aiding(traj, setup, stream(AIDING, cfg.seed, traj.number))
+    start = start_state(traj, cfg.data.start, cfg.data.start_heading_deg, dvl_mount(cfg.dvl).C_bd)
+    filtered, smoothed = navigate(traj, measurements, setup, aids, start)
     final = smoothed if smoothed is not None else filtered
     result: dict[str, Any] = {"scored": False, "reason": NO_GT, "pings": int(len(traj.dvl.t)),
                               "final_position": {"lat_deg": float(np.rad2deg(final.pos[-1, 0])),
@@ -145,7 +148,7 @@ def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, 
     """The EKF's measurement per ping for ``ekf.update``: the estimator's velocity and covariance
     (``velocity``), or its corrected beams and their variances (``beams``; an estimator without
     ``predict_beams`` is used through the velocity update, with a warning)."""
-    mount = DVLMount.from_config(cfg.dvl)
+    mount = dvl_mount(cfg.dvl)
     if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
         corrected, variance = estimator.predict_beams(beams, context)
         T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors) if estimator.beam_matrix is None else estimator.beam_matrix
@@ -212,7 +215,7 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
     L, P, final = res.layout, res.P[-1], res.dvl[-1]
     recorded = {}
     if VelocityTruth(cfg.data.truth) is not VelocityTruth.gt:
-        mount = DVLMount.from_config(cfg.dvl)
+        mount = dvl_mount(cfg.dvl)
         recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(cfg.ekf.dvl_states))
     s_c, b_c = cfg.dvl.scale_factor, np.broadcast_to(np.asarray(cfg.dvl.bias, dtype=float), (4,))
     phi_c = log_so3(error_scenario(cfg.dvl)["C_rel"].T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
@@ -262,7 +265,7 @@ def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndar
         out: dict[str, Any] = {"oracle": oracle, "floor": {}}
         if not cfg.ekf.enabled:
             return out
-        ekf = dataclasses.replace(cfg.ekf, dvl_states=[])
+        ekf = filter_setup(cfg.ekf, dvl_states=[])
         res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), ekf,
                                  aids)
         nav = filter_scores(traj, res, smoothed)
@@ -271,7 +274,7 @@ def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndar
         floors = {"floor": v, **({"floor_corrected": correction.correct(v)} if correction is not None else {})}
         floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
         for name, aiding in floors.items():
-            res, smoothed = navigate(traj, velocity_updates(aiding, floor_R, DVLMount.from_config(cfg.dvl)), ekf, aids)
+            res, smoothed = navigate(traj, velocity_updates(aiding, floor_R, dvl_mount(cfg.dvl)), ekf, aids)
             nav = filter_scores(traj, res, smoothed)
             out[name] = {k: nav[k] for k in SOLUTION_SCORES}
     return out

@@ -21,7 +21,7 @@ Outliers (a spike in the DVL file) are left out: an epoch with a residual beyond
 on any axis is rejected and the fit repeated until the set is stable; the rejected epochs are
 reported. Standard errors come from the Gauss-Newton normal matrix of the joint fit (theta and
 every d; d's column by central differences), ``sigma^2 f (J^T J)^-1`` with sigma^2 from the
-residuals and f their AR(1) effective-sample factor (``dvlprob.ar1``, the mean over the axes):
+residuals and f their AR(1) effective-sample factor (``dvlprob.calibration.ar1``, the mean over the axes):
 the residuals are correlated in time, and a white-noise error would be too small by sqrt(f).
 
     python -m dvlprob calibrate data=akit [--json FILE]   (training trajectories of the data config)
@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from dvlprob.ar1 import identify
+from dvlprob.calibration.ar1 import identify
 from dvlprob.files import array_digest, atomic_write, file_lock
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.rotations import skew

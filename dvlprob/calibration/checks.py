@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from dvlprob.calibrate import Calibration, cached_calibration
+from dvlprob.calibration.calibrate import Calibration, cached_calibration
 from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl_report import dvl_report

@@ -16,7 +16,7 @@ calibrated against a position-fixed track, Joyce 1989, Kinsey & Whitcomb 2007).
 Three points of the vehicle matter: the IMU's (the INS's), the DVL's (``dvl.lever_arm_m`` from
 the IMU, used by the filter) and GT's reference point (``data.gt_lever_arm_m`` from the IMU). GT is
 moved to the IMU's point before use (``Trajectory.with_gt_at_imu``), so that the filter starts at
-and is scored against the point it navigates. Eq. (1) of ``dvlprob.calibrate`` sees the DVL
+and is scored against the point it navigates. Eq. (1) of ``dvlprob.calibration.calibrate`` sees the DVL
 against GT, so it finds the DVL's point from GT's, ``dvl.lever_arm_m - data.gt_lever_arm_m``;
 ``calibrated`` sets GT's point from it and the configured DVL lever arm. On A-KIT it is 1.9 m:
 the filter's NIS on the turning trajectories is 1.2-1.9 with the DVL at the IMU and 70-96 with
@@ -50,7 +50,7 @@ The clock offsets:
   constant speed) its std says so, and there d hardly matters.
 
 With ``calibrated``, each trajectory's own lever arm is tested against the common one
-(``dvlprob.installation_test``); a trajectory whose own data reject it at 99% keeps GT at its
+(``dvlprob.calibration.acceptance``); a trajectory whose own data reject it at 99% keeps GT at its
 configured point (``data.gt_lever_arm_m``), and metrics.json's ``installation`` says so
 (``installation_test``, ``not_moved``): on A-KIT, trajectory 13.
 
@@ -67,13 +67,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dvlprob.build import dvl_mount, filter_setup
 from dvlprob import earth
-from dvlprob.ar1 import identify
-from dvlprob.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, minimise_offset, offsets_given
+from dvlprob.calibration.ar1 import identify
+from dvlprob.calibration.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, minimise_offset, offsets_given
 from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
 from dvlprob.dvl import beam_matrix, ls_covariance
-from dvlprob.installation_test import REJECT_P, installation_tests
+from dvlprob.calibration.acceptance import REJECT_P, installation_tests
 from dvlprob.nav.measurements import DVLMount, velocity_updates
 from dvlprob.nav.mission import navigate, start_state
 from dvlprob.rotations import cross, euler_to_dcm
@@ -104,7 +105,7 @@ class Installation:
     offsets: dict[int, TimeOffset]
     gt_velocity: dict[int, tuple[float, float]] = dataclasses.field(default_factory=dict)
     #: With ``data.installation=calibrated``: each trajectory's test of the common installation
-    #: (``dvlprob.installation_test``), and GT's configured point (``data.gt_lever_arm_m``), which
+    #: (``dvlprob.calibration.acceptance``), and GT's configured point (``data.gt_lever_arm_m``), which
     #: a trajectory that rejects it keeps.
     tests: dict[int, dict[str, object]] = dataclasses.field(default_factory=dict)
     configured_gt_lever_arm: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
@@ -209,10 +210,10 @@ def true_offset(traj: Trajectory, cfg: Config) -> Trajectory:
 def imu_time_offset(traj: Trajectory, cfg: Config) -> tuple[float, float]:
     """``imu``: d [s] and its standard error by eq. (2) (module docstring), the installation's
     lever arm and mounting in ``cfg.dvl``."""
-    mount = DVLMount.from_config(cfg.dvl)
+    mount = dvl_mount(cfg.dvl)
     R = ls_covariance(np.ones((len(traj.dvl.v), 4)), beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), cfg.dvl.noise_std)
     _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount),
-                      dataclasses.replace(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"),
+                      filter_setup(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"),
                       start=start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
     solution = GroundTruth(t=nav.t, lat=nav.pos[:, 0], lon=nav.pos[:, 1], alt=nav.pos[:, 2], v_ned=nav.v_ned,
                            euler=nav.euler)
@@ -268,7 +269,7 @@ class AccelerationFit:
     def std(self, d: float) -> float:
         """d's standard error from the Gauss-Newton normal equation, the derivative of the
         residual in d by central differences, with the residuals' AR(1) effective-sample factor
-        (``dvlprob.ar1``; they are correlated in time, and overlapping windows share samples)."""
+        (``dvlprob.calibration.ar1``; they are correlated in time, and overlapping windows share samples)."""
         r, ok = self.residual(d)
         plus, ok_p = self.residual(d + OFFSET_STEP_S)
         minus, ok_m = self.residual(d - OFFSET_STEP_S)

@@ -4,7 +4,7 @@ effective-sample factor that makes an average of correlated errors as uncertain 
 Sampled at interval dt, ``e_k = phi e_{k-1} + w_k``, ``phi = exp(-dt / tau)``, ``var(e) = sigma^2``
 (Groves 2013, sec. 3.2.2); a mean of N such errors holds about N (1 - phi) / (1 + phi)
 independent ones, so its variance is inflated by ``(1 + phi) / (1 - phi)`` over the white-noise
-value. Used by ``dvlprob.estimators.gauss_markov`` (the filter's R) and ``dvlprob.calibrate``
+value. Used by ``dvlprob.estimators.gauss_markov`` (the filter's R) and ``dvlprob.calibration.calibrate``
 (standard errors of a fit to correlated residuals).
 """
 

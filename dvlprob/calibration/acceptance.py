@@ -1,12 +1,12 @@
 """Does a trajectory's own data accept the common installation? Each trajectory's own fit of
-eq. (1) of ``dvlprob.calibrate`` (its lever arm, scale, mounting and clock offset) against the
+eq. (1) of ``dvlprob.calibration.calibrate`` (its lever arm, scale, mounting and clock offset) against the
 common one, by the chi-square of their lever arms, the part that moves GT to the IMU's point
-(``dvlprob.installation``):
+(``dvlprob.calibration.installation``):
 
     chi2_i = (l_i - l)^T Sigma_i^-1 (l_i - l) / phi,    p_i = P(chi2(3) > chi2_i)
 
 with Sigma_i the lever arm's covariance of trajectory i's own fit (its residuals' AR(1)
-correction, ``dvlprob.ar1``) and phi the dispersion of the training trajectories, which share one
+correction, ``dvlprob.calibration.ar1``) and phi the dispersion of the training trajectories, which share one
 rigid installation: the median of their chi2_i (phi = 1) over the median of chi2(3), at least 1
 (Birge's ratio, Birge 1932); with fewer than ``MIN_SHARED`` training trajectories phi is unknown and the test
 decides nothing (``rejects_common`` null, ``p_value`` the AR(1) one). On A-KIT, 1-11's AR(1)-corrected chi2 are 6.4x their 3 degrees of
@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 from scipy.special import chdtrc, chdtri
 
-from dvlprob.calibrate import PARAMETERS, Calibration, cached_calibration
+from dvlprob.calibration.calibrate import PARAMETERS, Calibration, cached_calibration
 from dvlprob.data.trajectory import Trajectory
 
-#: The lever arm's entries of theta (``dvlprob.calibrate.PARAMETERS``).
+#: The lever arm's entries of theta (``dvlprob.calibration.calibrate.PARAMETERS``).
 LEVER = slice(PARAMETERS.index("lever_x_m"), PARAMETERS.index("lever_z_m") + 1)
 DOF = LEVER.stop - LEVER.start
 #: A trajectory whose own data reject the common lever arm at 99% is not moved by it.

@@ -4,16 +4,16 @@ applies as fixed corrections after calibrating the installation.
 
 Two models of the measured velocity v against the true one u (both in the DVL's configured frame):
 
-- ``mounting``, eq. (1) of ``dvlprob.calibrate`` without the lever arm (which the run's installation
+- ``mounting``, eq. (1) of ``dvlprob.calibration.calibrate`` without the lever arm (which the run's installation
   carries): ``v = (1 + s) C u`` with ``C = exp(-[delta x]) ~ I - [delta x]``, fitted to first order
   as ``v - u = s u + [u x] delta``; 4 parameters, the classical DVL calibration of scale factor and
   misalignment;
 - ``linear``: ``v = M u + c`` with any 3x3 M and offset c (12 parameters), which also takes a
   constant offset (A-KIT's DVL reads about -0.002 m/s vertically) and cross-axis terms.
 
-Both are fitted by least squares with the outliers left out as ``dvlprob.calibrate`` leaves them
+Both are fitted by least squares with the outliers left out as ``dvlprob.calibration.calibrate`` leaves them
 (``within``), their standard errors from the normal matrix with the residuals' AR(1)
-effective-sample factor (``dvlprob.ar1``). ``correct`` inverts the fitted model exactly.
+effective-sample factor (``dvlprob.calibration.ar1``). ``correct`` inverts the fitted model exactly.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvlprob.ar1 import identify
-from dvlprob.calibrate import MAX_ITERATIONS, within
+from dvlprob.calibration.ar1 import identify
+from dvlprob.calibration.calibrate import MAX_ITERATIONS, within
 from dvlprob.config.estimator import CORRECTIONS
 from dvlprob.rotations import rotvec_to_dcm, skew
 

@@ -331,11 +331,16 @@ class MOGPRSensor(Estimator):
         error, ``b - mu_r(v_hat)``, with variance ``sigma_n^2 + var_r(v_hat)``. v_hat is this model's
         velocity; a ping with fewer than 3 beams has none, so it takes the last one of its
         trajectory (``context.trajectory``; mu_r changes slowly with v), or the training mean
-        velocity before the first. ``(M, 4) -> (M, 4), (M, 4)``."""
+        velocity before the first (``beams_at``). ``(M, 4) -> (M, 4), (M, 4)``."""
         beams = np.asarray(beams, dtype=float)
         v, _ = self.predict(beams)
         groups = context.trajectory if context is not None else np.zeros(len(beams))
-        held = pd.DataFrame(v).groupby(groups).ffill().fillna(dict(enumerate(self.x_mean))).to_numpy()
+        return self.beams_at(beams, pd.DataFrame(v).groupby(groups).ffill().to_numpy())
+
+    def beams_at(self, beams: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``predict_beams`` at the velocities v (M, 3) (NaN: the training mean velocity), one ping
+        at a time as the navigator makes them (``dvlprob.run.pings``). ``(M, 4) -> (M, 4), (M, 4)``."""
+        held = np.where(np.isfinite(v), v, self.x_mean)
         mu, var, _ = self.systematic_error(held)
         return beams - mu, self.noise_variance() * self.noise_factor(held)[:, None] + var
 
