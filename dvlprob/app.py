@@ -23,6 +23,8 @@ log = logging.getLogger("dvlprob")
 EXIT_BAD_INPUT = 2
 #: Exit status when the tracking store did not answer (the job's run folder is complete).
 EXIT_TRACKING = 3
+#: Exit status on Ctrl-C: 128 + SIGINT, as a shell reports a process that SIGINT ended.
+EXIT_INTERRUPTED = 130
 
 register()
 #: Whether this process entered a job: Hydra exits with status 1 both for its own config errors
@@ -124,10 +126,17 @@ def main() -> None:
 
         sys.exit(importlog.main(sys.argv[2:]))
     if len(sys.argv) > 1 and is_command(sys.argv[1]):
-        run_command(sys.argv[1], sys.argv[2:])
+        try:
+            run_command(sys.argv[1], sys.argv[2:])
+        except KeyboardInterrupt:  # a command keeps what it wrote (replay: its solution so far)
+            print(f"interrupted: {sys.argv[1]} stopped; what it wrote is kept", file=sys.stderr)
+            sys.exit(EXIT_INTERRUPTED)
     JOB_STARTED.clear()
     try:
         job()
+    except KeyboardInterrupt:  # what was solved is on disk (metrics.json per trajectory); the run is KILLED
+        print("interrupted: what was solved is kept in the run folder", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
     except SystemExit as e:
         if e.code == 1 and not JOB_STARTED:  # Hydra's own error in the config or the overrides: bad input
             sys.exit(EXIT_BAD_INPUT)

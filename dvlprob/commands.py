@@ -223,5 +223,31 @@ def export_log_command(args: list[str]) -> int:
     return 0
 
 
+def replay_command(args: list[str]) -> int:
+    """Stream each test mission's tables (data.test) through the navigator in stamp order, as a
+    vehicle would, with the estimator trained as a run trains it and called per ping: the solution
+    appended to DIR/replay_<name>.csv as it goes (--out DIR, default runs/replay), its track as
+    GeoJSON, a summary with the per-ping latency. --speed N paces it to N x real time, --max-delay S
+    puts samples late by up to S seconds back in order, --bag OUT also writes a ROS 2 MCAP bag
+    (nav_msgs/Odometry, sensor_msgs/NavSatFix). Ctrl-C keeps what was solved and exits 130."""
+    from omegaconf import OmegaConf
+
+    from dvlprob.run import replay
+
+    overrides, opts = options(args, values=("--speed", "--out", "--bag", "--max-delay"))
+    cfg = compose_config(overrides)
+    params = OmegaConf.to_container(composed(overrides), resolve=True)
+    out = Path(opts["--out"] or "runs/replay")
+    out.mkdir(parents=True, exist_ok=True)
+    estimator, test = replay.trained(cfg, params)
+    for traj in test:
+        bag = Path(opts["--bag"]) / traj.label if opts["--bag"] and len(test) > 1 else opts["--bag"] and Path(opts["--bag"])
+        summary = replay.replay(traj, estimator, cfg, out, float(opts["--speed"]) if opts["--speed"] else None, bag,
+                                float(opts["--max-delay"] or 0.0))
+        print(replay.summary_line(summary), flush=True)
+    return 0
+
+
 COMMANDS: dict[str, Callable[[list[str]], int]] = {"calibrate": calibrate_command, "check-data": check_data_command,
-                                                   "labels": labels_command, "export-log": export_log_command}
+                                                   "labels": labels_command, "export-log": export_log_command,
+                                                   "replay": replay_command}

@@ -1,10 +1,9 @@
 """MLflow tracking: one run per job; params are the flattened resolved config.
 
-The store is a SQLite file (default ``runs/mlflow.db``, artifacts under ``runs/mlartifacts``)
-or a tracking server (``tracking.uri=http://host:port``, ``make server``: artifacts proxied, so
-jobs need no shared filesystem). A Hydra multirun is one parent run (opened by
-``dvlprob.sweep.SweepCallback``) with a child run per job; each run carries the key of the config that
-produced it (``CONFIG_KEY_TAG``), so a rerun can skip what already finished.
+The store is a SQLite file (default ``runs/mlflow.db``, artifacts under ``runs/mlartifacts``) or a
+tracking server (``tracking.uri=http://host:port``, ``make server``: artifacts proxied, so jobs need
+no shared filesystem). A Hydra multirun is one parent run (``dvlprob.sweep.SweepCallback``) with a
+child run per job; each run carries its config's key (``CONFIG_KEY_TAG``): a rerun skips what finished.
 
 Many writers, one store. Everything that touches MLflow goes through here, so the help SQLite
 needs is in one place:
@@ -18,11 +17,10 @@ needs is in one place:
 - retries with backoff while the database is locked, and a clear error (naming the URI) when
   the store is not there, after MLflow's own few HTTP retries.
 
-A job that cannot reach the store still computes and writes its run folder; ``Tracker``
-records the first failure and ``raise_if_unavailable`` ends the job with it, naming the URI.
-Runs hold a heartbeat tag, their host and pid, so that a run left RUNNING by a killed job is
-found stale (``reap_stale``) and marked KILLED.
-"""
+A job that cannot reach the store still computes and writes its run folder; ``Tracker`` records
+the first failure and ``raise_if_unavailable`` ends the job with it, naming the URI. Runs hold a
+heartbeat tag, their host and pid, so that a run left RUNNING by a killed job is found stale
+(``reap_stale``) and marked KILLED; a job stopped by Ctrl-C marks its own run KILLED."""
 
 from __future__ import annotations
 
@@ -335,10 +333,9 @@ class Tracker:
         return killed
 
     def finished(self, key: str, data: str) -> str | None:
-        """The id of a FINISHED run with this config key made from the same data (its
-        ``DATA_KEY_TAG``; a run made before the tag, or from data since changed, is not it), after
-        reaping stale ones, if any; None also when the store does not answer (the job then
-        computes, and fails at the end)."""
+        """The id of a FINISHED run with this config key made from the same data (its ``DATA_KEY_TAG``;
+        a run made before the tag, or from data since changed, is not it), after reaping stale
+        ones, if any; None also when the store does not answer (the job computes, fails at the end)."""
         if not self.available():
             return None
         try:
@@ -352,7 +349,7 @@ class Tracker:
     @contextmanager
     def run(self, params: dict[str, Any], key: str, tags: dict[str, str] | None = None,
             parent_run_id: str | None = None, name: str | None = None) -> Iterator[Run]:
-        """An MLflow run (FAILED if the body raises), tagged with the config key, the parent run,
+        """An MLflow run (FAILED if the body raises, KILLED on Ctrl-C), tagged with the config key, the parent run,
         the host and pid, with a heartbeat tag refreshed every ``heartbeat_s`` from a thread, and
         the flattened ``params``; a stand-in when the store is off or gone."""
         if not self.available():
@@ -379,6 +376,9 @@ class Tracker:
         try:
             yield run
             status = RunStatus.FINISHED
+        except KeyboardInterrupt:  # Ctrl-C: the run was stopped, not failed
+            status = RunStatus.KILLED
+            raise
         finally:
             stop.set()
             beat.join()

@@ -23,7 +23,7 @@ CALLS = (".venv/bin/python -m dvlprob", "python -m dvlprob", "dvlprob")
 COMMAND = re.compile(r"^(?:(?:\.venv/bin/python -m dvlprob|python -m dvlprob|dvlprob)(?: |$)|make )")
 #: A subcommand's own options: flags, and options that take a value.
 OWN = {"calibrate": (("--fix-time-offsets",), ("--json",)), "check-data": (("--warn-only",), ("--json",)), "labels": ((), ("--json",)),
-       "export-log": ((), ("--out",))}
+       "export-log": ((), ("--out",)), "replay": ((), ("--speed", "--out", "--bag", "--max-delay"))}
 
 
 def shown_commands() -> list[tuple[str, str]]:

@@ -1,0 +1,82 @@
+"""A navigation solution as a ROS 2 MCAP bag (``replay --bag``), to open in Foxglove or PlotJuggler
+beside the vehicle's own topics: ``/dvlprob/odometry`` (``nav_msgs/Odometry``: position in the local
+ENU frame ``odom`` at the first epoch, REP-105; orientation of ``base_link``, FLU, in it, REP-103;
+NED velocity turned into ENU, in the world frame as a robot_localization odometry gives it with
+``child_frame_id`` the same; covariance from the filter's P where it has the states, else -1 on its
+diagonal) and ``/dvlprob/fix`` (``sensor_msgs/NavSatFix``: the track). Stamps are the epochs' on the
+mission's clock."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dvlprob.earth import ned_displacement
+from dvlprob.nav.results import Epoch
+
+#: NED to ENU and FRD to FLU (REP-103).
+NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])
+NS_PER_S = 1_000_000_000
+TOPICS = {"/dvlprob/odometry": "nav_msgs/msg/Odometry", "/dvlprob/fix": "sensor_msgs/msg/NavSatFix"}
+
+
+def quaternion(C: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of a rotation matrix (Shepperd's method, the w-largest branch and the others)."""
+    m = C
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        return np.array([(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s])
+    i = int(np.argmax(np.diag(m)))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+    q = np.empty(4)
+    q[i], q[j], q[k], q[3] = 0.25 * s, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s, (m[k, j] - m[j, k]) / s
+    return q
+
+
+def write_solution(path: Path, track: list[Epoch], mission: str) -> Path:
+    """Write ``track`` (the navigator's epochs, in order) as an MCAP bag folder at ``path``."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    origin = track[0].pos if track else np.zeros(3)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = {topic: writer.add_connection(topic, msgtype, typestore=ts) for topic, msgtype in TOPICS.items()}
+        for e in track:
+            ns = int(round(e.t * NS_PER_S))
+            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // NS_PER_S, nanosec=ns % NS_PER_S),
+                                              frame_id="odom")
+            ned = ned_displacement(origin[0], origin[1], origin[2], e.pos[0], e.pos[1], e.pos[2])
+            p, v = NED_TO_ENU @ ned, NED_TO_ENU @ e.v_ned
+            q = quaternion(NED_TO_ENU @ e.C @ FRD_TO_FLU)
+            pose_cov, twist_cov = np.full(36, 0.0), np.full(36, 0.0)
+            pose_cov[[0, 7, 14]] = -1.0  # position not a state: unknown
+            n = len(e.P)
+            if n > 12:  # position states follow the core 12 (``StateLayout``)
+                P_ned = e.P[12:15, 12:15]
+                pose_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ P_ned @ NED_TO_ENU.T
+            pose_cov.reshape(6, 6)[3:, 3:] = NED_TO_ENU @ e.P[3:6, 3:6] @ NED_TO_ENU.T
+            twist_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ e.P[0:3, 0:3] @ NED_TO_ENU.T
+            V3 = T["geometry_msgs/msg/Vector3"]
+            odom = T["nav_msgs/msg/Odometry"](
+                header=header, child_frame_id="base_link",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                                                     orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
+                    covariance=pose_cov),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=T["geometry_msgs/msg/Twist"](linear=V3(x=v[0], y=v[1], z=v[2]), angular=V3(x=0.0, y=0.0, z=0.0)),
+                    covariance=twist_cov))
+            writer.write(conn["/dvlprob/odometry"], ns, ts.serialize_cdr(odom, TOPICS["/dvlprob/odometry"]))
+            fix = T["sensor_msgs/msg/NavSatFix"](
+                header=T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=f"{mission}/base_link"),
+                status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=0),
+                latitude=float(np.rad2deg(e.pos[0])), longitude=float(np.rad2deg(e.pos[1])), altitude=float(e.pos[2]),
+                position_covariance=np.zeros(9), position_covariance_type=0)
+            writer.write(conn["/dvlprob/fix"], ns, ts.serialize_cdr(fix, TOPICS["/dvlprob/fix"]))
+    return path

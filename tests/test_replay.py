@@ -1,0 +1,78 @@
+"""``python -m dvlprob replay`` end to end on an exported log mission: its solution equals the run's
+(``ekf_<name>.csv``), its summary is printed, ``--bag`` writes an MCAP bag that rosbags reads back,
+and Ctrl-C keeps the solution so far and exits 130 (the process is the point there: a real SIGINT)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tests.conftest import ROOT, SMALL_SIM, run_app
+
+
+@pytest.fixture(scope="module")
+def log_mission(tmp_path_factory):
+    """The small simulator's missions exported as a vehicle's log folder, and the run's solution on
+    its test mission."""
+    base = tmp_path_factory.mktemp("replay")
+    folder = base / "log"
+    r = run_app("export-log", *SMALL_SIM, f"data.root={base / 'sim'}", "--out", str(folder))
+    assert r.returncode == 0, r.stderr
+    overrides = ["data=log", f"data.root={folder}", "data.train=[1,2]", "data.test=[3]", "estimator=ls_honest",
+                 "tracking=off", "figures=false", f"cache_dir={base / 'cache'}"]
+    r = run_app(*overrides, "hydra.mode=RUN", f"hydra.run.dir={base / 'run'}")
+    assert r.returncode == 0, r.stderr
+    return base, overrides, pd.read_csv(base / "run" / "ekf_3.csv")
+
+
+def test_replay_gives_the_runs_solution_and_a_summary(log_mission):
+    base, overrides, run = log_mission
+    r = run_app("replay", *overrides, "--out", str(base / "replay"), "--bag", str(base / "bag"))
+    assert r.returncode == 0, r.stderr
+    assert "per-ping latency p50" in r.stdout and "late 0" in r.stdout
+    got = pd.read_csv(base / "replay" / "replay_3.csv")
+    assert len(got) == len(run) > 30
+    np.testing.assert_allclose(got["t"], run["t"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.deg2rad(got[["lat_deg", "lon_deg"]].to_numpy()) * 6.4e6,
+                               run[["lat", "lon"]].to_numpy() * 6.4e6, rtol=0, atol=1e-6)  # metres
+    np.testing.assert_allclose(got[["v_north", "v_east", "v_down"]], run[["v_north", "v_east", "v_down"]], rtol=0,
+                               atol=1e-9)  # per-ping LS differs from batched by 1e-16
+    track = json.loads((base / "replay" / "replay_3.geojson").read_text())
+    assert len(track["geometry"]["coordinates"]) == len(run)
+
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([base / "bag"]) as reader:
+        odom = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                if c.topic == "/dvlprob/odometry"]
+        fixes = [c for c, _, _ in reader.messages() if c.topic == "/dvlprob/fix"]
+    assert len(odom) == len(fixes) == len(run)
+    last = odom[-1].twist.twist.linear  # ENU: x east, y north, z up
+    np.testing.assert_allclose([last.x, last.y, -last.z], run[["v_east", "v_north", "v_down"]].iloc[-1], atol=1e-9)
+    q = odom[0].pose.pose.orientation
+    assert abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1.0) < 1e-9
+
+
+def test_ctrl_c_keeps_the_solution_and_exits_130(log_mission):
+    base, overrides, run = log_mission
+    out = base / "interrupted"
+    env = {**os.environ, "CI": "1", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "dvlprob", "replay", *overrides, "--out", str(out), "--speed", "20"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    solution = out / "replay_3.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not solution.is_file() or len(solution.read_text().splitlines()) < 5):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    kept = pd.read_csv(solution)
+    assert 3 <= len(kept) < len(run)
+    np.testing.assert_allclose(kept["v_north"], run["v_north"][: len(kept)], rtol=0, atol=1e-9)
