@@ -36,7 +36,7 @@ from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.nav.ins import NavState
 from dvlprob.nav.navigator import Navigator
 from dvlprob.rotations import euler_to_dcm
-from dvlprob.run.pings import EstimatorPings
+from dvlprob.run.pings import EstimatorPings, latency_ms
 
 #: The survey (module docstring): a Snapir-like speed and depth, 10-minute legs, 3 deg/s turns.
 SPEED_MPS, DEPTH_M, LEG_S, TURN_RATE_DPS = 1.5, 20.0, 600.0, 3.0
@@ -79,7 +79,7 @@ def chunks(hours: float, seed: int = 0) -> Iterator[tuple[np.ndarray, ...]]:
         f_n = dv - earth.gravity_ned(lat, h) + np.cross(2 * w_ie + w_en, v)
         acc = np.einsum("kij,kj->ki", C_nb, f_n)
         gyro = np.column_stack([np.zeros_like(rate), np.zeros_like(rate), rate]) + np.einsum("kij,kj->ki", C_nb, w_ie + w_en)
-        ping = np.flatnonzero(np.isclose(np.mod(t * DVL_HZ, 1.0), 0.0) | np.isclose(np.mod(t * DVL_HZ, 1.0), 1.0))
+        ping = np.arange(round(IMU_HZ / DVL_HZ) - 1, len(t), round(IMU_HZ / DVL_HZ))  # the samples at whole seconds
         v_body = np.einsum("kij,kj->ki", C_nb[ping], v[ping])
         beams = simulate_beams(v_body, BIAS_MPS, 0.0, NOISE_MPS, rng)
         yield t, acc, gyro, p, v, psi, t[ping], beams
@@ -109,39 +109,35 @@ def navigate(hours: float, name: str) -> dict:
     pings = EstimatorPings(estimator, dvl_mount(DVLConfig()), ekf.update, janus_matrix(), setup.motion_constraint(1.0))
     start = NavState(0.0, START.copy(), np.array([SPEED_MPS, 0.0, 0.0]), np.eye(3))
     nav = Navigator(setup.filter(), start, dvl_model=pings)
-    sq, n, step_s, final = np.zeros(3), 0, [], None
+    sq, n, final = np.zeros(3), 0, None
+    stepped: list[tuple[int, float]] = []  # each epoch's ping and the seconds of the push that stepped it
     truth: dict[float, np.ndarray] = {}
     begin = time.perf_counter()
     for t, acc, gyro, p, v, psi, t_dvl, beams in chunks(hours):
         j = 0
         for k in range(len(t)):
-            epochs = []
+            tick = time.perf_counter()
+            epochs = nav.push_imu(t[k], acc[k], gyro[k])
             if j < len(t_dvl) and t_dvl[j] <= t[k]:  # the ping of this instant, after its IMU sample
-                tick = time.perf_counter()
-                epochs = nav.push_imu(t[k], acc[k], gyro[k]) + nav.push_dvl(t_dvl[j], beams[j])
                 truth[t_dvl[j]] = v[k]
+                epochs += nav.push_dvl(t_dvl[j], beams[j])
                 j += 1
-            else:
-                tick = time.perf_counter()
-                epochs = nav.push_imu(t[k], acc[k], gyro[k])
-            if epochs:
-                step_s.append(time.perf_counter() - tick)
+            seconds = time.perf_counter() - tick
             for e in epochs:
+                stepped.append((e.ping, seconds))
                 sq += (e.v_ned - truth.pop(e.t)) ** 2
                 n += 1
                 final = (e, p[k])
-    epochs = nav.finish()
+    nav.finish()
     seconds = time.perf_counter() - begin
     e, p = final
     d = earth.ned_displacement(p[0], p[1], p[2], e.pos[0], e.pos[1], e.pos[2])
-    model_ms = 1e3 * np.array(pings.latency_s)
-    latency = model_ms[: len(step_s)] + 1e3 * np.array(step_s[: len(model_ms)])
+    latency = latency_ms(pings.latency_s, stepped)
     return {"hours": hours, "estimator": name, "seconds": seconds, "realtime": hours * 3600.0 / seconds,
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "epochs": n,
             "v_rmse": float(np.sqrt(sq.sum() / n)), "final_horizontal_m": float(np.hypot(d[0], d[1])),
-            "p50_ms": float(np.percentile(latency, 50)), "p99_ms": float(np.percentile(latency, 99)),
-            "max_ms": float(latency.max()), "model_p99_ms": float(np.percentile(model_ms, 99)),
-            "counts": nav.counts.as_json()}
+            "p50_ms": latency["p50"], "p99_ms": latency["p99"], "max_ms": latency["max"],
+            "model_p99_ms": float(np.percentile(1e3 * np.array(pings.latency_s), 99)), "counts": nav.counts.as_json()}
 
 
 def main() -> None:

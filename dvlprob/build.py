@@ -1,7 +1,8 @@
-"""The one place where configuration becomes objects (lightning-hydra-template's ``train.py``:
+"""Where the navigation's configuration becomes objects (lightning-hydra-template's ``train.py``:
 instantiate, then pass objects on; botorch's ``construct_inputs``): the ``ekf`` group's filter
-setup and state layout, the ``dvl`` group's mount. Everything below it (``dvlprob.nav``,
-``dvlprob.data``) takes these objects, never the config. A variant of the filter (the
+setup and state layout, the ``dvl`` group's mount (the estimator is instantiated from its group
+by ``run.job.build_estimator``, the data by ``dvlprob.datasets``). Everything below it
+(``dvlprob.nav``, ``dvlprob.data``) takes these objects, never the config. A variant of the filter (the
 yardsticks' without DVL states, the labels' with beams and aiding) is the same call with the
 keys it changes as arguments."""
 

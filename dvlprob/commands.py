@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
 from dvlprob import config
-from dvlprob.calibration import calibrate, checks, installation, acceptance, motion
+from dvlprob.calibration import acceptance, calibrate, checks, installation, motion
 from dvlprob.config import Config
 from dvlprob.config.registry import composed
 from dvlprob.dvl import beam_matrix
@@ -81,7 +82,12 @@ def load(cfg: Config, numbers: list[int]) -> list:
 def compose_config(overrides: list[str], test_set: bool = True) -> Config:
     """The typed config of ``conf/`` with Hydra overrides, outside a Hydra job, checked; without
     ``test_set``, ``data.test`` emptied and not checked (a command that does not use it)."""
-    cfg = config.load(composed(overrides))
+    return checked_config(composed(overrides), test_set)
+
+
+def checked_config(node: DictConfig, test_set: bool = True) -> Config:
+    """``compose_config`` of a composed config ``node``."""
+    cfg = config.load(node)
     if not test_set:
         cfg.data.test = []
     config.check(cfg, test_set)
@@ -230,18 +236,18 @@ def replay_command(args: list[str]) -> int:
     GeoJSON, a summary with the per-ping latency. --speed N paces it to N x real time, --max-delay S
     puts samples late by up to S seconds back in order, --bag OUT also writes a ROS 2 MCAP bag
     (nav_msgs/Odometry, sensor_msgs/NavSatFix). Ctrl-C keeps what was solved and exits 130."""
-    from omegaconf import OmegaConf
-
-    from dvlprob.run import replay
+    from dvlprob.run import replay  # torch and the estimators: only for this command
 
     overrides, opts = options(args, values=("--speed", "--out", "--bag", "--max-delay"))
-    cfg = compose_config(overrides)
-    params = OmegaConf.to_container(composed(overrides), resolve=True)
+    node = composed(overrides)
+    cfg, params = checked_config(node), OmegaConf.to_container(node, resolve=True)  # params: the run's model key
     out = Path(opts["--out"] or "runs/replay")
     out.mkdir(parents=True, exist_ok=True)
     estimator, test = replay.trained(cfg, params)
     for traj in test:
-        bag = Path(opts["--bag"]) / traj.label if opts["--bag"] and len(test) > 1 else opts["--bag"] and Path(opts["--bag"])
+        bag = None
+        if opts["--bag"]:  # one bag folder per mission under OUT when there are several
+            bag = Path(opts["--bag"]) / traj.label if len(test) > 1 else Path(opts["--bag"])
         summary = replay.replay(traj, estimator, cfg, out, float(opts["--speed"]) if opts["--speed"] else None, bag,
                                 float(opts["--max-delay"] or 0.0))
         print(replay.summary_line(summary), flush=True)

@@ -3,7 +3,6 @@ per test trajectory (``dvlprob.nav.mission.navigate``, ``dvlprob.run.scores.filt
 an ``ekf`` group's config (``dvlprob.build.filter_setup``)."""
 
 from dvlprob.build import filter_setup
-from dvlprob.nav import aiding
 from dvlprob.nav.measurements import DVLMount, velocity_updates
 from dvlprob.nav.mission import navigate
 from dvlprob.run.scores import filter_scores
@@ -20,8 +19,3 @@ def filter_run(traj, v, R, cfg, mount=DVLMount(), aids=None):
     """``scored`` with velocity updates: the velocity v (E, 3) with covariance R (E, 3, 3)."""
     return scored(traj, velocity_updates(v, R, mount), cfg, aids)
 
-
-def simulated_aids(gt, cfg, rng):
-    """The aiding of the EKFConfig ``cfg`` simulated from GT at its epochs (``aiding.simulate``),
-    as one list of measurements at their own times."""
-    return [m for ms in aiding.simulate(gt, filter_setup(cfg).aiding, rng) for m in ms]

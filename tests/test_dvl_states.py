@@ -7,14 +7,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dvlprob.build import state_layout
+from dvlprob.build import filter_setup, state_layout
 from dvlprob.config import SimConfig
 from dvlprob.data.sim import plan_mission, simulate_trajectory
 from dvlprob.dvl import janus_matrix, mounting_dcm, simulate_beams
 from dvlprob.estimators import LeastSquares
-from tests.filters import scored, simulated_aids
+from tests.filters import scored
 from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav.measurements import DVLMount, beam_updates
+from dvlprob.nav.mission import simulate_aiding
 from dvlprob.nav.smoother import smooth
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, rotvec_to_dcm
@@ -72,7 +73,7 @@ def run(seed: int, number: int = 12, cfg=CALIBRATING, sim=SimConfig(), draw: int
     traj = simulate_trajectory(number, sim)
     key = [7, seed, number] if draw is None else [7, seed, number, draw]
     beams = simulate_beams(traj.dvl.v, truth[4:8], truth[0], noise, np.random.default_rng(key))
-    aids = simulated_aids(traj.gt_at_pings, cfg, np.random.default_rng([3, seed, number]))
+    aids = simulate_aiding(traj, filter_setup(cfg), np.random.default_rng([3, seed, number]))
     ls = LeastSquares(covariance="propagated", beam_noise_std=noise)
     return traj, truth, sim, *scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
 
@@ -169,7 +170,7 @@ def test_position_fixes_every_second_hold_the_position_at_their_noise():
     sparse = scored(traj, beam_updates(*LS.predict_beams(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02,
                                                                           np.random.default_rng(1))), janus_matrix(),
                                          DVLMount()), dataclasses.replace(cfg, fix_interval_s=10.0),
-                      simulated_aids(traj.gt_at_pings, dataclasses.replace(cfg, fix_interval_s=10.0),
+                      simulate_aiding(traj, filter_setup(cfg, fix_interval_s=10.0),
                                       np.random.default_rng(2)))[1]
     assert sparse["ekf_measurements"]["position_fix"] == 12  # one per 10 s from the first epoch
 
@@ -190,7 +191,7 @@ def test_the_misalignment_state_is_a_rotation_vector_at_a_high_grade_dvls_noise(
                         imu_errors=dataclasses.replace(SimConfig().imu_errors, enabled=False))
         traj = simulate_trajectory(number, sim)
         beams = simulate_beams(traj.dvl.v, 0.0, 0.0, HIGH_GRADE_NOISE, np.random.default_rng([7, seed, number]))
-        aids = simulated_aids(traj.gt_at_pings, cfg, np.random.default_rng([3, seed, number]))
+        aids = simulate_aiding(traj, filter_setup(cfg), np.random.default_rng([3, seed, number]))
         ls = LeastSquares(covariance="propagated", beam_noise_std=HIGH_GRADE_NOISE)
         res, _ = scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
         mis = res.layout["misalignment"]
@@ -220,7 +221,7 @@ def test_a_slow_acceleration_near_the_accelerometers_noise_counts_on_every_epoch
     traj = simulate_trajectory(12, SimConfig(seed=5, dvl_time_offset_s=OFFSET, imu_errors=imu))
     beams = simulate_beams(traj.dvl.v, 0.0, 0.0, HIGH_GRADE_NOISE, np.random.default_rng([7, 5, 12]))
     cfg = dataclasses.replace(CALIBRATING, dvl_states=["time_offset"], smoother="none")
-    aids = simulated_aids(traj.gt_at_pings, cfg, np.random.default_rng([3, 5, 12]))
+    aids = simulate_aiding(traj, filter_setup(cfg), np.random.default_rng([3, 5, 12]))
     ls = LeastSquares(covariance="propagated", beam_noise_std=HIGH_GRADE_NOISE)
     res, _ = scored(traj, beam_updates(*ls.predict_beams(beams), janus_matrix(), DVLMount()), cfg, aids)
     tau = res.layout["time_offset"]

@@ -85,6 +85,8 @@ def test_sample_by_sample_equals_the_batch_filter(mission):
     assert_same(epochs, batch, setup.layout, start)
     assert batch.counts["position_fix"] > 5 and batch.counts["partial"] + batch.counts["constraint"] > 0
     assert nav.counts.late == nav.counts.reordered == 0 and nav.counts.epochs == len(batch.t)
+    now = nav.state()  # the filter after its last epoch
+    assert now["t"] == batch.t[-1] and np.array_equal(now["P"], batch.P[-1]) and np.array_equal(now["nav"].v, batch.v_ned[-1])
 
 
 def test_random_chunks_equal_the_batch_filter(mission):

@@ -279,3 +279,29 @@ def test_ui_address_opens_the_experiments_runs_table(tmp_path, store):
     bundle = Path(mlflow.__file__).parent / "server" / "js" / "build" / "static" / "js"
     route = tracking.RUNS_ROUTE.format(id=":experimentId").lstrip("#/")
     assert any(route in f.read_text(errors="ignore") for f in bundle.glob("main.*.js")), route
+
+
+def test_ctrl_c_in_a_run_marks_it_killed_keeps_what_was_solved_and_exits_130(tmp_path, store, sim_root, monkeypatch):
+    """Ctrl-C while the second test trajectory is scored: exit 130 with one line, the MLflow run
+    KILLED (not FAILED), and metrics.json holding the first trajectory (written after each one)."""
+    from dvlprob.run import job, scores
+
+    score = scores.score_trajectory
+    done = []
+
+    def interrupted(traj, *args, **kwargs):
+        if done:
+            raise KeyboardInterrupt
+        done.append(traj.label)
+        return score(traj, *args, **kwargs)
+
+    monkeypatch.setattr(job, "score_trajectory", interrupted)
+    out = tmp_path / "run"
+    r = run_app(*SMALL_SIM, "data.train=[1]", "data.test=[2,3]", f"data.root={sim_root}", f"tracking.uri={store}",
+                f"tracking.artifact_root={tmp_path}/artifacts", "tracking.experiment=t", "estimator=ls", "figures=false",
+                f"cache_dir={tmp_path}/cache", "hydra.mode=RUN", f"hydra.run.dir={out}")
+    assert r.returncode == 130 and "interrupted" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert [run.info.status for run in MlflowClient(store).search_runs(
+        [MlflowClient(store).get_experiment_by_name("t").experiment_id])] == ["KILLED"]
+    kept = json.loads((out / "metrics.json").read_text())
+    assert done == ["2"] and list(kept["trajectories"]) == ["2"] and not kept.get("complete")

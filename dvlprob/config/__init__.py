@@ -1,10 +1,11 @@
 """Structured configs (dataclasses) for the Hydra app, one module per conf group with its own
 allowed values and check, so that every option is checked before any data is loaded:
 
-    data.py  dvl.py  estimator.py  ekf.py  error_model.py  tracking.py   the groups
+    data.py  dvl.py  estimator.py  ekf.py  error_model.py  tracking.py   the groups (the
+                  simulator's own schema, ``SimConfig``, is ``dvlprob.data.sim``'s)
     root.py       ``Config`` (one section per group), ``check`` (each group's), ``load``
     rules.py      the checks the groups share
-    store.py      the ConfigStore registration (the config package's only Hydra import)
+    registry.py   the ConfigStore registration (the config package's only Hydra import)
 
 The YAML files under ``conf/`` hold the values; these classes hold the schema and defaults.
 """

@@ -169,7 +169,7 @@ class INSDVLFilter:
 
     def start(self, state: NavState) -> None:
         """x at ``state`` with no bias or DVL calibration estimate, P = P0."""
-        self.x, self.P = FilterState(copy_state(state), self.layout), self.layout.P0
+        self.x, self.P = FilterState(copy.deepcopy(state), self.layout), self.layout.P0
 
     def state_dict(self) -> dict:
         """x, P and the last predict's products (a copy): what ``load_state_dict`` resumes from."""
@@ -297,11 +297,6 @@ class INSDVLFilter:
 
 #: What ``INSDVLFilter.state_dict`` holds.
 STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu")
-
-
-def copy_state(state: NavState) -> NavState:
-    """A NavState that shares no array with ``state``."""
-    return NavState(float(state.t), state.pos.copy(), state.v.copy(), state.C.copy())
 
 
 def check_imu(imu: IMUData) -> None:

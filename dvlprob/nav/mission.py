@@ -7,18 +7,18 @@ process makes each filter run once (``dvlprob.memo``)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from dvlprob import memo
-from dataclasses import dataclass, field
-
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.nav import aiding
 from dvlprob.nav.aiding import AidingSensors
 from dvlprob.nav.ekf import INSDVLFilter, Measurement, check_imu
 from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
-from dvlprob.nav.navigator import Navigator
+from dvlprob.nav.navigator import AID, IMU, Navigator, stamp_order
 from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.smoother import smooth
 from dvlprob.nav.states import StateLayout
@@ -156,18 +156,15 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: Filt
 
 def feed(navigator: Navigator, imu, t_dvl: np.ndarray, measurements: list[Measurement], aids: list[Measurement]
          ) -> list:
-    """Push a trajectory's samples into ``navigator`` in stamp order, as a vehicle would: the DVL
-    models at their stamps t_dvl (E,), the aiding at their own times, the IMU in blocks between
-    them (at equal stamps the IMU first, then the aiding, then the DVL), then ``finish``. Returns
-    the navigator's epochs."""
-    events = sorted([(float(m.t), 1, k, m) for k, m in enumerate(aids)] +
-                    [(float(t), 2, j, m) for j, (t, m) in enumerate(zip(t_dvl, measurements))], key=lambda e: e[:3])
-    out, sent = [], 0
-    for t, kind, _, m in events:
-        upto = int(np.searchsorted(imu.t, t, side="right"))
-        if upto > sent:
-            out += navigator.push_imu(imu.t[sent:upto], imu.acc[sent:upto], imu.gyro[sent:upto])
-            sent = upto
-        out += navigator.push_aid(t, m) if kind == 1 else navigator.push_measurement(t, m)
-    out += navigator.push_imu(imu.t[sent:], imu.acc[sent:], imu.gyro[sent:]) if sent < len(imu.t) else []
+    """Push a trajectory's samples into ``navigator`` in stamp order (``stamp_order``), as a vehicle
+    would: the IMU in blocks, the DVL models at their stamps t_dvl (E,), the aiding at their own
+    times, then ``finish``. Returns the navigator's epochs."""
+    out = []
+    for kind, i in stamp_order(imu.t, t_dvl, aids):
+        if kind == IMU:
+            out += navigator.push_imu(imu.t[i], imu.acc[i], imu.gyro[i])
+        elif kind == AID:
+            out += navigator.push_aid(aids[i].t, aids[i])
+        else:
+            out += navigator.push_measurement(t_dvl[i], measurements[i])
     return out + navigator.finish()

@@ -27,7 +27,7 @@ import heapq
 import logging
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -274,6 +274,23 @@ class Navigator:
         """Keep the IMU after the filter's time: what its next window reads (``window_steps``)."""
         keep = int(np.searchsorted(self.imu_t, self.filt.x.nav.t, side="right"))
         self.imu_t, self.imu_acc, self.imu_gyro = self.imu_t[keep:], self.imu_acc[keep:], self.imu_gyro[keep:]
+
+
+def stamp_order(imu_t: np.ndarray, t_dvl: np.ndarray, aids: list[Measurement]) -> Iterator[tuple[int, int | slice]]:
+    """A trajectory's samples in the order a vehicle would push them: ``(IMU, slice)`` for a block
+    of IMU samples at stamps imu_t (K,), ``(AID, k)`` for ``aids[k]`` at its own time ``m.t``,
+    ``(DVL, j)`` for the DVL sample at t_dvl[j]; at equal stamps the IMU first, then the aiding,
+    then the DVL (the release order)."""
+    events = sorted([(float(m.t), AID, k) for k, m in enumerate(aids)] + [(float(t), DVL, j) for j, t in enumerate(t_dvl)])
+    sent = 0
+    for t, kind, i in events:
+        upto = int(np.searchsorted(imu_t, t, side="right"))
+        if upto > sent:
+            yield IMU, slice(sent, upto)
+            sent = upto
+        yield kind, i
+    if sent < len(imu_t):
+        yield IMU, slice(sent, len(imu_t))
 
 
 #: The navigator's parts that a checkpoint does not hold (it is resumed by one built from them).

@@ -186,17 +186,24 @@ def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str
         return timed_compute(cfg, out_dir, params, description, estimator, timings)
 
 
-def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
-                  timings: Timings) -> dict[str, Any]:
-    """``compute`` with every phase timed (``dvlprob.timings``), metrics.json's ``timings``."""
+def prepared_split(cfg: Config) -> tuple[Path, list[Trajectory], list[Trajectory], installation.Installation, str]:
+    """The data root, the train and test trajectories prepared by the installation fitted on them
+    (``installation.fit``), that installation, and the key of the training files' content (what
+    the model and labels are made of)."""
     with phase("load"):
         root = resolve_root(cfg.data)
         log.info("data from %s", root)
         train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
-        data = cache.data_key(cfg.cache_dir, root, list(cfg.data.train))  # what the model and labels are made of
+        data = cache.data_key(cfg.cache_dir, root, list(cfg.data.train))
     with phase("calibrate", absorb=True):
         mount = installation.fit(cfg, train, test)
-        train, test = mount.prepared(train), mount.prepared(test)
+        return root, mount.prepared(train), mount.prepared(test), mount, data
+
+
+def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
+                  timings: Timings) -> dict[str, Any]:
+    """``compute`` with every phase timed (``dvlprob.timings``), metrics.json's ``timings``."""
+    root, train, test, mount, data = prepared_split(cfg)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
     with phase("labels", absorb=True):
         pairs, label_info = training_set(cfg, params, root, train, data)

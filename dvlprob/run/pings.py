@@ -76,3 +76,12 @@ class EstimatorPings:
     def load_state_dict(self, state: dict) -> None:
         self.history = deque((b.copy() for b in state["history"]), maxlen=BEAM_HISTORY + 1)
         self.held = state["held"].copy()
+
+
+def latency_ms(model_s: list[float], epochs: list[tuple[int, float]]) -> dict[str, float] | None:
+    """Per-ping latency [ms], p50, p99 and max: for each epoch (its ping, the seconds of the push
+    that stepped it) the estimator's call on its ping (``EstimatorPings.latency_s``) and that push."""
+    if not epochs:
+        return None
+    ms = 1e3 * np.array([model_s[ping] + step for ping, step in epochs])
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max())}

@@ -26,18 +26,16 @@ from tqdm import tqdm
 
 from dvlprob.beams import synthesize_beams
 from dvlprob.build import dvl_mount, filter_setup
-from dvlprob.calibration import installation
 from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
-from dvlprob.datasets import load_split, resolve_root
 from dvlprob.dvl import beam_matrix
 from dvlprob.estimators import Estimator
 from dvlprob.nav.mission import simulate_aiding, start_state
-from dvlprob.nav.navigator import Navigator
+from dvlprob.nav.navigator import AID, DVL, Navigator, stamp_order
 from dvlprob.nav.results import Epoch
 from dvlprob.random_streams import AIDING, stream
-from dvlprob.run import cache, job
-from dvlprob.run.pings import EstimatorPings
+from dvlprob.run import job
+from dvlprob.run.pings import EstimatorPings, latency_ms
 
 #: Seconds of wall time between flushes of the solution file.
 FLUSH_S = 2.0
@@ -48,12 +46,8 @@ COLUMNS = ("t", "ping", "lat_deg", "lon_deg", "alt_m", "v_north", "v_east", "v_d
 
 def trained(cfg: Config, params: dict[str, Any]) -> tuple[Estimator, list[Trajectory]]:
     """The estimator trained as ``run.job.compute`` trains it (the model cache's when there), and
-    the test missions prepared as the run prepares them (``installation.fit``)."""
-    root = resolve_root(cfg.data)
-    train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
-    data = cache.data_key(cfg.cache_dir, root, list(cfg.data.train))
-    mount = installation.fit(cfg, train, test)
-    train, test = mount.prepared(train), mount.prepared(test)
+    the test missions prepared as the run prepares them (``job.prepared_split``)."""
+    root, train, test, _, data = job.prepared_split(cfg)
     pairs, _ = job.training_set(cfg, params, root, train, data)
     estimator, _ = job.trained_estimator(cfg, params, root, pairs, job.build_estimator(cfg), data)
     return estimator, test
@@ -77,68 +71,55 @@ def replay(traj: Trajectory, estimator: Estimator, cfg: Config, out: Path, speed
                     end=traj.gt.t[-1] if traj.gt is not None else None)
     beams, _, _ = synthesize_beams(traj, cfg)
     aids = simulate_aiding(traj, setup, stream(AIDING, cfg.seed, traj.number)) or []
-    events = sorted([(float(m.t), 1, k) for k, m in enumerate(aids)] + [(float(t), 2, j) for j, t in enumerate(traj.dvl.epochs)])
     imu, path = traj.imu, out / f"replay_{traj.label}.csv"
-    track, step_s, model_at = [], [], []
-    writer_file = path.open("w", newline="")
-    writer = csv.writer(writer_file)
-    writer.writerow(COLUMNS)
-    span = float(imu.t[-1] - imu.t[0])
+    t0, span = float(imu.t[0]), float(imu.t[-1] - imu.t[0])
+    track: list[Epoch] = []
+    stepped: list[tuple[int, float]] = []  # each epoch's ping and the seconds of the push that stepped it
     bar = tqdm(total=round(span), desc=f"replay {traj.label}", unit="s", disable=not cfg.progress)
     begin = last_flush = time.perf_counter()
-    e_i, done = 0, 0.0
+    with path.open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(COLUMNS)
 
-    def emit(epochs: list[Epoch], tick: float) -> None:
-        if epochs:
-            step_s.append(time.perf_counter() - tick)
-            model_at.append(len(pings.latency_s) - 1)
-        for e in epochs:
-            writer.writerow(row(e))
-            track.append(e)
-
-    try:
-        for k in range(len(imu.t)):
-            t = float(imu.t[k])
-            while e_i < len(events) and events[e_i][0] < t:  # at equal stamps the IMU first (the navigator's order)
-                ts, kind, i = events[e_i]
-                tick = time.perf_counter()
-                emit(nav.push_aid(ts, aids[i]) if kind == 1 else nav.push_dvl(ts, beams[i]), tick)
-                e_i += 1
+        def push(call, *args) -> None:
             tick = time.perf_counter()
-            emit(nav.push_imu(t, imu.acc[k], imu.gyro[k]), tick)
-            if speed:
-                ahead = (t - float(imu.t[0])) / speed - (time.perf_counter() - begin)
-                if ahead > 0:
-                    time.sleep(ahead)
-            now = time.perf_counter()
-            if now - last_flush > FLUSH_S:
-                writer_file.flush()
-                last_flush = now
-                elapsed = t - float(imu.t[0])
-                bar.update(round(elapsed - done))
-                done = round(elapsed)
-                bar.set_postfix_str(f"{elapsed / (now - begin):.0f}x real time")
-        for ts, kind, i in events[e_i:]:
-            tick = time.perf_counter()
-            emit(nav.push_aid(ts, aids[i]) if kind == 1 else nav.push_dvl(ts, beams[i]), tick)
-        tick = time.perf_counter()
-        emit(nav.finish(), tick)
-    finally:
-        writer_file.close()
-        bar.close()
-        write_geojson(out / f"replay_{traj.label}.geojson", track)
-        if bag is not None:
-            from dvlprob.run.rosout import write_solution
+            epochs = call(*args)
+            seconds = time.perf_counter() - tick
+            for e in epochs:
+                writer.writerow(row(e))
+                track.append(e)
+                stepped.append((e.ping, seconds))
 
-            write_solution(bag, track, traj.label)
+        try:
+            for kind, i in stamp_order(imu.t, traj.dvl.epochs, aids):
+                if kind == AID:
+                    push(nav.push_aid, aids[i].t, aids[i])
+                    continue
+                if kind == DVL:
+                    push(nav.push_dvl, traj.dvl.epochs[i], beams[i])
+                    continue
+                for k in range(i.start, i.stop):
+                    push(nav.push_imu, imu.t[k], imu.acc[k], imu.gyro[k])
+                    elapsed, now = float(imu.t[k]) - t0, time.perf_counter()
+                    if speed and elapsed / speed > now - begin:
+                        time.sleep(elapsed / speed - (now - begin))
+                    if now - last_flush > FLUSH_S:
+                        file.flush()
+                        last_flush = now
+                        bar.update(round(elapsed) - bar.n)
+                        bar.set_postfix_str(f"{elapsed / (now - begin):.0f}x real time")
+            push(nav.finish)
+        finally:
+            bar.close()
+            write_geojson(out / f"replay_{traj.label}.geojson", track)
+            if bag is not None:
+                from dvlprob.run.rosout import write_solution
+
+                write_solution(bag, track, traj.label)
     seconds = time.perf_counter() - begin
-    model_ms = 1e3 * np.array(pings.latency_s)
-    latency = 1e3 * np.array(step_s) + (model_ms[np.array(model_at)] if model_at else 0.0)
     return {"mission": traj.label, "epochs": len(track), "seconds": seconds, "realtime": span / seconds,
-            "latency_ms": {"p50": float(np.percentile(latency, 50)), "p99": float(np.percentile(latency, 99)),
-                           "max": float(latency.max())} if len(latency) else None,
-            "counts": nav.counts.as_json(), "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "solution": str(path)}
+            "latency_ms": latency_ms(pings.latency_s, stepped), "counts": nav.counts.as_json(),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "solution": str(path)}
 
 
 def write_geojson(path: Path, track: list[Epoch]) -> None:
