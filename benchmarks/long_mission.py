@@ -10,7 +10,8 @@ an error-free IMU consistent with the navigator's own Earth model (``dvlprob.ear
 of eq. (eqn:7) at the paper's bias (0.011 m/s) and noise (0.02 m/s). The IMU is pushed sample by
 sample (100 Hz), the DVL ping by ping (1 Hz); the navigator keeps no epoch (the benchmark keeps
 running sums of the velocity error and the last position error). MOGPRSensor is trained first on
-two simulated 400 s missions (``dvlprob.data.sim``), outside the timed part.
+two simulated 400 s missions (``dvlprob.data.sim``), outside the timed part, with its default
+term selection and with every kernel term kept (``mogpr_sensor_all``).
 
 Goals (issue 42), checked in the printed table: the 11-hour peak RSS within 10% of the 1-hour one
 and at most 1 GB; LS at least 100x real time, MOGPRSensor at least 20x; MOGPRSensor's per-ping
@@ -43,7 +44,8 @@ SPEED_MPS, DEPTH_M, LEG_S, TURN_RATE_DPS = 1.5, 20.0, 600.0, 3.0
 IMU_HZ, DVL_HZ, CHUNK_S = 100.0, 1.0, 60.0
 BIAS_MPS, NOISE_MPS = 0.011, 0.02
 START = np.array([np.deg2rad(32.8), np.deg2rad(34.95), -DEPTH_M])  # off Haifa, where A-KIT was recorded
-GOALS = {"rss_ratio": 1.10, "rss_mb": 1024.0, "ls_rt": 100.0, "mogpr_sensor_rt": 20.0, "p99_ms": 20.0}
+GOALS = {"rss_ratio": 1.10, "rss_mb": 1024.0, "ls_rt": 100.0, "mogpr_sensor_rt": 20.0, "mogpr_sensor_all_rt": 20.0,
+         "p99_ms": 20.0}
 
 
 def heading(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +89,10 @@ def chunks(hours: float, seed: int = 0) -> Iterator[tuple[np.ndarray, ...]]:
 
 
 def trained(name: str):
-    """The estimator ``name`` trained as a run trains it, on two simulated 400 s missions' beams."""
+    """The estimator ``name`` trained as a run trains it, on two simulated 400 s missions' beams:
+    ``ls``, ``mogpr_sensor`` (its defaults: BIC keeps no kernel term on these clean missions, so
+    what predicts is the GLS mean) or ``mogpr_sensor_all`` (every kernel term kept, the GP's
+    prediction in the loop)."""
     from dvlprob.data.sim import simulate_trajectory
     from dvlprob.estimators import LeastSquares, MOGPRSensor
 
@@ -98,7 +103,7 @@ def trained(name: str):
         v = simulate_trajectory(n, SimConfig(seed=7)).dvl.v
         pairs.append((simulate_beams(v, BIAS_MPS, 0.0, NOISE_MPS, rng), v))
     beams, v = (np.concatenate(x) for x in zip(*pairs))
-    return MOGPRSensor().fit(beams, v)
+    return MOGPRSensor(term_selection="none" if name == "mogpr_sensor_all" else "bic").fit(beams, v)
 
 
 def navigate(hours: float, name: str) -> dict:
@@ -143,7 +148,7 @@ def navigate(hours: float, name: str) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hours", default="1,11")
-    parser.add_argument("--estimators", default="ls,mogpr_sensor")
+    parser.add_argument("--estimators", default="ls,mogpr_sensor,mogpr_sensor_all")
     parser.add_argument("--one", nargs=2, metavar=("HOURS", "ESTIMATOR"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
