@@ -7,6 +7,7 @@ one ``DataError`` naming the file and the line (1-based, the header is line 1).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable, Iterable
 
 import numpy as np
 import pandas as pd
@@ -30,6 +31,9 @@ EPOCH_TOLERANCE_S = 1e-6
 #: (``GAP_FACTOR``). A-KIT's IMU files start and end up to 1.06 s off GT's by their clock fix.
 SPAN_TOLERANCE_SAMPLES = GAP_FACTOR
 HEADER_LINES = 1
+#: The written tables' number format: 12 significant digits, below every sensor's resolution
+#: (A-KIT's own files carry fewer).
+CSV_FLOAT = "%.12g"
 
 
 def trajectory_files(root: Path, n: int) -> dict[str, Path]:
@@ -140,14 +144,25 @@ def load_trajectory(root: Path | str, n: int, imu_rate_hz: float = 100.0, dvl_ra
 
 def write_trajectory(root: Path, traj: Trajectory) -> None:
     """Write a trajectory in the A-KIT layout (what the simulator produces), with the DVL's beams
-    as extra columns of its DVL file where it has them."""
-    files = trajectory_files(root, traj.number)
+    as extra columns of its DVL file where it has them (``write_chunked`` of one chunk)."""
+    write_chunked(root, traj.number, [traj.imu], lambda: (traj.gt, traj.dvl))
+
+
+def write_chunked(root: Path, number: int, imu: Iterable[IMUData], gt_and_dvl: Callable[[], tuple[GroundTruth, DVLData]]
+                  ) -> None:
+    """Write trajectory ``number`` in the A-KIT layout as it is made: its IMU file a chunk of
+    ``imu`` at a time (appended), then GT and the DVL from ``gt_and_dvl`` (called once the IMU is
+    written)."""
+    files = trajectory_files(root, number)
     files["IMU"].parent.mkdir(parents=True, exist_ok=True)
+    for k, chunk in enumerate(imu):
+        pd.DataFrame(np.column_stack([chunk.t, chunk.acc, chunk.gyro]), columns=IMU_COLUMNS).to_csv(
+            files["IMU"], index=False, float_format=CSV_FLOAT, mode="w" if k == 0 else "a", header=k == 0)
+    gt, dvl = gt_and_dvl()
     tables = {
-        "IMU": (IMU_COLUMNS, np.column_stack([traj.imu.t, traj.imu.acc, traj.imu.gyro])),
-        "GT": (GT_COLUMNS, np.column_stack([traj.gt.t, traj.gt.lon, traj.gt.lat, traj.gt.alt, traj.gt.v_ned, traj.gt.euler])),
-        "DVL": (DVL_COLUMNS + (BEAM_COLUMNS if traj.dvl.beams is not None else []),
-                np.column_stack([traj.dvl.t, traj.dvl.v] + ([traj.dvl.beams] if traj.dvl.beams is not None else []))),
+        "GT": (GT_COLUMNS, np.column_stack([gt.t, gt.lon, gt.lat, gt.alt, gt.v_ned, gt.euler])),
+        "DVL": (DVL_COLUMNS + (BEAM_COLUMNS if dvl.beams is not None else []),
+                np.column_stack([dvl.t, dvl.v] + ([dvl.beams] if dvl.beams is not None else []))),
     }
     for kind, (columns, values) in tables.items():
-        pd.DataFrame(values, columns=columns).to_csv(files[kind], index=False, float_format="%.12g")
+        pd.DataFrame(values, columns=columns).to_csv(files[kind], index=False, float_format=CSV_FLOAT)

@@ -18,12 +18,12 @@ import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any, Callable, Iterator, List, Optional
 
 import numpy as np
 
 from dvlprob import earth
-from dvlprob.data.akit import write_trajectory
+from dvlprob.data.akit import write_chunked
 from dvlprob.data.trajectory import DVLData, GroundTruth, IMUData, Trajectory
 from dvlprob.dvl import beam_matrix, mounting_dcm, simulate_beams, velocity_at_dvl
 from dvlprob.files import digest
@@ -146,9 +146,14 @@ class Step:
 
 
 def smooth_steps(t: np.ndarray, base: float, steps: list[Step]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Value, first and second time derivative of ``base + sum_j delta_j S((t - t0_j) / T_j)``."""
-    x0, x1, x2 = np.full_like(t, base), np.zeros_like(t), np.zeros_like(t)
+    """Value, first and second time derivative of ``base + sum_j delta_j S((t - t0_j) / T_j)`` at
+    times t (increasing). A step over before t[0] adds its whole delta (S(1) = 1), one after t[-1]
+    nothing, so that a chunk of a long mission costs its own steps only."""
     for s in steps:
+        if s.t0 + s.duration < t[0]:
+            base = base + s.delta * (1.0 - np.sin(2 * np.pi) / (2 * np.pi))
+    x0, x1, x2 = np.full_like(t, base), np.zeros_like(t), np.zeros_like(t)
+    for s in (s for s in steps if t[0] <= s.t0 + s.duration and s.t0 <= t[-1]):
         x = np.clip((t - s.t0) / s.duration, 0.0, 1.0)
         inside = (x > 0.0) & (x < 1.0)
         x0 += s.delta * (x - np.sin(2 * np.pi * x) / (2 * np.pi))
@@ -227,28 +232,35 @@ def plan_mission(cfg: SimConfig, rng: np.random.Generator) -> Mission:
         t += duration + rng.uniform(*LEG_S)
 
 
-def navigation_truth(mission: Mission, t: np.ndarray) -> dict[str, np.ndarray]:
+def navigation_truth(mission: Mission, t: np.ndarray, origins: tuple[np.ndarray, np.ndarray] | None = None
+                     ) -> dict[str, np.ndarray]:
     """True attitude, NED velocity, position, specific force and angular rate at times t.
 
     Position is integrated from v^n by the trapezoidal rule on ``t`` (two passes, so that the
-    radii of curvature follow the position).
+    radii of curvature follow the position), each pass from its own position at t[0]
+    (``origins``; default the mission's start): a chunk of a long mission continues the passes of
+    the chunk before it, whose ends are ``pass_ends``.
     """
     k = mission.kinematics(t)
     C = euler_to_dcm(k["euler"])
     v_n = np.einsum("tij,tj->ti", C, k["v_body"])
     w_nb = euler_rates_to_body_rate(k["euler"], k["euler_rate"])
     dv_n = np.einsum("tij,tj->ti", C, k["a_body"] + np.cross(w_nb, k["v_body"]))
+    start = np.array([mission.lat0, mission.lon0, mission.h0])
+    origins = (start, start) if origins is None else origins
     lat, h = np.full_like(t, mission.lat0), np.full_like(t, mission.h0)
-    for _ in range(2):
+    ends = []
+    for origin in origins:
         rate = earth.position_rate(lat, h, v_n)
-        pos = np.array([mission.lat0, mission.lon0, mission.h0]) + np.concatenate(
-            [np.zeros((1, 3)), np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t)[:, None], 0)])
+        pos = origin + np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t)[:, None], 0)])
         lat, h = pos[:, 0], pos[:, 2]
+        ends.append(pos[-1])
     w_ie = earth.earth_rate_ned(lat)
     w_en = earth.transport_rate_ned(lat, h, v_n)
     w_ib = w_nb + np.einsum("tji,tj->ti", C, w_ie + w_en)
     f_ib = np.einsum("tji,tj->ti", C, dv_n + np.cross(2 * w_ie + w_en, v_n) - earth.gravity_ned(lat, h))
-    return {"euler": k["euler"], "v_ned": v_n, "v_body": k["v_body"], "pos": pos, "f_ib": f_ib, "w_ib": w_ib}
+    return {"euler": k["euler"], "v_ned": v_n, "v_body": k["v_body"], "pos": pos, "f_ib": f_ib, "w_ib": w_ib,
+            "pass_ends": tuple(ends)}
 
 
 def interval_mean(y: np.ndarray) -> np.ndarray:
@@ -256,52 +268,85 @@ def interval_mean(y: np.ndarray) -> np.ndarray:
     return (y[0:-1:2] + 4 * y[1::2] + y[2::2]) / 6.0
 
 
-def imu_errors(n: int, cfg: SimConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Additive accelerometer and gyro errors (constant bias + white noise), (n, 3) each."""
-    e = cfg.imu_errors
-    rate = cfg.imu_rate_hz
-    acc = e.accel_bias_ug * UG * rng.standard_normal(3) + \
-        e.accel_vrw_ug_rthz * UG * np.sqrt(rate) * rng.standard_normal((n, 3))
-    gyro = e.gyro_bias_dph * DEG_PER_HOUR * rng.standard_normal(3) + \
-        e.gyro_arw_dpsh * DEG_PER_SQRT_HOUR * np.sqrt(rate) * rng.standard_normal((n, 3))
-    return acc, gyro
+#: Seconds of IMU the simulator holds at once: a longer mission is simulated and written in chunks
+#: of it, so that an 11-hour survey takes the memory of 10 minutes. A mission of A-KIT's 400 s is
+#: one chunk.
+CHUNK_S = 600.0
 
 
-def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
-    """Simulate trajectory ``number``; seeded by ``(cfg.seed, number)``; one straight leg when
+def imu_chunks(mission: Mission, cfg: SimConfig, rng: np.random.Generator
+               ) -> Iterator[tuple[IMUData, np.ndarray, np.ndarray]]:
+    """The mission's IMU in chunks of CHUNK_S (the last one shorter): each the samples' times,
+    specific force and rate (the mean over each sample's interval, Simpson's rule on a half-step
+    grid, with the errors of ``cfg.imu_errors``; the biases drawn with the first chunk), and the
+    half-step grid's times and positions (to place GT on). One chunk draws its noise as the whole
+    mission did before chunks."""
+    n = int(round(cfg.duration_s * cfg.imu_rate_hz))
+    per_chunk = int(round(CHUNK_S * cfg.imu_rate_hz))
+    e, rate = cfg.imu_errors, cfg.imu_rate_hz
+    origins, biases = None, None
+    for k0 in range(0, n, per_chunk):
+        k = min(per_chunk, n - k0)
+        t_half = (2 * k0 + np.arange(2 * k + 1)) * (0.5 / cfg.imu_rate_hz)
+        truth = navigation_truth(mission, t_half, origins)
+        origins = truth["pass_ends"]
+        acc, gyro = interval_mean(truth["f_ib"]), interval_mean(truth["w_ib"])
+        if e.enabled:  # a constant bias and white noise, drawn as acc's bias, acc's noise, gyro's bias, gyro's noise
+            acc_bias = e.accel_bias_ug * UG * rng.standard_normal(3) if biases is None else biases[0]
+            acc_noise = e.accel_vrw_ug_rthz * UG * np.sqrt(rate) * rng.standard_normal((k, 3))
+            gyro_bias = e.gyro_bias_dph * DEG_PER_HOUR * rng.standard_normal(3) if biases is None else biases[1]
+            gyro_noise = e.gyro_arw_dpsh * DEG_PER_SQRT_HOUR * np.sqrt(rate) * rng.standard_normal((k, 3))
+            biases = acc_bias, gyro_bias
+            acc, gyro = acc + (acc_bias + acc_noise), gyro + (gyro_bias + gyro_noise)
+        if e.quantization > 0:
+            acc, gyro = np.round(acc / e.quantization) * e.quantization, np.round(gyro / e.quantization) * e.quantization
+        yield IMUData(t=t_half[2::2], acc=acc, gyro=gyro), t_half, truth["pos"]
+
+
+def simulate_chunks(number: int, cfg: SimConfig) -> tuple[Iterator[IMUData], Callable[[], tuple[GroundTruth, DVLData]]]:
+    """Trajectory ``number`` as it is made in chunks: an iterator over its IMU chunks
+    (``imu_chunks``), and a function that gives its GT and DVL once the iterator is spent (GT's
+    positions come from the IMU's grid). Seeded by ``(cfg.seed, number)``; one straight leg when
     ``number`` is in ``cfg.straight``."""
     rng = np.random.default_rng([cfg.seed, number])
     mission = plan_mission(replace(cfg, manoeuvres=[]) if number in cfg.straight else cfg, rng)
-    n = int(round(cfg.duration_s * cfg.imu_rate_hz))
-    t_half = np.arange(2 * n + 1) * (0.5 / cfg.imu_rate_hz)
-    truth = navigation_truth(mission, t_half)
-    acc, gyro = interval_mean(truth["f_ib"]), interval_mean(truth["w_ib"])
-    if cfg.imu_errors.enabled:
-        d_acc, d_gyro = imu_errors(n, cfg, rng)
-        acc, gyro = acc + d_acc, gyro + d_gyro
-    if cfg.imu_errors.quantization > 0:
-        q = cfg.imu_errors.quantization
-        acc, gyro = np.round(acc / q) * q, np.round(gyro / q) * q
     samples = cfg.gt_samples if cfg.gt_samples is not None else int(round(cfg.duration_s))
     t_gt = np.linspace(0.0, cfg.duration_s, samples)
-    pos = np.stack([np.interp(t_gt, t_half, truth["pos"][:, i]) for i in range(3)], -1)
-    exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
-    euler = exact["euler"].copy()
-    euler[:, 2] = wrap_angle(euler[:, 2])
-    measured = navigation_truth(mission, t_gt + cfg.dvl_time_offset_s) if cfg.dvl_time_offset_s else exact
-    v_dvl = velocity_at_dvl(measured["v_body"], measured["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
-    v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((samples, 3))
-    beams = None
-    if cfg.beams is not None:  # eq. (7) on the recorded velocity, its noise the mission's own stream
-        b = cfg.beams
-        beams = simulate_beams(v_dvl, b.bias, b.scale_factor, b.noise_std, rng, beam_matrix(b.beam_pitch_deg, b.beam_unit_vectors))
-    return Trajectory(
-        number=number,
-        imu=IMUData(t=t_half[2::2], acc=acc, gyro=gyro),
-        gt=GroundTruth(t=t_gt, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2],
-                       v_ned=exact["v_ned"], euler=euler),
-        dvl=DVLData(t=t_gt, v=v_dvl, beams=beams),
-    )
+    pos = np.full((samples, 3), np.nan)
+
+    def imu() -> Iterator[IMUData]:
+        for chunk, t_half, p in imu_chunks(mission, cfg, rng):
+            later = t_gt >= t_half[0]  # each chunk places GT from its start on; the next one overwrites its own
+            pos[later] = np.stack([np.interp(t_gt[later], t_half, p[:, i]) for i in range(3)], -1)
+            yield chunk
+
+    def gt_and_dvl() -> tuple[GroundTruth, DVLData]:
+        exact = navigation_truth(mission, t_gt)  # analytic attitude and velocity at the GT epochs
+        euler = exact["euler"].copy()
+        euler[:, 2] = wrap_angle(euler[:, 2])
+        measured = navigation_truth(mission, t_gt + cfg.dvl_time_offset_s) if cfg.dvl_time_offset_s else exact
+        v_dvl = velocity_at_dvl(measured["v_body"], measured["w_ib"], cfg.lever_arm_m, mounting_dcm(cfg.mounting_deg))
+        v_dvl = v_dvl + cfg.dvl_noise_std * rng.standard_normal((samples, 3))
+        beams = None
+        if cfg.beams is not None:  # eq. (7) on the recorded velocity, its noise the mission's own stream
+            b = cfg.beams
+            beams = simulate_beams(v_dvl, b.bias, b.scale_factor, b.noise_std, rng,
+                                   beam_matrix(b.beam_pitch_deg, b.beam_unit_vectors))
+        return (GroundTruth(t=t_gt, lat=pos[:, 0], lon=pos[:, 1], alt=pos[:, 2], v_ned=exact["v_ned"], euler=euler),
+                DVLData(t=t_gt, v=v_dvl, beams=beams))
+
+    return imu(), gt_and_dvl
+
+
+def simulate_trajectory(number: int, cfg: SimConfig) -> Trajectory:
+    """Simulate trajectory ``number`` in memory (``simulate_chunks``, its IMU chunks joined)."""
+    chunks, rest = simulate_chunks(number, cfg)
+    parts = list(chunks)
+    imu = parts[0] if len(parts) == 1 else IMUData(t=np.concatenate([c.t for c in parts]),
+                                                   acc=np.concatenate([c.acc for c in parts]),
+                                                   gyro=np.concatenate([c.gyro for c in parts]))
+    gt, dvl = rest()
+    return Trajectory(number=number, imu=imu, gt=gt, dvl=dvl)
 
 
 def config_key(cfg: SimConfig) -> str:
@@ -311,7 +356,8 @@ def config_key(cfg: SimConfig) -> str:
 
 
 def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:
-    """Write ``cfg.n_trajectories`` missions under ``base/sim-<key>`` unless already there.
+    """Write ``cfg.n_trajectories`` missions under ``base/sim-<key>`` unless already there, each
+    IMU file a chunk at a time (``simulate_chunks``, ``akit.write_trajectory``).
 
     Written to a temporary folder first and renamed, so an interrupted run leaves no half set
     and parallel jobs asking for the same missions each get a whole one (the first rename wins).
@@ -323,7 +369,7 @@ def simulate_missions(base: Path | str, cfg: SimConfig) -> Path:
     tmp = Path(tempfile.mkdtemp(dir=base, prefix=".sim-"))
     try:
         for n in range(1, cfg.n_trajectories + 1):
-            write_trajectory(tmp, simulate_trajectory(n, cfg))
+            write_chunked(tmp, n, *simulate_chunks(n, cfg))
         (tmp / "sim_config.json").write_text(json.dumps(asdict(cfg), indent=2))
         try:
             tmp.rename(root)
