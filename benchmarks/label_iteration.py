@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 
 from dvlprob import labels
 from dvlprob.beams import synthesize_beams
+from dvlprob.build import beam_source, labeller
 from dvlprob.config import Config, DataConfig, DVLConfig, LSConfig, SimConfig
 from dvlprob.config.registry import CONF_DIR
 from dvlprob.data.sim import simulate_trajectory
@@ -48,14 +49,15 @@ def main() -> None:
     cfg = Config(data=DataConfig(name="sim", root="unused"), estimator=vars(LSConfig()),
                  dvl=DVLConfig(bias=0.011, scale_factor=0.01, noise_std=0.02, **scenario(args.scenario)))
     trajs = [simulate_trajectory(n, SimConfig()) for n in args.missions]
-    beams = [synthesize_beams(t, cfg)[0] for t in trajs]
+    how = labeller(cfg)
+    beams = [synthesize_beams(t, beam_source(cfg))[0] for t in trajs]
     sensor = None
     print(f"missions {args.missions}, scenario {args.scenario}, bias 0.011, scale 0.01, noise 0.02")
     print(f"{'pass':>4} {'labels RMSE x/y/z [m/s]':>24} {'labels mean x/y/z [m/s]':>26} {'sensor s':>9} {'time [s]':>9}")
     for step in range(2):
         start = time.perf_counter()
-        velocity = [labels.smoothed_velocity(t, b, cfg, sensor) for t, b in zip(trajs, beams)]
-        q = labels.label_quality(trajs, velocity, beams, cfg)
+        velocity = [labels.smoothed_velocity(t, b, how, sensor) for t, b in zip(trajs, beams)]
+        q = labels.label_quality(trajs, velocity, beams, how)
         v, b = np.concatenate(velocity), np.concatenate(beams)
         ok = np.isfinite(v).all(1)
         sensor = MOGPRSensor(linear_mean="mounting", subsample=2).fit(b[ok], v[ok])

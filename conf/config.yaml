@@ -4,6 +4,7 @@ defaults:
   - dvl: janus
   - data: sim       # after dvl: a log folder's data=log sets the DVL's geometry and installation
   - ekf: default
+  - nav: default
   - estimator: ls
   - error_model: white
   - tracking: mlflow

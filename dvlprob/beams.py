@@ -4,33 +4,43 @@ data -> beams -> estimator -> EKF -> metrics."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from dvlprob.config import Config
 from dvlprob.core import DataError
 from dvlprob.data.context import Context, build_context
-from dvlprob.data.trajectory import Trajectory
-from dvlprob.dvl import beam_matrix, drop_beams, error_scenario, simulate_beams
+from dvlprob.data.trajectory import Trajectory, VelocityTruth
+from dvlprob.dvl import BeamError, MissingBeams
 from dvlprob.random_streams import BEAM_NOISE, MISSING_BEAMS, stream
 
 
-def synthesize_beams(traj: Trajectory, cfg: Config) -> tuple[np.ndarray, np.ndarray, Context]:
-    """Beams of eq. (eqn:7) and the DVL error scenario (``dvl.error``) from the configured truth
-    velocity, seeded by (seed, trajectory), or with ``data.beams=recorded`` the DVL's own (its
-    invalid beams NaN, no simulated error); with the configured beams missing (NaN; their own
-    stream, so the noise is the same with and without them). Returns beams (M, 4), the target
-    velocity (M, 3) and the pings' context."""
-    v = traj.velocity(cfg.data.truth)
-    if cfg.data.beams == "recorded":
+@dataclass(frozen=True)
+class BeamSource:
+    """Where a run's beams come from: eq. (eqn:7) with ``error`` on the ``truth`` velocity
+    (``Trajectory.velocity``), or with ``recorded`` the DVL's own (its invalid beams NaN, no
+    simulated error; ``root`` names the data in the error when a trajectory has none); either with
+    the ``missing`` beams. Seeded by (``seed``, trajectory)."""
+
+    truth: VelocityTruth
+    error: BeamError
+    missing: MissingBeams
+    seed: int
+    recorded: bool = False
+    root: str = ""
+
+
+def synthesize_beams(traj: Trajectory, source: BeamSource) -> tuple[np.ndarray, np.ndarray, Context]:
+    """The beams of ``traj`` from ``source``, the missing ones NaN (their own stream, so the noise
+    is the same with and without them). Returns beams (M, 4), the target velocity (M, 3) and the
+    pings' context."""
+    v = traj.velocity(source.truth)
+    if source.recorded:
         if traj.dvl.beams is None:
-            raise DataError(f"data.beams=recorded: trajectory {traj.number} of {cfg.data.root} records no beams (A-KIT's "
+            raise DataError(f"data.beams=recorded: trajectory {traj.number} of {source.root} records no beams (A-KIT's "
                             "DVL files do not; a log folder of import-log or export-log, or data=sim, does)")
-        beams = drop_beams(traj.dvl.beams, traj.dvl.t, cfg.dvl.missing_beam_prob, cfg.dvl.dead_beams, cfg.dvl.outages,
-                           stream(MISSING_BEAMS, cfg.seed, traj.number))
-        return beams, v, build_context(traj, beams)
-    beams = simulate_beams(v, cfg.dvl.bias, cfg.dvl.scale_factor, cfg.dvl.noise_std,
-                           stream(BEAM_NOISE, cfg.seed, traj.number), beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors),
-                           **error_scenario(cfg.dvl))
-    beams = drop_beams(beams, traj.dvl.t, cfg.dvl.missing_beam_prob, cfg.dvl.dead_beams, cfg.dvl.outages,
-                       stream(MISSING_BEAMS, cfg.seed, traj.number))
+        beams = traj.dvl.beams
+    else:
+        beams = source.error.simulate(v, stream(BEAM_NOISE, source.seed, traj.number))
+    beams = source.missing.apply(beams, traj.dvl.t, stream(MISSING_BEAMS, source.seed, traj.number))
     return beams, v, build_context(traj, beams)

@@ -25,7 +25,7 @@ from typing import Any, Callable
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from dvlprob import config
+from dvlprob import build, config
 from dvlprob.calibration import acceptance, calibrate, checks, installation, motion
 from dvlprob.config import Config
 from dvlprob.config.registry import composed
@@ -106,7 +106,7 @@ def calibrate_command(args: list[str]) -> int:
     overrides, opts = options(args, flags=("--fix-time-offsets",))
     cfg = compose_config(overrides, test_set=False)
     trajs = load(cfg, list(cfg.data.train))
-    track = installation.track_factors(cfg, trajs)  # against GT as a run uses it
+    track = installation.track_factors(cfg.data.gt_velocity == "track", trajs)  # against GT as a run uses it
     trajs = [installation.on_track(t, track) for t in trajs]
     cal = calibrate.cached_calibration(cfg.cache_dir, trajs, not opts["--fix-time-offsets"])
     std, tau = motion.motion_statistics(trajs)
@@ -147,9 +147,9 @@ def check_data_command(args: list[str]) -> int:
     print("the DVL by itself (its velocity and beams, no GT or IMU; dvlprob.dvl_report):")
     print(checks.dvl_table({n: r["dvl"] for n, r in results.items()}))
     if complete(train):
-        mount = installation.fit(cfg, complete(train), complete(test))
+        mount = installation.fit(build.installation_fit(cfg), complete(train), complete(test))
         trajs = {t.number: t for t in mount.prepared(complete(train + test))}
-        lever = checks.check_lever_arm(cfg, [trajs[t.number] for t in complete(train)])
+        lever = build.checks_lever_arm(cfg).of([trajs[t.number] for t in complete(train)])
         for n, t in trajs.items():
             results[t.label] |= checks.check_trajectory(t, lever)
             if n in mount.tests:  # data.installation=calibrated: each trajectory's test of it
@@ -182,16 +182,17 @@ def labels_command(args: list[str]) -> int:
     cfg = compose_config(overrides)
     root = resolve_root(cfg.data)
     train = load(cfg, list(cfg.data.train))
-    mount = installation.fit(cfg, train, [])
+    mount = installation.fit(build.installation_fit(cfg), train, [])
     train = mount.prepared(train)
-    used, left_out = labels.select(train, cfg)
-    beams = [synthesize_beams(t, cfg)[0] for t in used]
-    velocity = [labels.label_velocity(t, b, cfg) for t, b in zip(used, beams)]
+    how, source = build.labeller(cfg), build.beam_source(cfg)
+    used, left_out = labels.select(train, how)
+    beams = [synthesize_beams(t, source)[0] for t in used]
+    velocity = [labels.label_velocity(t, b, how) for t, b in zip(used, beams)]
     print(f"labels ({cfg.data.labels.source}) of trajectories {[t.number for t in used]} of {root}: "
           f"aiding {list(cfg.data.labels.aiding)}, "
           f"DVL states {list(cfg.data.labels.dvl_states)}; left out {sorted(left_out)}")
-    per = {t.number: labels.label_quality([t], [v], [b], cfg) for t, v, b in zip(used, velocity, beams)}
-    pooled = labels.label_quality(used, velocity, beams, cfg)
+    per = {t.number: labels.label_quality([t], [v], [b], how) for t, v, b in zip(used, velocity, beams)}
+    pooled = labels.label_quality(used, velocity, beams, how)
     print(labels.quality_table(per | {"all": pooled}))
     write_json(opts["--json"], {"trajectories": {str(n): q for n, q in per.items()}, "all": pooled,
                                 "left_out": {str(n): f for n, f in left_out.items()},
@@ -215,12 +216,13 @@ def export_log_command(args: list[str]) -> int:
     cfg = compose_config(overrides)
     numbers = list(dict.fromkeys(list(cfg.data.train) + list(cfg.data.test)))
     trajs = load(cfg, numbers)
+    source = build.beam_source(cfg)
     out = Path(opts["--out"])
     vehicle_log.write_vehicle(out, vehicle_log.Vehicle(
         beam_unit_vectors=beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors).tolist(),
         lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg)))
     for traj in trajs:
-        recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, cfg)[0])
+        recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, source)[0])
         name = traj.label
         vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), 0,
                                   f"dvlprob export-log {' '.join(overrides)}",
@@ -233,23 +235,25 @@ def replay_command(args: list[str]) -> int:
     """Stream each test mission's tables (data.test) through the navigator in stamp order, as a
     vehicle would, with the estimator trained as a run trains it and called per ping: the solution
     appended to DIR/replay_<name>.csv as it goes (--out DIR, default runs/replay), its track as
-    GeoJSON, a summary with the per-ping latency. --speed N paces it to N x real time, --max-delay S
-    puts samples late by up to S seconds back in order, --bag OUT also writes a ROS 2 MCAP bag
-    (nav_msgs/Odometry, sensor_msgs/NavSatFix). Ctrl-C keeps what was solved and exits 130."""
+    GeoJSON, a summary with the per-ping latency. --speed N paces it to N x real time, --bag OUT also
+    writes a ROS 2 MCAP bag (nav_msgs/Odometry, sensor_msgs/NavSatFix). nav.max_delay_s=S puts
+    samples late by up to S seconds back in order; with ekf.smoother=rts, nav.smoother_lag_s=L
+    smooths with a lag of L seconds (DIR/replay_<name>_smoothed.csv). Ctrl-C keeps what was solved
+    and exits 130."""
     from dvlprob.run import replay  # torch and the estimators: only for this command
 
-    overrides, opts = options(args, values=("--speed", "--out", "--bag", "--max-delay"))
+    overrides, opts = options(args, values=("--speed", "--out", "--bag"))
     node = composed(overrides)
     cfg, params = checked_config(node), OmegaConf.to_container(node, resolve=True)  # params: the run's model key
     out = Path(opts["--out"] or "runs/replay")
     out.mkdir(parents=True, exist_ok=True)
-    estimator, test = replay.trained(cfg, params)
+    parts = build.job_parts(cfg)
+    estimator, test = replay.trained(parts, params)
     for traj in test:
         bag = None
         if opts["--bag"]:  # one bag folder per mission under OUT when there are several
             bag = Path(opts["--bag"]) / traj.label if len(test) > 1 else Path(opts["--bag"])
-        summary = replay.replay(traj, estimator, cfg, out, float(opts["--speed"]) if opts["--speed"] else None, bag,
-                                float(opts["--max-delay"] or 0.0))
+        summary = replay.replay(traj, estimator, parts, out, float(opts["--speed"]) if opts["--speed"] else None, bag)
         print(replay.summary_line(summary), flush=True)
     return 0
 

@@ -5,6 +5,7 @@ Shapes: N pings, 4 beams, 3 velocity axes (DVL frame = body frame here).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Iterator, NamedTuple
 
 import numpy as np
@@ -106,12 +107,39 @@ def relative_mounting(true_mounting_deg, mounting_deg) -> np.ndarray:
     return mounting_dcm(true_mounting_deg) @ mounting_dcm(mounting_deg).T
 
 
-def error_scenario(dvl) -> dict:
-    """``simulate_beams``' scenario arguments (``C_rel``, ``beam_scale``, ``noise_speed_coeff``)
-    from a ``dvl`` config (``dvlprob.config.DVLConfig``)."""
-    true = dvl.mounting_deg if dvl.true_mounting_deg is None else dvl.true_mounting_deg
-    return {"C_rel": relative_mounting(true, dvl.mounting_deg), "beam_scale": np.asarray(dvl.beam_scale, dtype=float),
-            "noise_speed_coeff": float(dvl.noise_speed_coeff)}
+@dataclass(frozen=True)
+class BeamError:
+    """The error a DVL's beams are made with (``simulate_beams``): eq. (eqn:7)'s ``bias`` b and
+    ``scale`` s, the white noise std sigma [m/s] and the scenarios beyond it (the true mounting
+    against the configured one ``C_rel`` (3, 3), the per-beam scale errors ``beam_scale`` k (4,),
+    the speed-dependent noise ``noise_speed_coeff`` c), at the beam geometry ``T`` (4, 3)."""
+
+    bias: float | np.ndarray
+    scale: float | np.ndarray
+    noise_std: float
+    T: np.ndarray
+    C_rel: np.ndarray
+    beam_scale: np.ndarray
+    noise_speed_coeff: float
+
+    def simulate(self, v: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The beams (N, 4) of the velocities v (N, 3): ``simulate_beams`` with this error."""
+        return simulate_beams(v, self.bias, self.scale, self.noise_std, rng, self.T, self.C_rel, self.beam_scale,
+                              self.noise_speed_coeff)
+
+
+@dataclass(frozen=True)
+class MissingBeams:
+    """Which beams go missing (``drop_beams``): each with ``probability``, the 1-based ``dead``
+    beams throughout, every beam in each ``[start_s, duration_s]`` of ``outages``."""
+
+    probability: float = 0.0
+    dead: tuple[int, ...] = ()
+    outages: tuple[tuple[float, float], ...] = ()
+
+    def apply(self, beams: np.ndarray, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """``drop_beams`` of beams (N, 4) at times t (N,) [s]: a copy with the missing ones NaN."""
+        return drop_beams(beams, t, self.probability, list(self.dead), [list(o) for o in self.outages], rng)
 
 
 def solvable_patterns(valid: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:

@@ -21,34 +21,53 @@ GT, where GT exists, so that every result can be traced to the quality of its la
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from dvlprob.build import dvl_mount, filter_setup
-from dvlprob.calibration.checks import check_lever_arm, check_trajectory
-from dvlprob.config import Config, LSCovariance
+from dvlprob.calibration.checks import ChecksLeverArm, check_trajectory
 from dvlprob.data.trajectory import Trajectory
-from dvlprob.dvl import beam_matrix, least_squares, velocity_at_dvl
+from dvlprob.dvl import least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
-from dvlprob.estimators.ls import LeastSquares
-from dvlprob.nav.measurements import beam_updates
-from dvlprob.nav.mission import navigate, simulate_aiding, start_state
+from dvlprob.nav.measurements import DVLMount, beam_updates
+from dvlprob.nav.mission import FilterSetup, Start, navigate, simulate_aiding
 from dvlprob.random_streams import LABEL_AIDING, stream
 
 log = logging.getLogger(__name__)
 
 
-def select(train: list[Trajectory], cfg: Config, source: str | None = None) -> tuple[list[Trajectory], dict[int, list[str]]]:
+@dataclass(frozen=True)
+class Labeller:
+    """How a run labels its training trajectories (module docstring): the labels' ``source``
+    (``data.labels.source``: smoothed or gt); the flagged trajectories labelled anyway
+    (``include_flagged``) and the checks' lever arm (``checks``); for smoothed labels the filter's
+    ``setup`` (beam update, ``data.labels.dvl_states`` and ``aiding``, RTS), the DVL's ``mount``
+    and beam geometry ``T``, the ``sensor`` whose beams go in (LS with its honest R), the
+    ``start`` and the ``seed`` of the simulated aiding."""
+
+    source: str
+    mount: DVLMount
+    T: np.ndarray
+    setup: FilterSetup
+    sensor: Estimator
+    checks: ChecksLeverArm
+    start: Start = Start()
+    include_flagged: tuple[int, ...] = ()
+    seed: int = 0
+
+
+def select(train: list[Trajectory], how: Labeller, source: str | None = None
+           ) -> tuple[list[Trajectory], dict[int, list[str]]]:
     """The training trajectories that get labels, and those left out with the ``check-data``
-    flags that left them out (the checks' lever arm as ``check-data``'s, ``calibrate.check_lever_arm``;
-    a flagged trajectory listed in ``data.labels.include_flagged`` is kept, and logged as such). The
-    smoother's labels need every check (they come from the IMU); GT labels only the DVL's (the beams
-    are the recorded DVL's, the label is GT's); ``source`` (default ``data.labels.source``) says
-    which. Raises when none is left, naming the key."""
-    gt = (source or cfg.data.labels.source) == "gt"  # GT labels need no IMU
+    flags that left them out (the checks' lever arm as ``check-data``'s, ``how.checks``; a flagged
+    trajectory in ``how.include_flagged`` is kept, and logged as such). The smoother's labels need
+    every check (they come from the IMU); GT labels only the DVL's (the beams are the recorded
+    DVL's, the label is GT's); ``source`` (default ``how.source``) says which. Raises when none is
+    left, naming the key."""
+    gt = (source or how.source) == "gt"  # GT labels need no IMU
     with_gt = [t for t in train if t.gt is not None]
-    lever_arm = check_lever_arm(cfg, with_gt) if with_gt else np.asarray(cfg.dvl.lever_arm_m, dtype=float)
+    lever_arm = how.checks.of(with_gt) if with_gt else how.checks.configured
     used, left_out = [], {}
     for traj in train:
         if traj.gt is None:  # a mission of a log without GT: nothing to check it against, labelled as it is
@@ -59,7 +78,7 @@ def select(train: list[Trajectory], cfg: Config, source: str | None = None) -> t
             used.append(traj)
             continue
         flags = check_trajectory(traj, lever_arm, imu=not gt)["flags"]
-        if flags and traj.number not in cfg.data.labels.include_flagged:
+        if flags and traj.number not in how.include_flagged:
             left_out[traj.number] = flags
             log.warning("trajectory %d left out of the set with %s labels (check-data: %s)",
                         traj.number, "GT" if gt else "smoothed", "; ".join(flags))
@@ -75,38 +94,31 @@ def select(train: list[Trajectory], cfg: Config, source: str | None = None) -> t
     return used, left_out
 
 
-def label_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config) -> np.ndarray:
-    """The labels of ``data.labels.source``: ``smoothed_velocity``, or GT at the DVL (``gt``, the
-    bound of any self-supervised label). ``(M, 3)`` [m/s]."""
-    if cfg.data.labels.source == "gt":
-        return gt_labels(traj, cfg)
-    return smoothed_velocity(traj, beams, cfg)
+def label_velocity(traj: Trajectory, beams: np.ndarray, how: Labeller) -> np.ndarray:
+    """The labels of ``how.source``: ``smoothed_velocity``, or GT at the DVL (``gt``, the bound
+    of any self-supervised label). ``(M, 3)`` [m/s]."""
+    if how.source == "gt":
+        return gt_labels(traj, how.mount)
+    return smoothed_velocity(traj, beams, how)
 
 
-def gt_labels(traj: Trajectory, cfg: Config) -> np.ndarray:
-    """GT's velocity at the DVL in its configured frame when each ping measures
+def gt_labels(traj: Trajectory, mount: DVLMount) -> np.ndarray:
+    """GT's velocity at the DVL of ``mount`` in its frame when each ping measures
     (``Trajectory.gt_at_dvl``), ``(M, 3)`` [m/s]."""
-    mount = dvl_mount(cfg.dvl)
     return traj.gt_at_dvl(mount.lever_arm, mount.C_bd)
 
 
-def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: Estimator | None = None
+def smoothed_velocity(traj: Trajectory, beams: np.ndarray, how: Labeller, sensor: Estimator | None = None
                       ) -> np.ndarray:
     """The label of each ping of ``traj`` from its beams (M, 4): the smoothed velocity at the DVL
     (M, 3) [m/s], NaN on pings before the filter starts (the first epoch is its GT start). The
-    beams go into the filter as LS with its honest R sees them, or corrected by ``sensor``'s
-    ``predict_beams`` with its variances (an EM-style second pass, ``benchmarks/label_iteration.py``)."""
-    setup = filter_setup(cfg.ekf, update="beams", dvl_states=list(cfg.data.labels.dvl_states),
-                         aiding=list(cfg.data.labels.aiding), smoother="rts")
-    if sensor is None:
-        sensor = LeastSquares(covariance=LSCovariance.propagated, beam_noise_std=cfg.dvl.noise_std,
-                              beam_pitch_deg=cfg.dvl.beam_pitch_deg, beam_unit_vectors=cfg.dvl.beam_unit_vectors)
-    corrected, variance = sensor.predict_beams(beams)
-    mount = dvl_mount(cfg.dvl)
-    aids = simulate_aiding(traj, setup, stream(LABEL_AIDING, cfg.seed, traj.number))
-    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
-    _, sm = navigate(traj, beam_updates(corrected, variance, T, mount), setup, aids,
-                     start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
+    beams go into the filter as ``how.sensor`` (LS with its honest R) sees them, or corrected by
+    ``sensor``'s ``predict_beams`` with its variances (an EM-style second pass,
+    ``benchmarks/label_iteration.py``)."""
+    corrected, variance = (sensor or how.sensor).predict_beams(beams)
+    mount = how.mount
+    aids = simulate_aiding(traj, how.setup, stream(LABEL_AIDING, how.seed, traj.number))
+    _, sm = navigate(traj, beam_updates(corrected, variance, how.T, mount), how.setup, aids, how.start.state(traj))
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)
     label = np.full((len(traj.dvl.t), 3), np.nan)
@@ -114,23 +126,22 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, cfg: Config, sensor: 
     return label
 
 
-def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list[np.ndarray], cfg: Config
+def label_quality(trajs: list[Trajectory], labels: list[np.ndarray], beams: list[np.ndarray], how: Labeller
                   ) -> dict[str, Any]:
-    """The labels' error against GT at the DVL (``velocity_at_dvl`` of GT, the configured mount),
-    pooled over the labelled pings of the trajectories with GT: ``{rmse, mean}`` per axis, and the
-    same for raw LS on the same beams (what the labels improve on); ``pings`` counts them all.
-    Without GT anywhere, only ``pings`` and the reason."""
-    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
+    """The labels' error against GT at the DVL (``velocity_at_dvl`` of GT, ``how.mount``), pooled
+    over the labelled pings of the trajectories with GT: ``{rmse, mean}`` per axis, and the same
+    for raw LS on the same beams (what the labels improve on); ``pings`` counts them all. Without
+    GT anywhere, only ``pings`` and the reason."""
     pings = int(sum(np.isfinite(x).all(1).sum() for x in labels))
     judged = [(t, label, b) for t, label, b in zip(trajs, labels, beams) if t.gt is not None]
     if not judged:
         return {"pings": pings, "reason": "no GT on the labelled trajectories: their quality is not known"}
     label_err, ls_err = [], []
     for traj, label, b in judged:
-        u = gt_labels(traj, cfg)
+        u = gt_labels(traj, how.mount)
         ok = np.isfinite(label).all(1)
         label_err.append(label[ok] - u[ok])
-        ls_err.append(least_squares(b, T).velocity[ok] - u[ok])
+        ls_err.append(least_squares(b, how.T).velocity[ok] - u[ok])
 
     def stats(errors: list[np.ndarray]) -> dict[str, dict[str, float]]:
         e = np.concatenate(errors)

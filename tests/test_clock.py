@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dvlprob import config
+from dvlprob.build import installation_fit
 from dvlprob.calibration import installation
 from dvlprob.config import SimConfig
 from dvlprob.config.registry import composed
@@ -64,7 +65,7 @@ def test_the_offset_from_the_imu_alone(offset_missions):
     state's test is in test_dvl_states.py)."""
     cfg = config.load(composed(["data=sim"]))
     for traj in offset_missions:
-        d, sd = installation.imu_time_offset(traj, cfg)
+        d, sd = installation.imu_time_offset(traj, installation_fit(cfg).imu_fit)
         assert abs(d - TRUE_OFFSET) < 0.2 and 0 < sd < 0.2, (traj.number, d, sd)
 
 

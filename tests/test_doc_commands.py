@@ -23,7 +23,7 @@ CALLS = (".venv/bin/python -m dvlprob", "python -m dvlprob", "dvlprob")
 COMMAND = re.compile(r"^(?:(?:\.venv/bin/python -m dvlprob|python -m dvlprob|dvlprob)(?: |$)|make )")
 #: A subcommand's own options: flags, and options that take a value.
 OWN = {"calibrate": (("--fix-time-offsets",), ("--json",)), "check-data": (("--warn-only",), ("--json",)), "labels": ((), ("--json",)),
-       "export-log": ((), ("--out",)), "replay": ((), ("--speed", "--out", "--bag", "--max-delay"))}
+       "export-log": ((), ("--out",)), "replay": ((), ("--speed", "--out", "--bag"))}
 
 
 def shown_commands() -> list[tuple[str, str]]:
@@ -132,7 +132,7 @@ def check_job(overrides: list[str], test_set: bool = True) -> int:
     estimator's constructor; the number of jobs."""
     from dvlprob import config
     from dvlprob.config.registry import CONF_DIR, register
-    from dvlprob.run.job import build_estimator
+    from dvlprob.build import build_estimator
 
     register()
     overrides = [o for o in overrides if o not in ("-m", "--multirun")]

@@ -58,7 +58,7 @@ def test_a_broken_link_is_found(tmp_path):
 def test_configuration_reference_is_up_to_date():
     page = (ROOT / "docs" / "configuration.md").read_text()
     assert page == config_reference.markdown(), "run: python -m dvlprob.config_reference > docs/configuration.md"
-    for group in ("data", "dvl", "dropout", "ekf", "error_model", "estimator", "experiment", "tracking"):
+    for group in ("data", "dvl", "dropout", "ekf", "nav", "error_model", "estimator", "experiment", "tracking"):
         assert f"## `{group}`" in page
     assert "| `ekf.update` |" in page and "| `estimator.trainer.lr` |" in page and "| `seed` |" in page
 

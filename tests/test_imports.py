@@ -116,11 +116,11 @@ LAYERS = (
     ("dvlprob.metrics",),
     ("dvlprob.nav",),
     ("dvlprob.config",),
-    ("dvlprob.build", "dvlprob.datasets"),
+    ("dvlprob.datasets",),
     ("dvlprob.calibration",),
     ("dvlprob.estimators",),
     ("dvlprob.beams", "dvlprob.labels"),
-    ("dvlprob.run", "dvlprob.commands", "dvlprob.figures", "dvlprob.tracking", "dvlprob.report", "dvlprob.sweep"),
+    ("dvlprob.run", "dvlprob.build", "dvlprob.commands", "dvlprob.figures", "dvlprob.tracking", "dvlprob.report", "dvlprob.sweep"),
     ("dvlprob.app", "dvlprob.__main__", "dvlprob.config_reference", "dvlprob"),
 )
 
@@ -141,3 +141,28 @@ def test_no_module_imports_one_from_a_layer_above_it():
 def test_the_layer_test_sees_an_upward_import():
     assert layer("dvlprob.nav.ekf") > layer("dvlprob.data.trajectory") and layer("dvlprob.run.job") > layer("dvlprob.nav")
     assert layer("dvlprob.calibration.installation") == layer("dvlprob.calibration")
+
+
+#: The job's edge: where a composed ``Config`` is taken and turned into objects (docs/architecture.md).
+EDGE = {"dvlprob.build": None, "dvlprob.commands": None, "dvlprob.app": None, "dvlprob.sweep": None,
+        "dvlprob.run.job": {"run", "preflight"}}
+
+
+def root_config_takers(path: Path) -> set[str]:
+    """The functions of a file with a parameter annotated as the root ``Config``."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            args = node.args.posonlyargs + node.args.args + node.args.kwonlyargs
+            names = {ast.unparse(a.annotation).strip("'\"") for a in args if a.annotation is not None}
+            if names & {"Config", "config.Config"}:
+                out.add(node.name)
+    return out
+
+
+def test_no_function_below_the_build_step_takes_the_root_config():
+    takers = {module_name(p): root_config_takers(p) for p in PACKAGE.rglob("*.py")
+              if not module_name(p).startswith("dvlprob.config")}
+    assert takers["dvlprob.build"] >= {"job_parts", "scoring"}  # the scan sees them
+    below = {m: fs - (EDGE[m] or fs) if m in EDGE else fs for m, fs in takers.items()}
+    assert not {m: fs for m, fs in below.items() if fs}

@@ -13,6 +13,7 @@ import pytest
 
 from dvlprob import labels
 from dvlprob.beams import synthesize_beams
+from dvlprob.build import beam_error, beam_source, build_estimator, labeller
 from dvlprob.config import Config, DataConfig, DVLConfig, LabelsConfig, LSConfig, SimConfig
 from dvlprob.data.sim import config_key, simulate_trajectory
 from dvlprob.data.trajectory import DVLData
@@ -62,20 +63,20 @@ def test_the_oracle_removes_every_scenario_error(velocities):
                     beam_scale=list(BEAM_SCALE), noise_speed_coeff=c)
     C = relative_mounting(dvl.true_mounting_deg, dvl.mounting_deg)
     beams = simulate_beams(v, BIAS, SCALE, 0.0, np.random.default_rng(0), janus_matrix(), C, BEAM_SCALE)  # no noise
-    oracle = OracleLS(dvl)
+    oracle = OracleLS(beam_error(dvl))
     v_hat, cov = oracle.predict(beams)
     assert np.abs(v_hat - v).max() < 1e-12
     corrected, variance = oracle.predict_beams(beams)
     assert np.abs(corrected - v @ oracle.beam_matrix.T).max() < 1e-12
     noisy = dataclasses.replace(dvl, noise_std=0.02)
-    v_hat, cov = OracleLS(noisy).predict(beams)
+    v_hat, cov = OracleLS(beam_error(noisy)).predict(beams)
     A = janus_matrix() @ C
     for j in (0, 17):
         std = (0.02 + c * np.linalg.norm(v[j])) / ((1 + SCALE) * (1 + BEAM_SCALE))
         W = np.diag(1 / std**2)
         M = np.linalg.solve(A.T @ W @ A, A.T @ W)
         assert np.allclose(cov[j], M @ np.diag(std**2) @ M.T, rtol=1e-9, atol=0)
-        assert np.allclose(OracleLS(noisy).predict_beams(beams)[1][j], std**2, rtol=1e-9)
+        assert np.allclose(OracleLS(beam_error(noisy)).predict_beams(beams)[1][j], std**2, rtol=1e-9)
 
 
 def small_config(**dvl) -> Config:
@@ -92,18 +93,18 @@ def test_a_flagged_trajectory_is_left_out_unless_listed_and_the_log_says_so(capl
     bad = dataclasses.replace(bad, dvl=DVLData(bad.dvl.t, bad.dvl.v + 0.1 * rng.standard_normal(bad.dvl.v.shape)))
     cfg = small_config()
     with caplog.at_level(logging.INFO, logger="dvlprob.labels"):
-        used, left_out = labels.select([good, bad], cfg)
+        used, left_out = labels.select([good, bad], labeller(cfg))
     assert [t.number for t in used] == [1] and list(left_out) == [2] and "DVL-GT velocity RMS" in left_out[2][0]
     assert "trajectory 2 left out of the set with smoothed labels" in caplog.text
     assert "smoothed labels from trajectories [1]" in caplog.text
     cfg.data.labels = LabelsConfig(include_flagged=[2])
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="dvlprob.labels"):
-        used, left_out = labels.select([good, bad], cfg)
+        used, left_out = labels.select([good, bad], labeller(cfg))
     assert [t.number for t in used] == [1, 2] and not left_out and "labelled on purpose" in caplog.text
     cfg.data.labels = LabelsConfig()
     with pytest.raises(ValueError, match="data.labels.include_flagged"):
-        labels.select([bad], cfg)
+        labels.select([bad], labeller(cfg))
 
 
 def test_smoothed_labels_on_the_simulator_recover_a_scale_factor_and_a_misalignment():
@@ -116,9 +117,10 @@ def test_smoothed_labels_on_the_simulator_recover_a_scale_factor_and_a_misalignm
     standard error at most the per-beam one (0.0011)."""
     cfg = small_config(scale_factor=SCALE, true_mounting_deg=[0.0, 0.0, 1.0])
     trajs = [simulate_trajectory(n, SimConfig(duration_s=250.0, gt_samples=250)) for n in (1, 2, 3)]
-    pairs = [synthesize_beams(t, cfg) for t in trajs]
-    velocity = [labels.smoothed_velocity(t, b, cfg) for t, (b, _, _) in zip(trajs, pairs)]
-    quality = labels.label_quality(trajs, velocity, [b for b, _, _ in pairs], cfg)
+    how = labeller(cfg)
+    pairs = [synthesize_beams(t, beam_source(cfg)) for t in trajs]
+    velocity = [labels.smoothed_velocity(t, b, how) for t, (b, _, _) in zip(trajs, pairs)]
+    quality = labels.label_quality(trajs, velocity, [b for b, _, _ in pairs], how)
     for axis in "xyz":
         assert abs(quality["mean"][axis]) < 0.1 * abs(quality["raw_ls"]["mean"][axis]), quality
     beams, v = np.concatenate([b for b, _, _ in pairs]), np.concatenate(velocity)
@@ -147,7 +149,7 @@ def test_smoothed_labels_equal_to_the_truth_give_the_truth_trained_model(tmp_pat
         return json.loads((tmp_path / name / "metrics.json").read_text()), (tmp_path / name / "R_3.csv").read_text()
 
     truth_metrics, truth_r = run("truth")
-    monkeypatch.setattr(labels, "smoothed_velocity", lambda traj, beams, cfg: traj.dvl.v)
+    monkeypatch.setattr(labels, "smoothed_velocity", lambda traj, beams, how: traj.dvl.v)
     same_metrics, same_r = run("same", "data.truth=smoothed")
     # the same training, so the same model to the last bits that BLAS's threaded reductions vary in
     np.testing.assert_allclose(pd.read_csv(io.StringIO(same_r)).to_numpy(), pd.read_csv(io.StringIO(truth_r)).to_numpy(),
@@ -180,7 +182,6 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
 
     from dvlprob import config
     from dvlprob.config.registry import composed
-    from dvlprob.run import job
     from dvlprob.run import cache
 
     keys, models = [], []
@@ -196,7 +197,7 @@ def test_a_straight_mission_and_keys_from_before_the_scenarios():
         params = OmegaConf.to_container(node, resolve=True)
         keys.append(cache.result_key(params, 1))
         # a root that resolves to itself anywhere, so that the model keys do not depend on the checkout
-        models.append(cache.model_key(params, Path("/data/A-KIT"), job.build_estimator(config.load(node))))
+        models.append(cache.model_key(params, Path("/data/A-KIT"), build_estimator(config.load(node))))
     # result keys from the commit before issue 19, model keys from the one before issue 23
     assert keys == ["8a911f136ed1d155", "607999eeb676a6b9", "34c835bf9245cad4", "a751cdf4cf5b29ff"]
     assert models == ["84a7f524bc2fca8c", "e5dd3460ba2c18f6", "74c89bb5d9d9fa83", "76d569020adc6258"]

@@ -76,3 +76,23 @@ def test_ctrl_c_keeps_the_solution_and_exits_130(log_mission):
     kept = pd.read_csv(solution)
     assert 3 <= len(kept) < len(run)
     np.testing.assert_allclose(kept["v_north"], run["v_north"][: len(kept)], rtol=0, atol=1e-9)
+
+
+def test_replay_with_a_delay_window_and_the_fixed_lag_smoother_gives_the_runs_smoothed_solution(log_mission):
+    """``ekf.smoother=rts nav.smoother_lag_s=20``: the run's smoothed solution (``smoothed_3.csv``,
+    the fixed-lag smoother over its epochs) is what the replay writes as the navigator goes
+    (``replay_3_smoothed.csv``), with ``nav.max_delay_s=0.5`` holding samples half a second (a log's
+    samples come in order: the same solution)."""
+    base, overrides, _ = log_mission
+    lagged = [*overrides, "ekf.smoother=rts", "nav.smoother_lag_s=20"]
+    r = run_app(*lagged, "hydra.mode=RUN", f"hydra.run.dir={base / 'lag_run'}")
+    assert r.returncode == 0, r.stderr
+    run = pd.read_csv(base / "lag_run" / "smoothed_3.csv")
+    whole = pd.read_csv(base / "run" / "ekf_3.csv")
+    r = run_app("replay", *lagged, "nav.max_delay_s=0.5", "--out", str(base / "lag_replay"))
+    assert r.returncode == 0, r.stderr
+    got = pd.read_csv(base / "lag_replay" / "replay_3_smoothed.csv")
+    assert len(got) == len(run) == len(whole) > 30
+    np.testing.assert_allclose(got[["v_north", "v_east", "v_down"]], run[["v_north", "v_east", "v_down"]], rtol=0,
+                               atol=1e-9)
+    assert np.abs(got["v_north"] - whole["v_north"]).max() > 1e-6  # smoothed, not the filter's

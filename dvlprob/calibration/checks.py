@@ -8,11 +8,11 @@ and ``calibrate``'s warnings of a lever arm the data do not support.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
 from dvlprob.calibration.calibrate import Calibration, cached_calibration
-from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.dvl_report import dvl_report
 from dvlprob.metrics import attitude_error
@@ -70,16 +70,24 @@ def imu_checks(traj: Trajectory) -> dict[str, np.ndarray]:
     return {"ins_attitude_drift_deg": drift, "imu_rate_rms_dps": np.rad2deg(np.sqrt(np.nanmean((rate - gt_rate) ** 2, 0)))}
 
 
-def check_lever_arm(cfg: Config, train: list[Trajectory]) -> np.ndarray:
-    """The lever arm the data checks use: ``dvl.lever_arm_m`` when it is set or GT's point is
-    calibrated (``data.installation``, so that GT is at the IMU's point and the DVL at its lever
-    arm from there), else the one calibrated on the training trajectories (eq. (1)), so that a DVL
-    mounted off GT's point is not flagged for the rotation its lever arm adds in turns. ``(3,)``
-    [m]."""
-    lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
-    if lever.any() or cfg.data.installation == "calibrated":
-        return lever
-    return cached_calibration(cfg.cache_dir, train, cfg.data.dvl_time_offsets != "none").lever_arm
+@dataclass(frozen=True)
+class ChecksLeverArm:
+    """The lever arm the data checks use: the ``configured`` one (``dvl.lever_arm_m``) when it is
+    set or GT's point is calibrated (``gt_at_imu``, ``data.installation=calibrated``: GT is then at
+    the IMU's point and the DVL at its lever arm from there), else the one calibrated on the
+    training trajectories (eq. (1); ``cache_dir``, the clock offsets fitted with ``fit_offsets``),
+    so that a DVL mounted off GT's point is not flagged for the rotation its lever arm adds in turns."""
+
+    configured: np.ndarray
+    gt_at_imu: bool = False
+    cache_dir: str | None = None
+    fit_offsets: bool = False
+
+    def of(self, train: list[Trajectory]) -> np.ndarray:
+        """The lever arm (3,) [m] for the training trajectories ``train``."""
+        if self.configured.any() or self.gt_at_imu:
+            return self.configured
+        return cached_calibration(self.cache_dir, train, self.fit_offsets).lever_arm
 
 
 def dvl_check(traj: Trajectory, T: np.ndarray) -> dict:

@@ -67,16 +67,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvlprob.build import dvl_mount, filter_setup
 from dvlprob import earth
 from dvlprob.calibration.ar1 import identify
 from dvlprob.calibration.calibrate import OFFSET_STEP_S, Calibration, cached_calibration, minimise_offset, offsets_given
-from dvlprob.config import Config
 from dvlprob.data.trajectory import GroundTruth, Trajectory
-from dvlprob.dvl import beam_matrix, ls_covariance
+from dvlprob.dvl import ls_covariance
 from dvlprob.calibration.acceptance import REJECT_P, installation_tests
 from dvlprob.nav.measurements import DVLMount, velocity_updates
-from dvlprob.nav.mission import navigate, start_state
+from dvlprob.nav.mission import FilterSetup, Start, navigate
 from dvlprob.rotations import cross, euler_to_dcm
 
 log = logging.getLogger(__name__)
@@ -136,30 +134,60 @@ class Installation:
         return out
 
 
-def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Installation:
-    """GT's velocity on its track by ``data.gt_velocity`` (first: everything else is fitted against
-    it), GT's reference point by ``data.installation`` and each trajectory's offset by
-    ``data.dvl_time_offsets`` (module docstring), plus ``dvl.time_offset_s``; ``train`` are the
-    trajectories a calibration against GT is fitted on. One calibration serves both."""
-    mode, constant = cfg.data.dvl_time_offsets, float(cfg.dvl.time_offset_s)
+@dataclass(frozen=True)
+class IMUOffsetFit:
+    """What ``imu_time_offset`` navigates with: the DVL's ``mount`` and LS's R from the beam
+    geometry ``T`` and noise std [m/s], the filter's ``setup`` (velocity update, no DVL state, no
+    aiding, smoothed) and its ``start``."""
+
+    mount: DVLMount
+    T: np.ndarray
+    noise_std: float
+    setup: FilterSetup
+    start: Start
+
+
+@dataclass(frozen=True)
+class InstallationFit:
+    """How a run finds its installation (module docstring): GT's velocity on its track
+    (``on_track``, ``data.gt_velocity=track``); GT's point calibrated (``calibrated``,
+    ``data.installation``) from the DVL's ``dvl_lever_arm`` (``dvl.lever_arm_m``), else the
+    configured ``gt_lever_arm`` (``data.gt_lever_arm_m``); the clock offsets of ``offsets``
+    (``data.dvl_time_offsets``: none, gt, imu; the ``imu`` fit by ``imu_fit``) plus
+    ``constant_offset_s`` (``dvl.time_offset_s``); calibrations cached in ``cache_dir``."""
+
+    dvl_lever_arm: np.ndarray
+    gt_lever_arm: np.ndarray
+    imu_fit: IMUOffsetFit
+    offsets: str = "none"
+    constant_offset_s: float = 0.0
+    calibrated: bool = False
+    on_track: bool = False
+    cache_dir: str | None = None
+
+
+def fit(how: InstallationFit, train: list[Trajectory], others: list[Trajectory]) -> Installation:
+    """GT's velocity on its track (first: everything else is fitted against it), GT's reference
+    point and each trajectory's offset, by ``how``; ``train`` are the trajectories a calibration
+    against GT is fitted on. One calibration serves both."""
+    mode, constant = how.offsets, float(how.constant_offset_s)
     everyone = train + [t for t in others if t.number not in {u.number for u in train}]
-    track = track_factors(cfg, everyone)
+    track = track_factors(how.on_track, everyone)
     train, everyone = [on_track(t, track) for t in train], [on_track(t, track) for t in everyone]
-    calibrated = cfg.data.installation == "calibrated"
+    calibrated = how.calibrated
     # the lever arm and the offsets are confounded in steady turns (v omega d = omega l_x): one is
     # fitted with the other, unless the run has one clock
-    cal: Calibration | None = (cached_calibration(cfg.cache_dir, train, mode != "none") if calibrated or mode == "gt"
+    cal: Calibration | None = (cached_calibration(how.cache_dir, train, mode != "none") if calibrated or mode == "gt"
                                 else None)
-    dvl_lever = np.asarray(cfg.dvl.lever_arm_m, dtype=float)
-    gt_lever = dvl_lever - cal.lever_arm if calibrated else np.asarray(cfg.data.gt_lever_arm_m, dtype=float)
+    gt_lever = how.dvl_lever_arm - cal.lever_arm if calibrated else how.gt_lever_arm
     source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
               else "data.gt_lever_arm_m")
     tests = {}
     if calibrated:
         log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
-        tests = installation_tests(cfg.cache_dir, [t for t in everyone if t.gt is not None], cal,
+        tests = installation_tests(how.cache_dir, [t for t in everyone if t.gt is not None], cal,
                                    [t.number for t in train], mode != "none")
-    at = Installation(gt_lever, source, {}, track, tests, np.asarray(cfg.data.gt_lever_arm_m, dtype=float))
+    at = Installation(gt_lever, source, {}, track, tests, how.gt_lever_arm)
     if at.not_moved:
         log.warning("trajectories %s reject the common installation at %g%% (their own lever arm): GT stays at "
                     "data.gt_lever_arm_m there", at.not_moved, 100 * (1 - REJECT_P))
@@ -169,9 +197,10 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
         if no_gt:  # nothing to fit against: the IMU's offset, and said so
             log.warning("data.dvl_time_offsets=gt: trajectories %s have no GT; their DVL clock offsets are the IMU's "
                         "(imu mode)", [t.number for t in no_gt])
-            found |= {t.number: imu_time_offset(t, cfg) for t in no_gt}
+            found |= {t.number: imu_time_offset(t, how.imu_fit) for t in no_gt}
     elif mode == "imu":
-        found = {t.number: imu_time_offset(t.with_gt_at_imu(at.gt_lever_arm_of(t.number)), cfg) for t in everyone}
+        found = {t.number: imu_time_offset(t.with_gt_at_imu(at.gt_lever_arm_of(t.number)), how.imu_fit)
+                 for t in everyone}
     else:
         found = {t.number: (0.0, 0.0) for t in everyone}
     origin = mode + (f" + dvl.time_offset_s={constant:g}" if constant else "")
@@ -182,10 +211,10 @@ def fit(cfg: Config, train: list[Trajectory], others: list[Trajectory]) -> Insta
     return dataclasses.replace(at, offsets=offsets)
 
 
-def track_factors(cfg: Config, trajectories: list[Trajectory]) -> dict[int, tuple[float, float]]:
-    """With ``data.gt_velocity=track``, each trajectory's factor (s, psi) that puts GT's velocity on
-    GT's track (``GroundTruth.track_fit``, logged), else none."""
-    if cfg.data.gt_velocity != "track":
+def track_factors(on: bool, trajectories: list[Trajectory]) -> dict[int, tuple[float, float]]:
+    """When ``on`` (``data.gt_velocity=track``), each trajectory's factor (s, psi) that puts GT's
+    velocity on GT's track (``GroundTruth.track_fit``, logged), else none."""
+    if not on:
         return {}
     track = {t.number: t.gt.track_fit() for t in trajectories if t.gt is not None}
     log.info("GT's velocity on its track (scale [%%], turn [deg]): %s",
@@ -201,20 +230,11 @@ def on_track(traj: Trajectory, factors: dict[int, tuple[float, float]]) -> Traje
     return dataclasses.replace(traj, gt=traj.gt.velocity_turned(*factors[traj.number]))
 
 
-def true_offset(traj: Trajectory, cfg: Config) -> Trajectory:
-    """The trajectory as the oracle and the floor see it: with the simulated DVL's true clock
-    offset (``dvl.true_time_offset_s``) when the simulator has one, else as the run sees it."""
-    return traj.with_dvl_time_offset(cfg.dvl.true_time_offset_s) if cfg.dvl.true_time_offset_s else traj
-
-
-def imu_time_offset(traj: Trajectory, cfg: Config) -> tuple[float, float]:
-    """``imu``: d [s] and its standard error by eq. (2) (module docstring), the installation's
-    lever arm and mounting in ``cfg.dvl``."""
-    mount = dvl_mount(cfg.dvl)
-    R = ls_covariance(np.ones((len(traj.dvl.v), 4)), beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors), cfg.dvl.noise_std)
-    _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount),
-                      filter_setup(cfg.ekf, update="velocity", dvl_states=[], aiding=[], smoother="rts"),
-                      start=start_state(traj, cfg.data.start, cfg.data.start_heading_deg, mount.C_bd))
+def imu_time_offset(traj: Trajectory, how: IMUOffsetFit) -> tuple[float, float]:
+    """``imu``: d [s] and its standard error by eq. (2) (module docstring), navigated as ``how`` says."""
+    mount = how.mount
+    R = ls_covariance(np.ones((len(traj.dvl.v), 4)), how.T, how.noise_std)
+    _, nav = navigate(traj, velocity_updates(traj.dvl.v, R, mount), how.setup, start=how.start.state(traj))
     solution = GroundTruth(t=nav.t, lat=nav.pos[:, 0], lon=nav.pos[:, 1], alt=nav.pos[:, 2], v_ned=nav.v_ned,
                            euler=nav.euler)
     fit = AccelerationFit(traj, solution, nav.b_a[-1], nav.b_g[-1], mount)

@@ -107,8 +107,8 @@ class EKFConfig:
     fix_interval_s: float = 10.0
     #: Initial position error std per NED axis [m] (a GNSS fix at the surface start).
     p0_position_m: float = 1.0
-    #: ``none`` or ``rts``: a fixed-interval Rauch-Tung-Striebel smoother after the forward pass
-    #: (``dvlprob.nav.smoother``).
+    #: ``none`` or ``rts``: a Rauch-Tung-Striebel smoother after the forward pass
+    #: (``dvlprob.nav.smoother``): fixed-interval, or with ``nav.smoother_lag_s`` fixed-lag.
     smoother: str = "none"
 
 

@@ -20,20 +20,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from dvlprob.config import DVLConfig
-from dvlprob.dvl import beam_matrix, error_scenario, solvable_patterns
+from dvlprob.dvl import BeamError, solvable_patterns
 from dvlprob.estimators.base import Estimator
 
 
 class OracleLS(Estimator):
     name = "oracle"
 
-    def __init__(self, dvl: DVLConfig):
-        scenario = error_scenario(dvl)
-        self.T = beam_matrix(dvl.beam_pitch_deg, dvl.beam_unit_vectors)
-        self.bias, self.scale, self.noise_std = dvl.bias, dvl.scale_factor, dvl.noise_std
-        self.C_rel, self.beam_scale = scenario["C_rel"], scenario["beam_scale"]
-        self.noise_speed_coeff = scenario["noise_speed_coeff"]
+    def __init__(self, error: BeamError):
+        """Told the beams' ``error`` (``dvlprob.dvl.BeamError``, the run's ``dvl`` group)."""
+        self.T, self.bias, self.scale, self.noise_std = error.T, error.bias, error.scale, error.noise_std
+        self.C_rel, self.beam_scale, self.noise_speed_coeff = error.C_rel, error.beam_scale, error.noise_speed_coeff
 
     @property
     def beam_matrix(self) -> np.ndarray:

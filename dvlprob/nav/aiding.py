@@ -95,43 +95,43 @@ class PositionFix:
         return x.layout.matrix(2, {"p": np.eye(3)[:2], "v": -(x.nav.t - self.t) * np.eye(3)[:2]})
 
 
-def simulate(gt: GroundTruth, cfg: AidingSensors, rng: np.random.Generator) -> list[list]:
-    """The aiding of ``cfg.sensors`` at the times of ``gt`` (GT when each DVL ping measures, E): a
+def simulate(gt: GroundTruth, sensors: AidingSensors, rng: np.random.Generator) -> list[list]:
+    """The aiding of ``sensors.sensors`` at the times of ``gt`` (GT when each DVL ping measures, E): a
     depth at each, a position fix at the first of each ``fix_interval_s`` from the first, both GT
     plus white noise (``depth_std_m``, ``fix_std_m`` per axis), taken at GT's times. One list of
     measurements per ping."""
     t = gt.t
-    depth_noise = cfg.depth_std_m * rng.standard_normal(len(t))
-    fix_noise = cfg.fix_std_m * rng.standard_normal((len(t), 2))
-    slot = np.floor((t - t[0]) / cfg.fix_interval_s) if "position_fix" in cfg.sensors else np.zeros(len(t))
+    depth_noise = sensors.depth_std_m * rng.standard_normal(len(t))
+    fix_noise = sensors.fix_std_m * rng.standard_normal((len(t), 2))
+    slot = np.floor((t - t[0]) / sensors.fix_interval_s) if "position_fix" in sensors.sensors else np.zeros(len(t))
     new_slot = np.r_[True, np.diff(slot) > 0]
     out: list[list] = []
     for j in range(len(t)):
         aids: list = []
-        if "depth" in cfg.sensors:
-            aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[cfg.depth_std_m**2]]),
+        if "depth" in sensors.sensors:
+            aids.append(DepthMeasurement(np.array([-gt.alt[j] + depth_noise[j]]), np.array([[sensors.depth_std_m**2]]),
                                          float(t[j])))
-        if "position_fix" in cfg.sensors and new_slot[j]:
+        if "position_fix" in sensors.sensors and new_slot[j]:
             pos = np.array([gt.lat[j], gt.lon[j], gt.alt[j]])
             lat, lon, _ = pos + geodetic_offset(pos, np.r_[fix_noise[j], 0.0])
-            aids.append(PositionFix(lat, lon, cfg.fix_std_m**2 * np.eye(2), float(t[j])))
+            aids.append(PositionFix(lat, lon, sensors.fix_std_m**2 * np.eye(2), float(t[j])))
         out.append(aids)
     return out
 
 
-def recorded(traj: Trajectory, cfg: AidingSensors) -> list:
-    """The aiding of ``cfg.sensors`` from a log's own sensors, each sample at its own time: every
+def recorded(traj: Trajectory, sensors: AidingSensors) -> list:
+    """The aiding of ``sensors.sensors`` from a log's own sensors, each sample at its own time: every
     depth (std ``depth_std_m``) and every position fix (R from the fix's reported std, else
     ``fix_std_m``). A DVL epoch updates with the newest depth and every fix since the DVL sample
     before it (``dvlprob.nav.navigator``), as a vehicle's navigator would have them."""
     out: list = []
-    if "depth" in cfg.sensors and traj.depth is not None:
+    if "depth" in sensors.sensors and traj.depth is not None:
         d = traj.depth
-        out += [DepthMeasurement(np.array([d.depth[k]]), np.array([[cfg.depth_std_m**2]]), float(d.t[k]))
+        out += [DepthMeasurement(np.array([d.depth[k]]), np.array([[sensors.depth_std_m**2]]), float(d.t[k]))
                 for k in range(len(d.t))]
-    if "position_fix" in cfg.sensors and traj.fixes is not None:
+    if "position_fix" in sensors.sensors and traj.fixes is not None:
         f = traj.fixes
         for k in range(len(f.t)):
-            std = f.std[k] if np.isfinite(f.std[k]) else cfg.fix_std_m
+            std = f.std[k] if np.isfinite(f.std[k]) else sensors.fix_std_m
             out.append(PositionFix(float(f.lat[k]), float(f.lon[k]), std**2 * np.eye(2), float(f.t[k])))
     return out

@@ -20,7 +20,7 @@ from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.navigator import AID, IMU, Navigator, stamp_order
 from dvlprob.nav.results import EKFResult, Solution
-from dvlprob.nav.smoother import smooth
+from dvlprob.nav.smoother import FixedLagSmoother, smooth, solution
 from dvlprob.nav.states import StateLayout
 from dvlprob.rotations import euler_to_dcm
 from dvlprob.timings import phase
@@ -32,7 +32,8 @@ class FilterSetup:
     from the ``ekf`` group): the error state ``layout``, the covariance interval [s] and the
     innovation gate's probability (None: off) of ``INSDVLFilter``; the motion constraint's body
     y, z std [m/s] and correlation time [s] (``MotionConstraint.from_statistics``; None: off); the
-    aiding sensors; whether the RTS smoother runs."""
+    aiding sensors; whether the RTS smoother runs, over the whole mission or with a fixed lag [s]
+    (``smoother_lag_s``, ``FixedLagSmoother``)."""
 
     layout: StateLayout
     covariance_interval_s: float = 1.0
@@ -40,6 +41,7 @@ class FilterSetup:
     constraint: tuple[tuple[float, float], tuple[float, float]] | None = None
     aiding: AidingSensors = field(default_factory=AidingSensors)
     smoother: bool = False
+    smoother_lag_s: float | None = None
 
     def filter(self) -> INSDVLFilter:
         """A new filter of this setup."""
@@ -59,6 +61,22 @@ def simulate_aiding(traj: Trajectory, setup: FilterSetup, rng: np.random.Generat
     if traj.gt is None:
         return aiding.recorded(traj, setup.aiding)
     return [m for ms in aiding.simulate(traj.gt_at_pings, setup.aiding, rng) for m in ms]
+
+
+@dataclass(frozen=True)
+class Start:
+    """How a run starts a mission (``start_state``): from GT where it has GT, else at its first fix
+    or ``position`` [lat_deg, lon_deg, alt_m] (``data.start``), with the IMU's attitude or a static
+    alignment at ``heading_deg`` (``data.start_heading_deg``), the DVL's velocity turned by
+    ``C_bd`` (C_b^d, the mount's)."""
+
+    position: tuple[float, ...] | None = None
+    heading_deg: float | None = None
+    C_bd: np.ndarray | None = None
+
+    def state(self, traj: Trajectory) -> NavState:
+        """The filter's start on ``traj``."""
+        return start_state(traj, None if self.position is None else list(self.position), self.heading_deg, self.C_bd)
 
 
 #: Seconds of IMU samples a static alignment averages (roll and pitch from the specific force,
@@ -151,7 +169,12 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: Filt
         raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
     with phase("smoother"):
-        return res, smooth(res) if setup.smoother else None
+        if not setup.smoother:
+            return res, None
+        if setup.smoother_lag_s is None:
+            return res, smooth(res)
+        smoother = FixedLagSmoother(setup.smoother_lag_s, res.layout, start)
+        return res, solution([s for e in epochs for s in smoother.push(e)] + smoother.finish())
 
 
 def feed(navigator: Navigator, imu, t_dvl: np.ndarray, measurements: list[Measurement], aids: list[Measurement]

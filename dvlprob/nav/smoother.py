@@ -18,16 +18,22 @@ and the smoothed state is x_k corrected by dx^s_k (``FilterState.correct``). The
 attitude Jacobian (I - [dpsi/2 x]) is left out, as in the forward filter: the corrections are
 far below 1e-2 rad. Where position is not a state it is integrated again from the smoothed
 velocity, from the start.
+
+``smooth`` runs it over a whole mission at once; ``FixedLagSmoother`` over a window of the last
+``nav.smoother_lag_s`` seconds, for a navigator whose mission has no end in memory.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections import deque
+
 import numpy as np
 
 from dvlprob import earth
-from dvlprob.nav.results import EKFResult, Solution
+from dvlprob.nav.results import EKFResult, Epoch, Solution
 from dvlprob.nav.ins import NavState
-from dvlprob.nav.states import DVLCalibration, FilterState
+from dvlprob.nav.states import DVLCalibration, FilterState, StateLayout
 from dvlprob.rotations import dcm_to_euler
 
 
@@ -46,16 +52,20 @@ def rts(P_post: np.ndarray, P_prior: np.ndarray, Phi: np.ndarray, dx: np.ndarray
     return dxs, Ps
 
 
+def corrected(t: float, pos: np.ndarray, v_ned: np.ndarray, C: np.ndarray, b: np.ndarray, dvl: np.ndarray,
+              layout: StateLayout, dx: np.ndarray) -> FilterState:
+    """The nominal state at one epoch (position, NED velocity, C_b^n, IMU biases (6,), DVL
+    calibration (9,)) corrected by the smoothed error dx (n,) about it."""
+    x = FilterState(NavState(float(t), pos.copy(), v_ned.copy(), C.copy()), layout, b.copy(), DVLCalibration.from_vector(dvl))
+    x.correct(dx)
+    return x
+
+
 def smooth(res: EKFResult) -> Solution:
     """The RTS-smoothed solution of a forward run, at its epochs, with the smoothed covariance."""
     dxs, Ps = rts(res.P, res.P_prior, res.Phi, res.dx)
-    states = []
-    for k in range(len(res.t)):
-        x = FilterState(NavState(float(res.t[k]), res.pos[k].copy(), res.v_ned[k].copy(), res.C[k].copy()), res.layout,
-                        np.concatenate([res.b_a[k], res.b_g[k]]),
-                        DVLCalibration.from_vector(res.dvl[k]))
-        x.correct(dxs[k])
-        states.append(x)
+    states = [corrected(res.t[k], res.pos[k], res.v_ned[k], res.C[k], np.concatenate([res.b_a[k], res.b_g[k]]),
+                        res.dvl[k], res.layout, dxs[k]) for k in range(len(res.t))]
     v = np.array([x.nav.v for x in states])
     pos = np.array([x.nav.pos for x in states]) if "p" in res.layout else integrate_position(res.start, res.t, v)
     C = np.array([x.nav.C for x in states])
@@ -64,13 +74,76 @@ def smooth(res: EKFResult) -> Solution:
                     dvl=np.array([x.dvl.vector() for x in states]), P=Ps)
 
 
+def position_step(pos: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+    """(lat, lon, h) after dt [s] from ``pos`` with the NED velocity v (2, 3) at both ends: the
+    trapezoidal rule on eq. 5.45 of Groves 2013 (``earth.position_rate``)."""
+    rate = earth.position_rate(pos[0], pos[2], v)
+    return pos + 0.5 * (rate[0] + rate[1]) * dt
+
+
 def integrate_position(start: NavState, t: np.ndarray, v_ned: np.ndarray) -> np.ndarray:
-    """(lat, lon, h) at times t (E,) from ``start`` and the NED velocity there (E, 3), by the
-    trapezoidal rule on eq. 5.45 of Groves 2013 (``earth.position_rate``). ``(E, 3)``."""
+    """(lat, lon, h) at times t (E,) from ``start`` and the NED velocity there (E, 3)
+    (``position_step`` after step). ``(E, 3)``."""
     pos, out = start.pos.copy(), []
     times, v = np.r_[start.t, t], np.vstack([start.v, v_ned])
     for k in range(1, len(times)):
-        rate = earth.position_rate(pos[0], pos[2], v[k - 1:k + 1])
-        pos = pos + 0.5 * (rate[0] + rate[1]) * (times[k] - times[k - 1])
+        pos = position_step(pos, v[k - 1:k + 1], times[k] - times[k - 1])
         out.append(pos)
     return np.array(out)
+
+
+class FixedLagSmoother:
+    """The smoother of a navigator that runs for hours: the RTS recursion above over the epochs
+    of the last ``lag_s`` only. An epoch leaves the window, smoothed, when the newest epoch is
+    more than ``lag_s`` after it: its estimate given every measurement up to that epoch
+    (x^s_k|j, j the first epoch beyond the lag), the fixed-interval smoother's over the run so far.
+    Its memory is the window's epochs, whatever the mission's length. Where position is not a state
+    it is integrated from the smoothed velocity of the epochs it has let go, from ``start``.
+    ``push`` and ``finish`` return the epochs that leave, as ``Epoch`` with the smoothed state and P."""
+
+    def __init__(self, lag_s: float, layout: StateLayout, start: NavState):
+        self.lag_s, self.layout = lag_s, layout
+        self.window: deque[Epoch] = deque()
+        self.last = (float(start.t), start.pos.copy(), start.v.copy())  # the previous epoch let go: t, pos, v
+
+    def push(self, epoch: Epoch) -> list[Epoch]:
+        """Take the filter's next epoch; return those it pushes out of the window, smoothed."""
+        self.window.append(epoch)
+        out = []
+        while self.window[-1].t - self.window[0].t > self.lag_s:
+            dxs, Ps = self.backward()
+            out.append(self.let_go(self.window.popleft(), dxs[0], Ps[0]))
+        return out
+
+    def finish(self) -> list[Epoch]:
+        """The end of the mission: every epoch left in the window, smoothed by all of them."""
+        if not self.window:
+            return []
+        dxs, Ps = self.backward()
+        out = [self.let_go(e, dx, P) for e, dx, P in zip(list(self.window), dxs, Ps)]
+        self.window.clear()
+        return out
+
+    def backward(self) -> tuple[np.ndarray, np.ndarray]:
+        """``rts`` over the window."""
+        w = self.window
+        return rts(np.array([e.P for e in w]), np.array([e.P_prior for e in w]), np.array([e.Phi for e in w]),
+                   np.array([e.dx for e in w]))
+
+    def let_go(self, e: Epoch, dx: np.ndarray, P: np.ndarray) -> Epoch:
+        x = corrected(e.t, e.pos, e.v_ned, e.C, e.b, e.dvl, self.layout, dx)
+        pos = x.nav.pos
+        if "p" not in self.layout:
+            t0, pos0, v0 = self.last
+            pos = position_step(pos0, np.vstack([v0, x.nav.v]), e.t - t0)
+        self.last = (float(e.t), pos, x.nav.v)
+        return dataclasses.replace(e, pos=pos, v_ned=x.nav.v, C=x.nav.C, b=x.imu_bias, dvl=x.dvl.vector(), P=P)
+
+
+def solution(epochs: list[Epoch]) -> Solution:
+    """Epochs (E) as a ``Solution``."""
+    C, b = np.array([e.C for e in epochs]), np.array([e.b for e in epochs])
+    return Solution(t=np.array([e.t for e in epochs], dtype=float), ping=np.array([e.ping for e in epochs], dtype=int),
+                    pos=np.array([e.pos for e in epochs]), v_ned=np.array([e.v_ned for e in epochs]),
+                    euler=dcm_to_euler(C), C=C, b_a=b[:, :3], b_g=b[:, 3:], dvl=np.array([e.dvl for e in epochs]),
+                    P=np.array([e.P for e in epochs]))

@@ -54,7 +54,9 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            ("estimator", "trainer", "optimizer"): "adam", ("estimator", "trainer", "tolerance_grad"): 1e-5,
            ("estimator", "trainer", "tolerance_change"): 1e-9,
            # ... and a cold L-BFGS fit's start on a subset (Adam ignores it; L-BFGS stops on the same criterion)
-           ("estimator", "start_pings"): 1100}
+           ("estimator", "start_pings"): 1100,
+           # issue 42: the navigator's fixed-lag smoother (null: the whole mission, as before)
+           ("nav", "smoother_lag_s"): None}
 #: The version of the filter's clock-offset state (issue 30: the epoch moves with its estimate, H
 #: from the INS's body acceleration): in the key of every result, model and label made with it, so
 #: that those of the earlier model are not taken for its own.
@@ -62,7 +64,9 @@ CLOCK_OFFSET_MODEL = 2
 #: Config keys that say how a result is made, not what it is, left out of every key whatever their
 #: value: an estimator's class path (its ``name`` is in the key; a module may move without its
 #: models being trained again).
-HOW = (("estimator", "_target_"),)
+HOW = (("estimator", "_target_"),
+       # the navigator's window for late samples: the batch run's samples come in order (replay's)
+       ("nav", "max_delay_s"))
 
 
 def keyed(params: dict[str, Any]) -> dict[str, Any]:
@@ -75,6 +79,9 @@ def keyed(params: dict[str, Any]) -> dict[str, Any]:
             del node[key]
     for *path, key in HOW:
         section(out, path).pop(key, None)
+    for path in {tuple(p) for *p, _ in [*NEUTRAL, *HOW]}:  # a section the two emptied is not in the key
+        if path and section(out, list(path)) == {} and isinstance(section(out, list(path[:-1])).get(path[-1]), dict):
+            del section(out, list(path[:-1]))[path[-1]]
     if "data" in out and out["data"].get("truth") != VelocityTruth.smoothed.value:
         out["data"].pop("labels", None)
     offset_states = [*out.get("ekf", {}).get("dvl_states", []), *out.get("data", {}).get("labels", {}).get("dvl_states", [])]

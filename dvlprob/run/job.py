@@ -12,13 +12,11 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
-from hydra.errors import InstantiationException
-from hydra.utils import instantiate
-
 from dvlprob import labels, tracking
-from dvlprob.calibration import installation
 from dvlprob.beams import synthesize_beams
-from dvlprob.config import Config, VelocityTruth, check
+from dvlprob.build import JobParts, build_estimator, job_parts, run_name
+from dvlprob.calibration import installation
+from dvlprob.config import Config, check
 from dvlprob.config.dvl import check_outages
 from dvlprob.data import Trajectory
 from dvlprob.datasets import load_split, resolve_missions, resolve_root, trajectory_spans
@@ -36,43 +34,22 @@ log = logging.getLogger(__name__)
 Pairs = list[tuple[np.ndarray, np.ndarray, Context]]
 
 
-def build_estimator(cfg: Config) -> Estimator:
-    """The configured ``estimator``, untrained: the class its YAML's ``_target_`` names, built
-    from the YAML's keys, ``beam_pitch_deg`` and ``beam_unit_vectors`` when set (Hydra's
-    ``instantiate``), with the
-    ``error_model``'s treatment of its R_k. A constructor that refuses its keys is a ValueError
-    that names the estimator's class."""
-    def build() -> Estimator:
-        geometry = {"beam_pitch_deg": cfg.dvl.beam_pitch_deg}
-        if cfg.dvl.beam_unit_vectors is not None:  # a recorded DVL's own (data=log)
-            geometry["beam_unit_vectors"] = cfg.dvl.beam_unit_vectors
-        try:
-            estimator = instantiate(cfg.estimator, **geometry, _convert_="all")
-        except InstantiationException as e:
-            raise ValueError(f"estimator: {e}".replace("\n", " ")) from e
-        estimator.progress = cfg.progress
-        return estimator
-
-    if cfg.error_model.name == "gauss_markov":
-        return GaussMarkovR(build, cfg.error_model.folds, 1.0 / cfg.data.dvl_rate_hz)
-    return build()
-
-
-def training_set(cfg: Config, params: dict[str, Any], root: Path, train: list[Trajectory], data: str
+def training_set(parts: JobParts, params: dict[str, Any], root: Path, train: list[Trajectory], data: str
                  ) -> tuple[Pairs, dict[str, Any] | None]:
     """The synthesised beams of ``train`` with their labels: the target velocity, or with
     ``data.truth=smoothed`` the smoother's labels (``dvlprob.labels``) on the trajectories that
     ``check-data`` passes, cached by what makes them (``data``: the training files' content). Returns
     the pairs, and for smoothed labels
     what they are: ``{rmse, mean, raw_ls, pings, trajectories, left_out}`` (``labels.label_quality``)."""
-    if VelocityTruth(cfg.data.truth) is not VelocityTruth.smoothed:
-        return [synthesize_beams(t, cfg) for t in train], None
-    used, left_out = labels.select(train, cfg)
-    pairs = [synthesize_beams(t, cfg) for t in used]
+    source, how = parts.scoring.beams, parts.scoring.labels
+    if not parts.smoothed_labels:
+        return [synthesize_beams(t, source) for t in train], None
+    used, left_out = labels.select(train, how)
+    pairs = [synthesize_beams(t, source) for t in used]
     numbers = [t.number for t in used]
-    velocity = cache.cached_labels(cfg.cache_dir, cache.labels_key(params, root, numbers), numbers,
-                                   lambda: [labels.label_velocity(t, b, cfg) for t, (b, _, _) in zip(used, pairs)], data)
-    info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], cfg),
+    velocity = cache.cached_labels(parts.cache_dir, cache.labels_key(params, root, numbers), numbers,
+                                   lambda: [labels.label_velocity(t, b, how) for t, (b, _, _) in zip(used, pairs)], data)
+    info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], how),
             "trajectories": numbers, "left_out": {str(n): f for n, f in left_out.items()}}
     return [(b, v, c) for (b, _, c), v in zip(pairs, velocity)], info
 
@@ -90,13 +67,13 @@ def fit(estimator: Estimator, pairs: Pairs) -> float:
     return time.perf_counter() - start
 
 
-def trained_estimator(cfg: Config, params: dict[str, Any], root: Path, pairs: Pairs, estimator: Estimator,
+def trained_estimator(parts: JobParts, params: dict[str, Any], root: Path, pairs: Pairs, estimator: Estimator,
                       data: str) -> tuple[Estimator, float]:
-    """``estimator`` (``build_estimator``) trained on ``pairs``, or loaded from the model cache
+    """``estimator`` (``parts.new_estimator``) trained on ``pairs``, or loaded from the model cache
     (``cache.cached_model``; ``data``: the training files' content; a warm start from the nearest
     cached model of a sweep's other DVL errors, ``cache.WarmSpot``); and its training time (0 when cached)."""
-    return cache.cached_model(cfg.cache_dir, cache.model_key(params, root, estimator), estimator,
-                              lambda: build_estimator(cfg), lambda e: fit(e, pairs), data,
+    return cache.cached_model(parts.cache_dir, cache.model_key(params, root, estimator), estimator,
+                              parts.new_estimator, lambda e: fit(e, pairs), data,
                               cache.WarmSpot.of(params, root, estimator))
 
 
@@ -145,7 +122,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
         data = cache.data_key(cfg.cache_dir, resolve_root(cfg.data), list(cfg.data.train) + list(cfg.data.test))
     tags = {"estimator": cfg.estimator["name"], "error_model": cfg.error_model.name, tracking.DATA_KEY_TAG: data,
             tracking.TITLE_TAG: cls.title or cfg.estimator["name"], tracking.BASELINE_TAG: str(cls.baseline)}
-    name = outputs.run_name(cfg, overrides)
+    name = run_name(cfg, overrides)
     with job_lock(cfg.cache_dir, key):
         tracker = tracking.Tracker(cfg.tracking)
         done = tracker.finished(key, data)
@@ -166,7 +143,7 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
         out_dir.mkdir(parents=True, exist_ok=True)
         with tracker.run(params, key, tags, parent_run_id, name) as mlrun:
             try:
-                metrics = compute(cfg, out_dir, params, name, timings)
+                metrics = compute(job_parts(cfg), out_dir, params, name, timings)
             finally:
                 outputs.log_folder(mlrun, out_dir)  # what was done, also when the job fails
         cache.record_completed(cfg.cache_dir, key, out_dir, data)
@@ -174,41 +151,41 @@ def run(cfg: Config, out_dir: Path, params: dict[str, Any], parent_run_id: str |
     return metrics
 
 
-def compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str,
+def compute(parts: JobParts, out_dir: Path, params: dict[str, Any], description: str,
             timings: Timings | None = None) -> dict[str, Any]:
     """The job's work, into ``out_dir``: train (or load) the estimator, then per test
     trajectory its scores (``scores.score_trajectory``) and files, as metrics.json (``complete``
     once every trajectory is in), CSVs, PNGs, the model and the resolved config; its phases added
     to ``timings`` (those of ``run`` before it)."""
-    estimator = build_estimator(cfg)  # the estimator's own checks, before any data is loaded
+    estimator = parts.new_estimator()  # the estimator's own checks, before any data is loaded
     timings = timings if timings is not None else Timings()
     with timings.active():
-        return timed_compute(cfg, out_dir, params, description, estimator, timings)
+        return timed_compute(parts, out_dir, params, description, estimator, timings)
 
 
-def prepared_split(cfg: Config) -> tuple[Path, list[Trajectory], list[Trajectory], installation.Installation, str]:
+def prepared_split(parts: JobParts) -> tuple[Path, list[Trajectory], list[Trajectory], installation.Installation, str]:
     """The data root, the train and test trajectories prepared by the installation fitted on them
     (``installation.fit``), that installation, and the key of the training files' content (what
     the model and labels are made of)."""
     with phase("load"):
-        root = resolve_root(cfg.data)
+        root = resolve_root(parts.data)
         log.info("data from %s", root)
-        train, test = load_split(cfg.data, root, cfg.dvl.max_speed_mps, progress=cfg.progress)
-        data = cache.data_key(cfg.cache_dir, root, list(cfg.data.train))
+        train, test = load_split(parts.data, root, parts.max_speed_mps, progress=parts.progress)
+        data = cache.data_key(parts.cache_dir, root, list(parts.data.train))
     with phase("calibrate", absorb=True):
-        mount = installation.fit(cfg, train, test)
+        mount = installation.fit(parts.installation, train, test)
         return root, mount.prepared(train), mount.prepared(test), mount, data
 
 
-def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
+def timed_compute(parts: JobParts, out_dir: Path, params: dict[str, Any], description: str, estimator: Estimator,
                   timings: Timings) -> dict[str, Any]:
     """``compute`` with every phase timed (``dvlprob.timings``), metrics.json's ``timings``."""
-    root, train, test, mount, data = prepared_split(cfg)
+    root, train, test, mount, data = prepared_split(parts)
     (out_dir / "config_resolved.json").write_text(json.dumps(params, indent=2, default=str))
     with phase("labels", absorb=True):
-        pairs, label_info = training_set(cfg, params, root, train, data)
+        pairs, label_info = training_set(parts, params, root, train, data)
     with phase("train"):
-        estimator, seconds = trained_estimator(cfg, params, root, pairs, estimator, data)
+        estimator, seconds = trained_estimator(parts, params, root, pairs, estimator, data)
     metrics: dict[str, Any] = {"estimator": estimator.name, "description": description, "train_seconds": seconds,
                                "model": estimator.describe(), "training": estimator.training,
                                "installation": mount.as_json(),
@@ -217,7 +194,7 @@ def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], descriptio
     if label_info is not None:
         metrics["labels"] = label_info
     with phase("calibrate"):
-        correction = corrected_dvl(train, cfg) if cfg.data.reference == "gt" else None
+        correction = corrected_dvl(train, parts.scoring) if parts.scoring.reference_gt else None
     if correction is not None:
         metrics["corrected_dvl"] = correction.as_json()
     if isinstance(estimator, GaussMarkovR):  # the identified error model, beside what it did
@@ -227,10 +204,10 @@ def timed_compute(cfg: Config, out_dir: Path, params: dict[str, Any], descriptio
     with phase("outputs"):
         estimator.save(out_dir / "model.pt")
     for traj in test:
-        scored = (score_trajectory(traj, estimator, cfg, correction) if traj.gt is not None
-                  else navigate_mission(traj, estimator, cfg))
+        scored = (score_trajectory(traj, estimator, parts.scoring, correction) if traj.gt is not None
+                  else navigate_mission(traj, estimator, parts.scoring))
         with phase("outputs"):
-            outputs.write_trajectory(out_dir, traj, scored, cfg, estimator.name)
+            outputs.write_trajectory(out_dir, traj, scored, parts.figures, estimator.name)
             metrics["trajectories"][traj.label] = scored.result
             outputs.write_metrics(out_dir, metrics)
     metrics["timings"] = timings.as_json()

@@ -13,7 +13,6 @@ import numpy as np
 import pandas as pd
 
 from dvlprob import figures, tracking
-from dvlprob.config import Config
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.files import atomic_write
 from dvlprob.metrics import NAV_KEYS
@@ -75,17 +74,17 @@ def link_folder(source: Path, folder: Path) -> None:
             shutil.copy2(file, folder / file.name)
 
 
-def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config, estimator: str) -> None:
+def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, draw: bool, estimator: str) -> None:
     """A scored trajectory's files: the estimate and its reference per ping ``pings_N.csv``,
     the R trace ``R_N.csv``, the filter's and smoother's time series ``ekf_N.csv`` and
-    ``smoothed_N.csv`` with their tracks as GeoJSON (``geojson_track``), and their PNGs when
-    ``figures`` (the error plots where there is GT); N is the mission's name (``Trajectory.label``:
+    ``smoothed_N.csv`` with their tracks as GeoJSON (``geojson_track``), and their PNGs with
+    ``draw`` (``figures``; the error plots where there is GT); N is the mission's name (``Trajectory.label``:
     A-KIT's number, a log's mission name, not its import number)."""
     n = traj.label
     pings_frame(traj.dvl.t, scored.v_hat, scored.reference).to_csv(folder / f"pings_{n}.csv", index=False)
     r_trace = r_frame(traj.dvl.t, scored.cov)
     r_trace.to_csv(folder / f"R_{n}.csv", index=False)
-    if cfg.figures:
+    if draw:
         figures.plot_r_trace(r_trace, f"R std, {estimator}, trajectory {n}", folder / f"R_{n}.png")
     solutions = {"ekf": scored.filtered, "smoothed": scored.smoothed}
     for name, sol in solutions.items():
@@ -94,7 +93,7 @@ def write_trajectory(folder: Path, traj: Trajectory, scored: Scored, cfg: Config
         frame = ekf_frame(sol, traj, scored.filtered.layout)
         frame.to_csv(folder / f"{name}_{n}.csv", index=False)
         (folder / f"{name}_{n}.geojson").write_text(json.dumps(geojson_track(sol, f"{estimator}, trajectory {n}")))
-        if cfg.figures and traj.gt is not None:
+        if draw and traj.gt is not None:
             title = f"{'EKF' if name == 'ekf' else 'RTS-smoothed'} errors, {estimator}, trajectory {n}"
             figures.plot_ekf(frame, title, folder / f"{name}_{n}.png")
 
@@ -245,17 +244,3 @@ def headline(metrics: dict[str, Any]) -> str:
                     f"{cell(m, 'position_rmse_m')} | {cell(o, 'velocity_rmse', 'norm', fmt='.4f')}, "
                     f"{cell(o, 'position_error_final_m')}, {cell(o, 'position_rmse_m')} |")
     return "\n".join(rows)
-
-
-def run_name(cfg: Config, overrides: str | None) -> str:
-    """What distinguishes a run: in a sweep the estimator and the job's overrides (Hydra's
-    ``override_dirname``), in a single run the estimator and its key settings."""
-    if cfg.tracking.run_name:
-        return cfg.tracking.run_name
-    if overrides:
-        return f"{cfg.estimator['name']} {overrides}"
-    extra = "".join(f" {k}={v}" for k, v in (("update", cfg.ekf.update), ("dvl_states", ",".join(cfg.ekf.dvl_states)),
-                                             ("aiding", ",".join(cfg.ekf.aiding)), ("smoother", cfg.ekf.smoother))
-                    if v and v not in ("velocity", "none"))
-    return (f"{cfg.estimator['name']} {cfg.data.name} bias={cfg.dvl.bias:g} scale={cfg.dvl.scale_factor:g} "
-            f"noise={cfg.dvl.noise_std:g} seed={cfg.seed}{extra}")

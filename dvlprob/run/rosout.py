@@ -37,46 +37,62 @@ def quaternion(C: np.ndarray) -> np.ndarray:
     return q
 
 
-def write_solution(path: Path, track: list[Epoch], mission: str) -> Path:
-    """Write ``track`` (the navigator's epochs, in order) as an MCAP bag folder at ``path``."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
+class SolutionBag:
+    """An MCAP bag folder at ``path`` written one epoch at a time (``write``), as the navigator
+    solves them: a context manager that closes the bag. The ENU origin is the first epoch's
+    position."""
 
-    ts = get_typestore(Stores.ROS2_HUMBLE)
-    T = ts.types
-    origin = track[0].pos if track else np.zeros(3)
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = {topic: writer.add_connection(topic, msgtype, typestore=ts) for topic, msgtype in TOPICS.items()}
-        for e in track:
-            ns = int(round(e.t * NS_PER_S))
-            header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // NS_PER_S, nanosec=ns % NS_PER_S),
-                                              frame_id="odom")
-            ned = ned_displacement(origin[0], origin[1], origin[2], e.pos[0], e.pos[1], e.pos[2])
-            p, v = NED_TO_ENU @ ned, NED_TO_ENU @ e.v_ned
-            q = quaternion(NED_TO_ENU @ e.C @ FRD_TO_FLU)
-            pose_cov, twist_cov = np.full(36, 0.0), np.full(36, 0.0)
-            pose_cov[[0, 7, 14]] = -1.0  # position not a state: unknown
-            n = len(e.P)
-            if n > 12:  # position states follow the core 12 (``StateLayout``)
-                P_ned = e.P[12:15, 12:15]
-                pose_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ P_ned @ NED_TO_ENU.T
-            pose_cov.reshape(6, 6)[3:, 3:] = NED_TO_ENU @ e.P[3:6, 3:6] @ NED_TO_ENU.T
-            twist_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ e.P[0:3, 0:3] @ NED_TO_ENU.T
-            V3 = T["geometry_msgs/msg/Vector3"]
-            odom = T["nav_msgs/msg/Odometry"](
-                header=header, child_frame_id="base_link",
-                pose=T["geometry_msgs/msg/PoseWithCovariance"](
-                    pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-                                                     orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
-                    covariance=pose_cov),
-                twist=T["geometry_msgs/msg/TwistWithCovariance"](
-                    twist=T["geometry_msgs/msg/Twist"](linear=V3(x=v[0], y=v[1], z=v[2]), angular=V3(x=0.0, y=0.0, z=0.0)),
-                    covariance=twist_cov))
-            writer.write(conn["/dvlprob/odometry"], ns, ts.serialize_cdr(odom, TOPICS["/dvlprob/odometry"]))
-            fix = T["sensor_msgs/msg/NavSatFix"](
-                header=T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=f"{mission}/base_link"),
-                status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=0),
-                latitude=float(np.rad2deg(e.pos[0])), longitude=float(np.rad2deg(e.pos[1])), altitude=float(e.pos[2]),
-                position_covariance=np.zeros(9), position_covariance_type=0)
-            writer.write(conn["/dvlprob/fix"], ns, ts.serialize_cdr(fix, TOPICS["/dvlprob/fix"]))
-    return path
+    def __init__(self, path: Path, mission: str):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        self.ts = get_typestore(Stores.ROS2_HUMBLE)
+        self.mission, self.origin = mission, None
+        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+
+    def __enter__(self) -> "SolutionBag":
+        self.writer.open()
+        self.conn = {topic: self.writer.add_connection(topic, msgtype, typestore=self.ts)
+                     for topic, msgtype in TOPICS.items()}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.writer.close()
+
+    def write(self, e: Epoch) -> None:
+        """One epoch as an ``Odometry`` and a ``NavSatFix`` at its stamp."""
+        T, ts = self.ts.types, self.ts
+        if self.origin is None:
+            self.origin = e.pos.copy()
+        origin = self.origin
+        ns = int(round(e.t * NS_PER_S))
+        header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // NS_PER_S, nanosec=ns % NS_PER_S),
+                                          frame_id="odom")
+        ned = ned_displacement(origin[0], origin[1], origin[2], e.pos[0], e.pos[1], e.pos[2])
+        p, v = NED_TO_ENU @ ned, NED_TO_ENU @ e.v_ned
+        q = quaternion(NED_TO_ENU @ e.C @ FRD_TO_FLU)
+        pose_cov, twist_cov = np.full(36, 0.0), np.full(36, 0.0)
+        pose_cov[[0, 7, 14]] = -1.0  # position not a state: unknown
+        n = len(e.P)
+        if n > 12:  # position states follow the core 12 (``StateLayout``)
+            P_ned = e.P[12:15, 12:15]
+            pose_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ P_ned @ NED_TO_ENU.T
+        pose_cov.reshape(6, 6)[3:, 3:] = NED_TO_ENU @ e.P[3:6, 3:6] @ NED_TO_ENU.T
+        twist_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ e.P[0:3, 0:3] @ NED_TO_ENU.T
+        V3 = T["geometry_msgs/msg/Vector3"]
+        odom = T["nav_msgs/msg/Odometry"](
+            header=header, child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                                                 orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
+                covariance=pose_cov),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=V3(x=v[0], y=v[1], z=v[2]), angular=V3(x=0.0, y=0.0, z=0.0)),
+                covariance=twist_cov))
+        self.writer.write(self.conn["/dvlprob/odometry"], ns, ts.serialize_cdr(odom, TOPICS["/dvlprob/odometry"]))
+        fix = T["sensor_msgs/msg/NavSatFix"](
+            header=T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=f"{self.mission}/base_link"),
+            status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=0),
+            latitude=float(np.rad2deg(e.pos[0])), longitude=float(np.rad2deg(e.pos[1])), altitude=float(e.pos[2]),
+            position_covariance=np.zeros(9), position_covariance_type=0)
+        self.writer.write(self.conn["/dvlprob/fix"], ns, ts.serialize_cdr(fix, TOPICS["/dvlprob/fix"]))

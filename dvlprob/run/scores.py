@@ -4,32 +4,28 @@ the yardsticks beside it: the calibrated-LS oracle and the perfect-aiding floor.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from dvlprob.build import dvl_mount, filter_setup
-from dvlprob.calibration import installation
-from dvlprob.beams import synthesize_beams
+from dvlprob.beams import BeamSource, synthesize_beams
 from dvlprob.calibration.calibrate import recorded_dvl_error
 from dvlprob.calibration.checks import check_trajectory
 from dvlprob.calibration.correction import VelocityCorrection, fit_correction
-from dvlprob.config import Config, VelocityTruth
 from dvlprob.data.context import Context
-from dvlprob.data.trajectory import Trajectory
-from dvlprob.dvl import beam_matrix, error_scenario
+from dvlprob.data.trajectory import Trajectory, VelocityTruth
 from dvlprob.estimators import Estimator
 from dvlprob.estimators.oracle import OracleLS
-from dvlprob.labels import gt_labels, select
+from dvlprob.labels import Labeller, gt_labels, select
 from dvlprob.metrics import (attitude_error, coverage_2sigma, coverage_by_speed, dead_reckoning_error_final,
                              horizontal_error_final, horizontal_error_rmse, navigation_rmse, nees, velocity_error_stats,
                              velocity_rmse)
 from dvlprob.nav.ekf import Measurement
 from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.ins import dead_reckon
-from dvlprob.nav.measurements import DVLMeasurement, beam_updates, velocity_updates
-from dvlprob.nav.mission import navigate, simulate_aiding, start_state
+from dvlprob.nav.measurements import DVLMeasurement, DVLMount, beam_updates, velocity_updates
+from dvlprob.nav.mission import FilterSetup, Start, navigate, simulate_aiding
 from dvlprob.nav.states import DVL_VECTOR
 from dvlprob.rotations import dcm_to_euler, euler_to_dcm, log_so3
 from dvlprob.random_streams import AIDING, stream
@@ -43,6 +39,35 @@ FLOOR_R_STD = 0.01
 #: oracle's filter keeps.
 SOLUTION_SCORES = ("ekf_rmse", "position_rmse_m", "position_error_final_m")
 ORACLE_SCORES = (*SOLUTION_SCORES, "nis_mean", "smoothed")
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """What a run scores its test trajectories with (``dvlprob.build.scoring`` makes it from the
+    config): the ``beams`` and the DVL's ``mount`` and beam geometry ``T``; the run's filter
+    ``setup`` and the yardsticks' (``yardstick``: no DVL state), whether the filter runs at all
+    (``navigate``, ``ekf.enabled``) and its ``update`` (``ekf.update``: velocity or beams);
+    the reference of the per-ping scores (``reference_gt``, ``data.reference=gt``); the lever arm the
+    data checks flag a trajectory with (``checks_lever_arm``, ``dvl.lever_arm_m``); the ``labels``
+    whose GT-label selection the corrected-DVL floor is fitted on; the ``start`` of a mission
+    without GT; the simulated DVL's true clock offset [s] (``true_time_offset_s``, known to the
+    oracle and the floor; ``simulated``: whether there is a simulator's truth); the ``seed`` of the
+    simulated aiding."""
+
+    beams: BeamSource
+    mount: DVLMount
+    T: np.ndarray
+    setup: FilterSetup
+    yardstick: FilterSetup
+    labels: Labeller
+    checks_lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    navigate: bool = True
+    update: str = "velocity"
+    reference_gt: bool = False
+    start: Start = Start()
+    true_time_offset_s: float = 0.0
+    simulated: bool = False
+    seed: int = 0
 
 
 @dataclass
@@ -59,58 +84,59 @@ class Scored:
     smoothed: Solution | None = None
 
 
-def reference_velocity(traj: Trajectory, v: np.ndarray, cfg: Config) -> np.ndarray:
+def reference_velocity(traj: Trajectory, v: np.ndarray, scoring: Scoring) -> np.ndarray:
     """What per-ping scores judge against (``data.reference``): the target velocity v (M, 3) of
     ``data.truth`` (``dvl``), or GT at the DVL when each sample measures (``gt``,
     ``labels.gt_labels``). ``(M, 3)`` [m/s]."""
-    return gt_labels(traj, cfg) if cfg.data.reference == "gt" else v
+    return gt_labels(traj, scoring.mount) if scoring.reference_gt else v
 
 
-def corrected_dvl(train: list[Trajectory], cfg: Config) -> VelocityCorrection:
+def corrected_dvl(train: list[Trajectory], scoring: Scoring) -> VelocityCorrection:
     """The recorded DVL's linear correction (``dvlprob.calibration.correction``, ``linear``) fitted against GT
     at the DVL on the training trajectories whose DVL agrees with GT (``labels.select`` for GT
     labels): the DVL of the corrected-DVL floor."""
-    used, _ = select(train, cfg, source="gt")
-    return fit_correction([t.dvl.v for t in used], [gt_labels(t, cfg) for t in used], "linear")
+    used, _ = select(train, scoring.labels, source="gt")
+    return fit_correction([t.dvl.v for t in used], [gt_labels(t, scoring.mount) for t in used], "linear")
 
 
-def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
+def score_trajectory(traj: Trajectory, estimator: Estimator, scoring: Scoring,
                      correction: VelocityCorrection | None = None) -> Scored:
     """The trajectory's beams through the trained ``estimator``: the per-ping scores against the
     reference velocity (``reference_velocity``), the data checks' flag count, the EKF (and
     smoother, ``ekf.smoother``) with the configured update and aiding against GT, its DVL states,
     pure INS, then the oracle and the floor on the same beams and aiding (and with ``correction``
     the floor aided by the DVL it corrects, ``corrected_dvl``)."""
-    beams, v, context = synthesize_beams(traj, cfg)
+    beams, v, context = synthesize_beams(traj, scoring.beams)
     if not np.isfinite(beams).any():
         raise ValueError(f"test trajectory {traj.number}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
                          "dvl.dead_beams, or every DVL sample missing): nothing to score")
     with phase("predict"):
         v_hat, cov = estimator.predict(beams, context)
-    reference = reference_velocity(traj, v, cfg)
+    reference = reference_velocity(traj, v, scoring)
     result = score_velocity(traj, v_hat, cov, reference)
-    flags = check_trajectory(traj, np.asarray(cfg.dvl.lever_arm_m, dtype=float))["flags"]
+    flags = check_trajectory(traj, scoring.checks_lever_arm)["flags"]
     if flags:
         log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", traj.number, "; ".join(flags))
     result["data_check_flags"] = len(flags)
-    setup = filter_setup(cfg.ekf)
-    aids = simulate_aiding(traj, setup, stream(AIDING, cfg.seed, traj.number))
+    setup = scoring.setup
+    aids = simulate_aiding(traj, setup, stream(AIDING, scoring.seed, traj.number))
     scored = Scored(result, v_hat, cov, reference)
-    if cfg.ekf.enabled:
+    if scoring.navigate:
         with phase("predict"):
-            measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
+            measurements = measurements_for(estimator, beams, context, v_hat, cov, scoring)
         scored.filtered, scored.smoothed = navigate(traj, measurements, setup, aids)
         with phase("ins"):
             pure_ins = ins_rmse(traj)
         result.update(filter_scores(traj, scored.filtered, scored.smoothed), ins_rmse=pure_ins)
-        if cfg.ekf.dvl_states:
-            result["dvl_calibration"] = dvl_calibration(scored.filtered, traj, cfg)
-    told = installation.true_offset(traj, cfg)  # the oracle and the floor know the DVL's clock
-    if told is not traj:
+        if any(name in setup.layout for name in DVL_VECTOR):
+            result["dvl_calibration"] = dvl_calibration(scored.filtered, traj, scoring)
+    if scoring.true_time_offset_s:  # the oracle and the floor know the DVL's clock
+        told = traj.with_dvl_time_offset(scoring.true_time_offset_s)
         same = np.isin(traj.dvl.t, told.dvl.t)
         beams, v, reference, context = beams[same], v[same], reference[same], context[same]
-        aids = simulate_aiding(told, setup, stream(AIDING, cfg.seed, traj.number))
-    result.update(references(told, beams, context, v, reference, cfg, aids, correction))
+        aids = simulate_aiding(told, setup, stream(AIDING, scoring.seed, traj.number))
+        traj = told
+    result.update(references(traj, beams, context, v, reference, scoring, aids, correction))
     return scored
 
 
@@ -118,19 +144,17 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, cfg: Config,
 NO_GT = "a mission without GT: navigated, not scored (every score needs GT)"
 
 
-def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Scored:
+def navigate_mission(traj: Trajectory, estimator: Estimator, scoring: Scoring) -> Scored:
     """A test mission without GT: its beams through the trained ``estimator`` and the EKF (and
     smoother) with the log's own depth and fixes as aiding, from ``nav.mission.start_without_gt``
-    (``data.start``, ``data.start_heading_deg``; ``nav.mission.start_state``). Its ``result`` has no score, the reason, the
+    (``scoring.start``: ``data.start``, ``data.start_heading_deg``). Its ``result`` has no score, the reason, the
     final position and its std where the filter has position states, and the mean NIS."""
-    beams, v, context = synthesize_beams(traj, cfg)
+    beams, v, context = synthesize_beams(traj, scoring.beams)
     with phase("predict"):
         v_hat, cov = estimator.predict(beams, context)
-        measurements = measurements_for(estimator, beams, context, v_hat, cov, cfg)
-    setup = filter_setup(cfg.ekf)
-    aids = simulate_aiding(traj, setup, stream(AIDING, cfg.seed, traj.number))
-    start = start_state(traj, cfg.data.start, cfg.data.start_heading_deg, dvl_mount(cfg.dvl).C_bd)
-    filtered, smoothed = navigate(traj, measurements, setup, aids, start)
+        measurements = measurements_for(estimator, beams, context, v_hat, cov, scoring)
+    aids = simulate_aiding(traj, scoring.setup, stream(AIDING, scoring.seed, traj.number))
+    filtered, smoothed = navigate(traj, measurements, scoring.setup, aids, scoring.start.state(traj))
     final = smoothed if smoothed is not None else filtered
     result: dict[str, Any] = {"scored": False, "reason": NO_GT, "pings": int(len(traj.dvl.t)),
                               "final_position": {"lat_deg": float(np.rad2deg(final.pos[-1, 0])),
@@ -144,16 +168,16 @@ def navigate_mission(traj: Trajectory, estimator: Estimator, cfg: Config) -> Sco
 
 
 def measurements_for(estimator: Estimator, beams: np.ndarray, context: Context, v_hat: np.ndarray, cov: np.ndarray,
-                     cfg: Config) -> list[DVLMeasurement]:
-    """The EKF's measurement per ping for ``ekf.update``: the estimator's velocity and covariance
-    (``velocity``), or its corrected beams and their variances (``beams``; an estimator without
-    ``predict_beams`` is used through the velocity update, with a warning)."""
-    mount = dvl_mount(cfg.dvl)
-    if cfg.ekf.update == "beams" and hasattr(estimator, "predict_beams"):
+                     scoring: Scoring) -> list[DVLMeasurement]:
+    """The EKF's measurement per ping for ``scoring.update``: the estimator's velocity and
+    covariance (``velocity``), or its corrected beams and their variances (``beams``; an estimator
+    without ``predict_beams`` is used through the velocity update, with a warning)."""
+    mount = scoring.mount
+    if scoring.update == "beams" and hasattr(estimator, "predict_beams"):
         corrected, variance = estimator.predict_beams(beams, context)
-        T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors) if estimator.beam_matrix is None else estimator.beam_matrix
+        T = scoring.T if estimator.beam_matrix is None else estimator.beam_matrix
         return beam_updates(corrected, variance, T, mount)
-    if cfg.ekf.update == "beams":
+    if scoring.update == "beams":
         log.warning("ekf.update=beams: %s has no beam-level output; it is used through the velocity update",
                     estimator.name)
     return velocity_updates(v_hat, cov, mount, beams)
@@ -202,7 +226,7 @@ def filter_scores(traj: Trajectory, res: EKFResult, smoothed: Solution | None = 
     return scores
 
 
-def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, dict[str, Any]]:
+def dvl_calibration(res: EKFResult, traj: Trajectory, scoring: Scoring) -> dict[str, dict[str, Any]]:
     """The DVL states' final estimates and std beside the truth of the run's beams: eq. (eqn:7)'s
     configured error and, when the beams come from the recorded DVL velocity (``data.truth`` dvl or smoothed),
     that velocity's own error against GT (``calibrate.recorded_dvl_error``), both parts recorded.
@@ -214,11 +238,12 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
     simulated DVL's true one as the truth where there is one (``dvl.true_time_offset_s``)."""
     L, P, final = res.layout, res.P[-1], res.dvl[-1]
     recorded = {}
-    if VelocityTruth(cfg.data.truth) is not VelocityTruth.gt:
-        mount = dvl_mount(cfg.dvl)
-        recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(cfg.ekf.dvl_states))
-    s_c, b_c = cfg.dvl.scale_factor, np.broadcast_to(np.asarray(cfg.dvl.bias, dtype=float), (4,))
-    phi_c = log_so3(error_scenario(cfg.dvl)["C_rel"].T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
+    if VelocityTruth(scoring.beams.truth) is not VelocityTruth.gt:
+        mount = scoring.mount
+        recorded = recorded_dvl_error(traj, mount.lever_arm, mount.C_bd, list(L.names))
+    error = scoring.beams.error
+    s_c, b_c = error.scale, np.broadcast_to(np.asarray(error.bias, dtype=float), (4,))
+    phi_c = log_so3(error.C_rel.T)  # C_rel = exp(-[phi x]) ~ I - [phi x]
     # the estimate (position in the DVL vector), the configured and recorded truth, a unit, keys
     parts = {"scale_factor": (slice(0, 1), np.array([s_c]), recorded.get("scale_factor", np.zeros(1)), 1.0, ["value"]),
              "misalignment": (slice(1, 4), phi_c, recorded.get("misalignment", np.zeros(3)), np.rad2deg(1.0),
@@ -238,7 +263,7 @@ def dvl_calibration(res: EKFResult, traj: Trajectory, cfg: Config) -> dict[str, 
         tau = L["time_offset"]
         out["time_offset"] = {"value": traj.dvl.time_offset + float(final[DVL_VECTOR["time_offset"]][0]),
                               "std": float(np.sqrt(P[tau, tau][0, 0])), "epochs": traj.dvl.time_offset,
-                              **({"truth": cfg.dvl.true_time_offset_s} if cfg.data.sim is not None else {})}
+                              **({"truth": scoring.true_time_offset_s} if scoring.simulated else {})}
     return out
 
 
@@ -250,7 +275,7 @@ def ins_rmse(traj: Trajectory) -> dict[str, float]:
 
 
 def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndarray, reference: np.ndarray,
-               cfg: Config, aids: list[list[Measurement]] | None = None,
+               scoring: Scoring, aids: list[Measurement] | None = None,
                correction: VelocityCorrection | None = None) -> dict[str, Any]:
     """The yardsticks every estimator is shown beside: the calibrated-LS ``oracle`` (the
     simulated beam error removed, honest R) per ping against ``reference`` and through the EKF
@@ -259,22 +284,22 @@ def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndar
     ``floor_corrected`` (the same, v corrected by it). They know the DVL's errors (the floor: those
     of its velocity), so their filter estimates no DVL state."""
     with phase("oracle", absorb=True):
-        oracle_model = OracleLS(cfg.dvl)
+        oracle_model = OracleLS(scoring.beams.error)
         oracle_v, oracle_cov = oracle_model.predict(beams)
         oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
         out: dict[str, Any] = {"oracle": oracle, "floor": {}}
-        if not cfg.ekf.enabled:
+        if not scoring.navigate:
             return out
-        ekf = filter_setup(cfg.ekf, dvl_states=[])
-        res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, cfg), ekf,
-                                 aids)
+        ekf = scoring.yardstick
+        res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, scoring),
+                                 ekf, aids)
         nav = filter_scores(traj, res, smoothed)
         oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
     with phase("floor", absorb=True):
         floors = {"floor": v, **({"floor_corrected": correction.correct(v)} if correction is not None else {})}
         floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
         for name, aiding in floors.items():
-            res, smoothed = navigate(traj, velocity_updates(aiding, floor_R, dvl_mount(cfg.dvl)), ekf, aids)
+            res, smoothed = navigate(traj, velocity_updates(aiding, floor_R, scoring.mount), ekf, aids)
             nav = filter_scores(traj, res, smoothed)
             out[name] = {k: nav[k] for k in SOLUTION_SCORES}
     return out
