@@ -11,11 +11,16 @@ of eq. (eqn:7) at the paper's bias (0.011 m/s) and noise (0.02 m/s). The IMU is 
 sample (100 Hz), the DVL ping by ping (1 Hz); the navigator keeps no epoch (the benchmark keeps
 running sums of the velocity error and the last position error). MOGPRSensor is trained first on
 two simulated 400 s missions (``dvlprob.data.sim``), outside the timed part, with its default
-term selection and with every kernel term kept (``mogpr_sensor_all``).
+term selection and with every kernel term kept (``mogpr_sensor_all``). Every epoch also goes
+through the fixed-lag RTS smoother (``nav.smoother.FixedLagSmoother``, ``--lag``, 60 s by default),
+whose velocity error is the table's smoothed RMSE. Beside them, the simulator (``data=sim``) writes
+a mission of each length into a temporary folder (``simulate_missions``, its IMU a chunk of
+``CHUNK_S`` at a time): its time and peak RSS.
 
 Goals (issue 42), checked in the printed table: the 11-hour peak RSS within 10% of the 1-hour one
 and at most 1 GB; LS at least 100x real time, MOGPRSensor at least 20x; MOGPRSensor's per-ping
-latency p99 at most 20 ms (the model's call and the filter step of its epoch).
+latency p99 at most 20 ms (the model's call and the filter step of its epoch); and the
+simulator's 11-hour peak RSS within 10% of its 1-hour one.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import json
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Iterator
 
@@ -36,6 +42,7 @@ from dvlprob.config import DVLConfig, EKFConfig, SimConfig
 from dvlprob.dvl import janus_matrix, simulate_beams
 from dvlprob.nav.ins import NavState
 from dvlprob.nav.navigator import Navigator
+from dvlprob.nav.smoother import FixedLagSmoother
 from dvlprob.rotations import euler_to_dcm
 from dvlprob.run.pings import EstimatorPings, latency_ms
 
@@ -106,15 +113,22 @@ def trained(name: str):
     return MOGPRSensor(term_selection="none" if name == "mogpr_sensor_all" else "bic").fit(beams, v)
 
 
-def navigate(hours: float, name: str) -> dict:
-    """One mission through the navigator with estimator ``name``: the figures of the table."""
+def navigate(hours: float, name: str, lag_s: float) -> dict:
+    """One mission through the navigator with estimator ``name`` and the smoother of lag ``lag_s``
+    [s]: the figures of the table."""
     estimator = trained(name)
     ekf = EKFConfig()
     setup = filter_setup(ekf)
     pings = EstimatorPings(estimator, dvl_mount(DVLConfig()), ekf.update, janus_matrix(), setup.motion_constraint(1.0))
     start = NavState(0.0, START.copy(), np.array([SPEED_MPS, 0.0, 0.0]), np.eye(3))
     nav = Navigator(setup.filter(), start, dvl_model=pings)
-    sq, n, final = np.zeros(3), 0, None
+    smoother = FixedLagSmoother(lag_s, setup.layout, start)
+    sq, sq_smoothed, n, final = np.zeros(3), np.zeros(3), 0, None
+
+    def smoothed(out: list) -> None:
+        nonlocal sq_smoothed
+        for e in out:
+            sq_smoothed += (e.v_ned - truth.pop(e.t)) ** 2
     stepped: list[tuple[int, float]] = []  # each epoch's ping and the seconds of the push that stepped it
     truth: dict[float, np.ndarray] = {}
     begin = time.perf_counter()
@@ -130,44 +144,74 @@ def navigate(hours: float, name: str) -> dict:
             seconds = time.perf_counter() - tick
             for e in epochs:
                 stepped.append((e.ping, seconds))
-                sq += (e.v_ned - truth.pop(e.t)) ** 2
+                sq += (e.v_ned - truth[e.t]) ** 2
                 n += 1
                 final = (e, p[k])
+                smoothed(smoother.push(e))
     nav.finish()
+    smoothed(smoother.finish())
     seconds = time.perf_counter() - begin
     e, p = final
     d = earth.ned_displacement(p[0], p[1], p[2], e.pos[0], e.pos[1], e.pos[2])
     latency = latency_ms(pings.latency_s, stepped)
     return {"hours": hours, "estimator": name, "seconds": seconds, "realtime": hours * 3600.0 / seconds,
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "epochs": n,
-            "v_rmse": float(np.sqrt(sq.sum() / n)), "final_horizontal_m": float(np.hypot(d[0], d[1])),
+            "v_rmse": float(np.sqrt(sq.sum() / n)), "v_rmse_smoothed": float(np.sqrt(sq_smoothed.sum() / n)),
+            "final_horizontal_m": float(np.hypot(d[0], d[1])),
             "p50_ms": latency["p50"], "p99_ms": latency["p99"], "max_ms": latency["max"],
             "model_p99_ms": float(np.percentile(1e3 * np.array(pings.latency_s), 99)), "counts": nav.counts.as_json()}
+
+
+def simulate(hours: float) -> dict:
+    """The simulator writing one mission of ``hours`` (``simulate_missions``): its time and peak RSS."""
+    from dvlprob.data.sim import simulate_missions
+
+    begin = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        simulate_missions(tmp, SimConfig(n_trajectories=1, duration_s=hours * 3600.0))
+    return {"hours": hours, "estimator": "simulator", "seconds": time.perf_counter() - begin,
+            "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def run_one(*args: str) -> dict:
+    """``--one`` (or ``--one-sim``) in a process of its own: its figures."""
+    out = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True)
+    if out.returncode:
+        sys.exit(out.stderr)
+    return json.loads(out.stdout.splitlines()[-1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hours", default="1,11")
     parser.add_argument("--estimators", default="ls,mogpr_sensor,mogpr_sensor_all")
+    parser.add_argument("--lag", type=float, default=60.0, help="the fixed-lag smoother's lag [s]")
     parser.add_argument("--one", nargs=2, metavar=("HOURS", "ESTIMATOR"), help=argparse.SUPPRESS)
+    parser.add_argument("--one-sim", type=float, metavar="HOURS", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(navigate(float(args.one[0]), args.one[1])))
+        print(json.dumps(navigate(float(args.one[0]), args.one[1], args.lag)))
         return
-    rows = []
-    for name in args.estimators.split(","):
-        for hours in map(float, args.hours.split(",")):
-            out = subprocess.run([sys.executable, __file__, "--one", str(hours), name], capture_output=True, text=True)
-            if out.returncode:
-                sys.exit(out.stderr)
-            rows.append(json.loads(out.stdout.splitlines()[-1]))
+    if args.one_sim:
+        print(json.dumps(simulate(args.one_sim)))
+        return
+    rows, hours_list = [], list(map(float, args.hours.split(",")))
+    estimators = [name for name in args.estimators.split(",") if name]  # --estimators "": the simulator alone
+    for name in estimators:
+        for hours in hours_list:
+            rows.append(run_one("--one", str(hours), name, "--lag", str(args.lag)))
             r = rows[-1]
-            print(f"{r['estimator']:>13} {r['hours']:5.1f} h: {r['seconds']:7.1f} s, {r['realtime']:6.1f}x real time, "
+            print(f"{r['estimator']:>16} {r['hours']:5.1f} h: {r['seconds']:7.1f} s, {r['realtime']:6.1f}x real time, "
                   f"peak RSS {r['rss_mb']:6.0f} MB, latency p50 {r['p50_ms']:.2f} / p99 {r['p99_ms']:.2f} / max "
-                  f"{r['max_ms']:.1f} ms, v RMSE {r['v_rmse']:.4f} m/s, final {r['final_horizontal_m']:.1f} m, "
-                  f"{r['epochs']} epochs", flush=True)
+                  f"{r['max_ms']:.1f} ms, v RMSE {r['v_rmse']:.4f} m/s (smoothed, {args.lag:g} s lag: "
+                  f"{r['v_rmse_smoothed']:.4f}), final {r['final_horizontal_m']:.1f} m, {r['epochs']} epochs", flush=True)
+    sims = []
+    for hours in hours_list:
+        sims.append(run_one("--one-sim", str(hours)))
+        print(f"{'simulator':>16} {hours:5.1f} h: {sims[-1]['seconds']:7.1f} s to write, peak RSS {sims[-1]['rss_mb']:6.0f} MB",
+              flush=True)
     print("\ngoals:")
-    for name in args.estimators.split(","):
+    for name in estimators:
         mine = sorted((r for r in rows if r["estimator"] == name), key=lambda r: r["hours"])
         short, long = mine[0], mine[-1]
         ratio = long["rss_mb"] / short["rss_mb"]
@@ -175,6 +219,8 @@ def main() -> None:
               f"{long['rss_mb']:.0f} MB (goal <= {GOALS['rss_mb']:.0f}); real time {min(r['realtime'] for r in mine):.0f}x "
               f"(goal >= {GOALS[name + '_rt']:.0f}x); latency p99 {max(r['p99_ms'] for r in mine):.2f} ms "
               f"(goal <= {GOALS['p99_ms']:.0f})")
+    print(f"  simulator: peak RSS {sims[-1]['hours']:.0f} h / {sims[0]['hours']:.0f} h = "
+          f"{sims[-1]['rss_mb'] / sims[0]['rss_mb']:.3f} (goal <= {GOALS['rss_ratio']})")
 
 
 if __name__ == "__main__":

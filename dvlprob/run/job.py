@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
+
 from dvlprob import labels, tracking
 from dvlprob.beams import synthesize_beams
 from dvlprob.build import JobParts, build_estimator, job_parts, run_name
