@@ -37,6 +37,19 @@ from dvlprob.nav.states import DVLCalibration, FilterState, StateLayout
 from dvlprob.rotations import dcm_to_euler
 
 
+def rts_gain(P_post: np.ndarray, P_prior_next: np.ndarray, Phi_next: np.ndarray) -> np.ndarray:
+    """The smoother gain of epoch k, ``C_k = P_k|k Phi_k+1^T P_k+1|k^-1`` (n, n) (P symmetric)."""
+    return np.linalg.solve(P_prior_next, Phi_next @ P_post).T
+
+
+def rts_step(C: np.ndarray, P_post: np.ndarray, dxs_next: np.ndarray, dx_next: np.ndarray, Ps_next: np.ndarray,
+             P_prior_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One step back, epoch k from k+1: ``dx^s_k = C_k (dx^s_k+1 + dx_k+1)`` and
+    ``P^s_k = P_k|k + C_k (P^s_k+1 - P_k+1|k) C_k^T`` (symmetrised)."""
+    P = P_post + C @ (Ps_next - P_prior_next) @ C.T
+    return C @ (dxs_next + dx_next), 0.5 * (P + P.T)
+
+
 def rts(P_post: np.ndarray, P_prior: np.ndarray, Phi: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The backward pass over E epochs: P_post = P_k|k, P_prior = P_k|k-1 (E, n, n), Phi_k from
     epoch k-1 to k (E, n, n) and the corrections dx_k fed back at each epoch (E, n). Returns the
@@ -45,10 +58,8 @@ def rts(P_post: np.ndarray, P_prior: np.ndarray, Phi: np.ndarray, dx: np.ndarray
     dxs, Ps = np.zeros((E, n)), np.empty_like(P_post)
     Ps[-1] = P_post[-1]
     for k in range(E - 2, -1, -1):
-        C = np.linalg.solve(P_prior[k + 1], Phi[k + 1] @ P_post[k]).T  # P_k|k Phi^T P_k+1|k^-1 (symmetric P)
-        dxs[k] = C @ (dxs[k + 1] + dx[k + 1])
-        Ps[k] = P_post[k] + C @ (Ps[k + 1] - P_prior[k + 1]) @ C.T
-        Ps[k] = 0.5 * (Ps[k] + Ps[k].T)
+        C = rts_gain(P_post[k], P_prior[k + 1], Phi[k + 1])
+        dxs[k], Ps[k] = rts_step(C, P_post[k], dxs[k + 1], dx[k + 1], Ps[k + 1], P_prior[k + 1])
     return dxs, Ps
 
 
@@ -104,15 +115,19 @@ class FixedLagSmoother:
     def __init__(self, lag_s: float, layout: StateLayout, start: NavState):
         self.lag_s, self.layout = lag_s, layout
         self.window: deque[Epoch] = deque()
+        self.gains: deque[np.ndarray] = deque()  # C_k of each epoch but the newest (``rts_gain``), made once
         self.last = (float(start.t), start.pos.copy(), start.v.copy())  # the previous epoch let go: t, pos, v
 
     def push(self, epoch: Epoch) -> list[Epoch]:
         """Take the filter's next epoch; return those it pushes out of the window, smoothed."""
+        if self.window:
+            self.gains.append(rts_gain(self.window[-1].P, epoch.P_prior, epoch.Phi))
         self.window.append(epoch)
         out = []
         while self.window[-1].t - self.window[0].t > self.lag_s:
             dxs, Ps = self.backward()
             out.append(self.let_go(self.window.popleft(), dxs[0], Ps[0]))
+            self.gains.popleft()
         return out
 
     def finish(self) -> list[Epoch]:
@@ -122,13 +137,19 @@ class FixedLagSmoother:
         dxs, Ps = self.backward()
         out = [self.let_go(e, dx, P) for e, dx, P in zip(list(self.window), dxs, Ps)]
         self.window.clear()
+        self.gains.clear()
         return out
 
-    def backward(self) -> tuple[np.ndarray, np.ndarray]:
-        """``rts`` over the window."""
-        w = self.window
-        return rts(np.array([e.P for e in w]), np.array([e.P_prior for e in w]), np.array([e.Phi for e in w]),
-                   np.array([e.dx for e in w]))
+    def backward(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """``rts`` over the window with its gains: each epoch's smoothed error and covariance,
+        oldest first."""
+        w, C = self.window, self.gains
+        dxs, Ps = [np.zeros(len(w[-1].dx))], [w[-1].P]  # newest first
+        for k in range(len(w) - 2, -1, -1):
+            dx, P = rts_step(C[k], w[k].P, dxs[-1], w[k + 1].dx, Ps[-1], w[k + 1].P_prior)
+            dxs.append(dx)
+            Ps.append(P)
+        return dxs[::-1], Ps[::-1]
 
     def let_go(self, e: Epoch, dx: np.ndarray, P: np.ndarray) -> Epoch:
         x = corrected(e.t, e.pos, e.v_ned, e.C, e.b, e.dvl, self.layout, dx)
