@@ -29,7 +29,6 @@ from dvlprob import build, config
 from dvlprob.calibration import acceptance, calibrate, checks, installation, motion
 from dvlprob.config import Config
 from dvlprob.config.registry import composed
-from dvlprob.dvl import beam_matrix
 from dvlprob.data import load_trajectory
 from dvlprob.datasets import resolve_missions, resolve_root, trajectory_spans
 from dvlprob.data.trajectory import label_order
@@ -140,7 +139,7 @@ def check_data_command(args: list[str]) -> int:
     cfg = compose_config(overrides)
     train = load(cfg, list(cfg.data.train))
     test = load(cfg, [n for n in cfg.data.test if n not in cfg.data.train])
-    T = beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors)
+    T = build.dvl_beam_matrix(cfg.dvl)
     results: dict[str, dict] = {t.label: {"dvl": checks.dvl_check(t, T), "flags": []} for t in train + test}
     complete = lambda ts: [t for t in ts if t.gt is not None and t.imu is not None]  # noqa: E731  GT's checks need both
     lever, mount = np.zeros(3), None
@@ -219,7 +218,7 @@ def export_log_command(args: list[str]) -> int:
     source = build.beam_source(cfg)
     out = Path(opts["--out"])
     vehicle_log.write_vehicle(out, vehicle_log.Vehicle(
-        beam_unit_vectors=beam_matrix(cfg.dvl.beam_pitch_deg, cfg.dvl.beam_unit_vectors).tolist(),
+        beam_unit_vectors=build.dvl_beam_matrix(cfg.dvl).tolist(),
         lever_arm_m=list(cfg.dvl.lever_arm_m), mounting_deg=list(cfg.dvl.mounting_deg)))
     for traj in trajs:
         recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, source)[0])

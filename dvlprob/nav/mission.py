@@ -20,7 +20,7 @@ from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.navigator import AID, IMU, Navigator, stamp_order
 from dvlprob.nav.results import EKFResult, Solution
-from dvlprob.nav.smoother import FixedLagSmoother, smooth, solution
+from dvlprob.nav.smoother import FixedLagSmoother, smooth
 from dvlprob.nav.states import StateLayout
 from dvlprob.rotations import euler_to_dcm
 from dvlprob.timings import phase
@@ -174,7 +174,7 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: Filt
         if setup.smoother_lag_s is None:
             return res, smooth(res)
         smoother = FixedLagSmoother(setup.smoother_lag_s, res.layout, start)
-        return res, solution([s for e in epochs for s in smoother.push(e)] + smoother.finish())
+        return res, Solution.of([s for e in epochs for s in smoother.push(e)] + smoother.finish(), res.layout.n)
 
 
 def feed(navigator: Navigator, imu, t_dvl: np.ndarray, measurements: list[Measurement], aids: list[Measurement]

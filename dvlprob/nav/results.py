@@ -36,6 +36,25 @@ class Solution:
     dvl: np.ndarray
     P: np.ndarray
 
+    @classmethod
+    def of(cls, epochs: list[Epoch], n: int) -> "Solution":
+        """Epochs (E) of an n-state filter as a solution (a smoother's, ``FixedLagSmoother``)."""
+        return Solution(**solution_fields(epochs, n))
+
+
+def stacked(epochs: list[Epoch], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """The field ``key`` of each epoch as one array, (E, *shape)."""
+    return np.array([getattr(e, key) for e in epochs]).reshape(-1, *shape)
+
+
+def solution_fields(epochs: list[Epoch], n: int) -> dict[str, np.ndarray]:
+    """``Solution``'s fields of the epochs (E) of an n-state filter."""
+    bias, C = stacked(epochs, "b", (6,)), stacked(epochs, "C", (3, 3))
+    return {"t": np.array([e.t for e in epochs], dtype=float), "ping": np.array([e.ping for e in epochs], dtype=int),
+            "pos": stacked(epochs, "pos", (3,)), "v_ned": stacked(epochs, "v_ned", (3,)), "euler": dcm_to_euler(C),
+            "C": C, "b_a": bias[:, :3], "b_g": bias[:, 3:], "dvl": stacked(epochs, "dvl", (9,)),
+            "P": stacked(epochs, "P", (n, n))}
+
 
 @dataclass
 class Epoch:
@@ -95,21 +114,14 @@ class EKFResult(Solution):
     def of(cls, epochs: list[Epoch], layout: StateLayout, start: NavState) -> "EKFResult":
         """The epochs of one run as arrays (E epochs)."""
         n = layout.n
-
-        def stack(key: str, shape: tuple[int, ...]) -> np.ndarray:
-            return np.array([getattr(e, key) for e in epochs]).reshape(-1, *shape)
-
         status = np.array([e.status for e in epochs], dtype=str)
-        bias, C = stack("b", (6,)), stack("C", (3, 3))
         aids: dict[str, int] = {}
         for e in epochs:
             for name in e.aids:
                 aids[name] = aids.get(name, 0) + 1
         beams = np.array([e.beams for e in epochs], dtype=int)
-        return cls(t=np.array([e.t for e in epochs], dtype=float), ping=np.array([e.ping for e in epochs], dtype=int),
-                   pos=stack("pos", (3,)), v_ned=stack("v_ned", (3,)), euler=dcm_to_euler(C), C=C, b_a=bias[:, :3],
-                   b_g=bias[:, 3:], dvl=stack("dvl", (9,)), P=stack("P", (n, n)), status=status, beams=beams,
+        return cls(**solution_fields(epochs, n), status=status, beams=beams,
                    nis=np.array([e.nis for e in epochs], dtype=float), dof=np.array([e.dof for e in epochs], dtype=int),
-                   layout=layout, start=start, P_prior=stack("P_prior", (n, n)), Phi=stack("Phi", (n, n)),
-                   dx=stack("dx", (n,)),
+                   layout=layout, start=start, P_prior=stacked(epochs, "P_prior", (n, n)), Phi=stacked(epochs, "Phi", (n, n)),
+                   dx=stacked(epochs, "dx", (n,)),
                    counts={**{s: int((status == s).sum()) for s in STATUSES}, "beams_used": int(beams.sum()), **aids})

@@ -160,11 +160,3 @@ class FixedLagSmoother:
         self.last = (float(e.t), pos, x.nav.v)
         return dataclasses.replace(e, pos=pos, v_ned=x.nav.v, C=x.nav.C, b=x.imu_bias, dvl=x.dvl.vector(), P=P)
 
-
-def solution(epochs: list[Epoch]) -> Solution:
-    """Epochs (E) as a ``Solution``."""
-    C, b = np.array([e.C for e in epochs]), np.array([e.b for e in epochs])
-    return Solution(t=np.array([e.t for e in epochs], dtype=float), ping=np.array([e.ping for e in epochs], dtype=int),
-                    pos=np.array([e.pos for e in epochs]), v_ned=np.array([e.v_ned for e in epochs]),
-                    euler=dcm_to_euler(C), C=C, b_a=b[:, :3], b_g=b[:, 3:], dvl=np.array([e.dvl for e in epochs]),
-                    P=np.array([e.P for e in epochs]))
