@@ -16,6 +16,10 @@ from dvlprob.rotations import cross, euler_to_dcm
 DEFAULT_BEAM_PITCH_DEG = 20.0
 #: Beams of a Janus DVL, and the fewest valid ones that determine a 3-D velocity.
 N_BEAMS, MIN_BEAMS = 4, 3
+#: A DVL's velocity resolution [m/s]: 1 mm/s, the Teledyne RDI Workhorse Navigator's. No DVL
+#: velocity is known better; a measurement noise below it is the floor of the filter's R
+#: (``dvlprob.nav.ekf.floored_covariance``) and of the calibration's residual scale.
+VELOCITY_RESOLUTION_MPS = 0.001
 
 
 def janus_matrix(theta_deg: float = DEFAULT_BEAM_PITCH_DEG) -> np.ndarray:

@@ -195,6 +195,24 @@ def test_nan_velocities_and_bad_covariances_are_counted_skips(constraint):
     assert np.isfinite(res.v_ned).all() and np.isfinite(res.P).all()
 
 
+def test_a_zero_R_is_floored_with_a_warning_and_navigates_as_a_small_one(caplog):
+    """Noise-free DVL velocities with R = 0 (issue 48: every update refused, the pure INS): R is
+    floored at the DVL's resolution, said once and counted, and the filter is within 1.1x of the
+    same run with a small R above the floor (2 mm/s)."""
+    traj = simulate_trajectory(12, SimConfig(duration_s=120.0, gt_samples=120))
+    v = traj.dvl.v.copy()
+    zero, small = np.zeros((len(v), 3, 3)), np.broadcast_to(0.002**2 * np.eye(3), (len(v), 3, 3))
+    with caplog.at_level("WARNING", logger="dvlprob.nav.ekf"):
+        _, m0 = filter_run(traj, v, zero, MATCHED)
+    _, m1 = filter_run(traj, v, small, MATCHED)
+    assert sum("floored" in r.getMessage() for r in caplog.records) == 1
+    assert m0["ekf_measurements"]["floored_R"] == m0["ekf_measurements"]["updated"] + m0["ekf_measurements"]["gated"]
+    assert "floored_R" not in m1["ekf_measurements"] and m0["ekf_measurements"]["updated"] > 0.9 * len(v)
+    assert m0["position_rmse_m"] <= 1.1 * m1["position_rmse_m"] and m0["position_rmse_m"] < 0.5
+    for k in ("v_north", "v_east", "v_down"):
+        assert m0["ekf_rmse"][k] <= 1.1 * m1["ekf_rmse"][k]
+
+
 def test_innovation_gate_rejects_an_outlier():
     traj = simulate_trajectory(12, SimConfig(duration_s=60.0, gt_samples=60))
     v, R = LS_EXACT.predict(simulate_beams(traj.dvl.v, 0.0, 0.0, 0.02, np.random.default_rng(1)))

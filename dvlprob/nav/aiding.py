@@ -47,6 +47,13 @@ class AidingSensors:
     fix_interval_s: float = 10.0
 
 
+#: The least noise std of an aiding sensor's R [m] (``dvlprob.nav.ekf.floored_covariance``): a
+#: millimetre for a depth, far below any pressure sensor's noise (the simulated aiding's is
+#: 0.05 m, ``ekf.depth_std_m``); a centimetre for a position fix, an RTK GNSS fix's noise, the best
+#: a fix has (a USBL's is metres).
+DEPTH_FLOOR_STD_M, FIX_FLOOR_STD_M = 0.001, 0.01
+
+
 @dataclass
 class DepthMeasurement:
     """Depth z (1,) [m] with variance R (1, 1), taken at time t [s]."""
@@ -56,6 +63,7 @@ class DepthMeasurement:
     t: float
     name = "depth"
     beams = 0
+    R_floor_std = DEPTH_FLOOR_STD_M
 
     def usable(self) -> bool:
         return bool(np.isfinite(self.z).all())
@@ -79,6 +87,7 @@ class PositionFix:
     t: float
     name = "position_fix"
     beams = 0
+    R_floor_std = FIX_FLOOR_STD_M
 
     @property
     def z(self) -> np.ndarray:

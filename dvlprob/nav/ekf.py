@@ -41,6 +41,7 @@ arrays. The navigator (``dvlprob.nav.navigator``) drives the same steps one samp
 from __future__ import annotations
 
 import copy
+import logging
 from typing import Protocol
 
 import numpy as np
@@ -69,8 +70,19 @@ from dvlprob.rotations import skew
 #: not on others, and at a 1 mm/s DVL's noise left the offset's NEES at 6.0 against 1 over 48
 #: simulated missions (2.4 without it; at 0.02 m/s 1.07 and 1.00; ``docs/navigation.md``).
 ACCELERATION_SPAN_S = 0.2
-#: Relative asymmetry above which a measurement covariance R is rejected.
+#: Relative asymmetry above which a measurement covariance R is rejected, and the relative size
+#: of a negative eigenvalue that makes it indefinite (rejected) rather than round-off (floored).
 SYMMETRY_TOLERANCE = 1e-9
+
+#: Seconds of DVL updates refused by the innovation gate in a row after which the filter fuses
+#: them at the gate's bound (``INSDVLFilter.step``): PX4 EKF2's default limit of inertial dead
+#: reckoning, ``EKF2_NOAID_TOUT`` = 5 s, after which it resets to its aiding. A gate that refuses a
+#: DVL whose R is smaller than its disagreement with the INS (an estimator's overconfident R, a zero
+#: one floored) would otherwise leave the INS alone for the rest of the mission: on A-KIT's T12 with
+#: R of 1 mm/s, 397 of 398 pings gated and 1.8 km off.
+GATE_TIMEOUT_S = 5.0
+
+log = logging.getLogger(__name__)
 
 
 class Measurement(Protocol):
@@ -82,6 +94,8 @@ class Measurement(Protocol):
     z: np.ndarray
     R: np.ndarray
     beams: int
+    #: The least noise std the measurement's kind has (its units), the floor of R.
+    R_floor_std: float
 
     def usable(self) -> bool: ...
 
@@ -119,15 +133,23 @@ def transition(F: np.ndarray, Qc: np.ndarray, tau: np.ndarray) -> tuple[np.ndarr
     return Phi, Qd
 
 
-def valid_covariance(R: np.ndarray) -> bool:
-    """Finite, symmetric and positive definite (Cholesky succeeds)."""
-    if not np.isfinite(R).all() or np.abs(R - R.T).max() > SYMMETRY_TOLERANCE * np.abs(R).max():
-        return False
-    try:
-        np.linalg.cholesky(R)
-    except np.linalg.LinAlgError:
-        return False
-    return True
+def floored_covariance(R: np.ndarray, floor_std: float) -> tuple[np.ndarray | None, bool]:
+    """A measurement covariance R (k, k) as the filter uses it, and whether it was floored: None
+    for one that is not finite, not symmetric or indefinite (an eigenvalue below
+    ``-SYMMETRY_TOLERANCE`` of the largest: an estimator's error, the measurement is rejected);
+    a positive semi-definite R with an eigenvalue below ``floor_std**2`` (a zero R, a singular
+    one: a noise no sensor has, with which every update would be refused or the filter trust the
+    measurement exactly) with those eigenvalues raised to it, ``V max(lambda, floor) V^T``; else R
+    itself."""
+    scale = np.abs(R).max() if R.size else 0.0
+    if not np.isfinite(R).all() or np.abs(R - R.T).max() > SYMMETRY_TOLERANCE * scale:
+        return None, False
+    lam, V = np.linalg.eigh(R)
+    if lam.min() >= floor_std**2:
+        return R, False
+    if lam.min() < -SYMMETRY_TOLERANCE * max(scale, floor_std**2):
+        return None, False
+    return (V * np.maximum(lam, floor_std**2)) @ V.T, True
 
 
 def joseph_update(P: np.ndarray, H: np.ndarray, R: np.ndarray, dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,6 +182,11 @@ class INSDVLFilter:
         self.Phi: np.ndarray | None = None
         self.P_prior: np.ndarray | None = None
         self.epoch_imu: tuple[np.ndarray, np.ndarray | None] | None = None
+        #: Measurements whose R was floored (``floored_covariance``); DVL updates fused at the
+        #: gate's bound (``step``), and since when [s] the gate has refused the DVL (None: it has not).
+        self.floored = 0
+        self.softened = 0
+        self.gated_since: float | None = None
 
     @property
     def with_offset(self) -> bool:
@@ -170,6 +197,8 @@ class INSDVLFilter:
     def start(self, state: NavState) -> None:
         """x at ``state`` with no bias or DVL calibration estimate, P = P0."""
         self.x, self.P = FilterState(copy.deepcopy(state), self.layout), self.layout.P0
+        self.floored = self.softened = 0
+        self.gated_since = None
 
     def state_dict(self) -> dict:
         """x, P and the last predict's products (a copy): what ``load_state_dict`` resumes from."""
@@ -238,32 +267,51 @@ class INSDVLFilter:
         a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2) if self.with_offset else None
         self.epoch_imu = (imu.gyro[sample[k]], a_body)
 
-    def update(self, m: Measurement) -> tuple[str, float, np.ndarray | None]:
+    def update(self, m: Measurement, soften: bool = False) -> tuple[str, float, np.ndarray | None]:
         """Eqs. (gain), (postriori) in Joseph form, (dz) for the measurement model m given the
-        corrected IMU at the epoch, and the closed-loop feedback into x. Returns the status, the
-        normalised innovation squared (NaN when no innovation was formed) and the correction dx
-        fed back (None when there was none)."""
+        corrected IMU at the epoch, and the closed-loop feedback into x; R floored where it is
+        zero or singular (``floored_covariance``). A measurement beyond the innovation gate is
+        refused, or with ``soften`` fused with R scaled by NIS / gate (its innovation at the gate's
+        bound, ``softened``). Returns the status, the normalised innovation squared (NaN when no
+        innovation was formed) and the correction dx fed back (None when there was none)."""
         if not m.usable():
             return "nan", np.nan, None
-        R = m.R
-        if not valid_covariance(R):
+        R, floored = floored_covariance(m.R, m.R_floor_std)
+        if R is None:
             return "bad_R", np.nan, None
+        if floored:
+            if not self.floored:
+                log.warning("a measurement's R (%s) has an eigenvalue below its floor, a noise std of %g: floored there "
+                            "(a zero R, e.g. dvl.noise_std=0, would make the filter refuse or trust it exactly); "
+                            "counted as floored_R", type(m).__name__, m.R_floor_std)
+            self.floored += 1
         x, P = self.x, self.P
         imu = x.corrected(*self.epoch_imu)
         H = m.H(x, imu)
         dz = m.h(x, imu) - m.z
         nis = float(dz @ np.linalg.solve(H @ P @ H.T + R, dz))
         if self.gate is not None and nis > self.gate[len(dz)]:
-            return "gated", nis, None
+            if not soften:
+                return "gated", nis, None
+            R = R * (nis / self.gate[len(dz)])
+            self.softened += 1
         self.P, dx = joseph_update(P, H, R, dz)
         x.correct(dx)
         return ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis, dx
 
     def step(self, imu: IMUData, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
         """One DVL epoch: ``predict`` to it, ``update`` with the DVL model m, then with each aiding
-        measurement. ``imu`` covers the epoch (``imu_needed``, or its end)."""
+        measurement. ``imu`` covers the epoch (``imu_needed``, or its end). Once the gate has
+        refused the DVL for ``GATE_TIMEOUT_S``, its updates are fused at the gate's bound
+        (``update``'s ``soften``) until one passes the gate."""
         self.predict(imu, epoch)
-        status, nis, dx = self.update(m)
+        floored, softened = self.floored, self.softened
+        timed_out = self.gated_since is not None and epoch - self.gated_since >= GATE_TIMEOUT_S
+        status, nis, dx = self.update(m, soften=timed_out)
+        if status == "gated" and self.gated_since is None:
+            self.gated_since = epoch
+        elif dx is not None and self.softened == softened:  # passed the gate: the streak is over
+            self.gated_since = None
         dx_total = np.zeros(self.layout.n) if dx is None else dx
         applied = []
         for aid in aiding:
@@ -274,7 +322,8 @@ class INSDVLFilter:
         x = self.x
         return Epoch(t=epoch, ping=ping, pos=x.nav.pos, v_ned=x.nav.v, C=x.nav.C, b=x.imu_bias.copy(), dvl=x.dvl.vector(),
                      P=self.P, status=status, beams=m.beams if status in ("updated", "partial") else 0, nis=nis,
-                     dof=len(m.z), P_prior=self.P_prior, Phi=self.Phi, dx=dx_total, aids=tuple(applied))
+                     dof=len(m.z), P_prior=self.P_prior, Phi=self.Phi, dx=dx_total, aids=tuple(applied),
+                     floored=self.floored - floored, softened=self.softened - softened)
 
     def run(self, imu: IMUData, start: NavState, t_meas: np.ndarray, measurements: list[Measurement],
             aiding: list[list[Measurement]] | None = None, end: float | None = None) -> EKFResult:
@@ -296,7 +345,7 @@ class INSDVLFilter:
 
 
 #: What ``INSDVLFilter.state_dict`` holds.
-STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu")
+STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu", "floored", "softened", "gated_since")
 
 
 def check_imu(imu: IMUData) -> None:

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import block_diag
 
-from dvlprob.dvl import MIN_BEAMS, velocity_at_dvl
+from dvlprob.dvl import MIN_BEAMS, VELOCITY_RESOLUTION_MPS, velocity_at_dvl
 from dvlprob.nav.states import FilterState, IMUSample
 from dvlprob.rotations import left_jacobian, rotvec_to_dcm, skew
 
@@ -99,6 +99,8 @@ class VelocityUpdate:
     R: np.ndarray
     mount: DVLMount
     beams: int = 4
+    #: The least noise std of R [m/s] (``dvlprob.nav.ekf.floored_covariance``).
+    R_floor_std = VELOCITY_RESOLUTION_MPS
 
     def usable(self) -> bool:
         return bool(np.isfinite(self.z).all())
@@ -120,6 +122,7 @@ class BeamUpdate:
     rows: np.ndarray
     variance: np.ndarray
     mount: DVLMount
+    R_floor_std = VELOCITY_RESOLUTION_MPS
 
     @classmethod
     def received(cls, beams: np.ndarray, variance: np.ndarray, T: np.ndarray, mount: DVLMount) -> "BeamUpdate":
@@ -179,6 +182,7 @@ class Constrained:
 
     dvl: VelocityUpdate | BeamUpdate
     constraint: MotionConstraint
+    R_floor_std = VELOCITY_RESOLUTION_MPS
 
     @property
     def parts(self) -> list:

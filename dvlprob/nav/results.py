@@ -81,6 +81,10 @@ class Epoch:
     Phi: np.ndarray
     dx: np.ndarray
     aids: tuple[str, ...] = ()
+    #: This epoch's measurements whose R the filter floored (``dvlprob.nav.ekf.floored_covariance``),
+    #: and DVL updates it fused at the gate's bound after the gate's timeout (``INSDVLFilter.step``).
+    floored: int = 0
+    softened: int = 0
 
     @property
     def euler(self) -> np.ndarray:
@@ -94,7 +98,9 @@ class EKFResult(Solution):
     and what happened to each DVL measurement: ``status`` (E,) in ``STATUSES``, the beams it used
     ``beams`` (E,) (3 for a velocity update), its normalised innovation squared ``nis`` (E,),
     ``dz^T S^-1 dz`` (NaN where no innovation was formed) and the innovation's degrees of
-    freedom ``dof`` (E,); the aiding updates applied (``counts``: ``depth``, ``position_fix``).
+    freedom ``dof`` (E,); the aiding updates applied (``counts``: ``depth``, ``position_fix``) and,
+    where there were any, the measurements whose R was floored (``floored_R``) and the DVL updates
+    fused at the gate's bound after its timeout (``gate_timeout``).
     For the smoother: the start state, P before the epoch's updates ``P_prior`` (E, n, n), the
     window's transition ``Phi`` (E, n, n) (from the previous epoch, or the start) and the
     correction ``dx`` (E, n) fed back at the epoch."""
@@ -120,6 +126,10 @@ class EKFResult(Solution):
             for name in e.aids:
                 aids[name] = aids.get(name, 0) + 1
         beams = np.array([e.beams for e in epochs], dtype=int)
+        for name, count in (("floored_R", sum(e.floored for e in epochs)),
+                            ("gate_timeout", sum(e.softened for e in epochs))):
+            if count:
+                aids[name] = count
         return cls(**solution_fields(epochs, n), status=status, beams=beams,
                    nis=np.array([e.nis for e in epochs], dtype=float), dof=np.array([e.dof for e in epochs], dtype=int),
                    layout=layout, start=start, P_prior=stacked(epochs, "P_prior", (n, n)), Phi=stacked(epochs, "Phi", (n, n)),
