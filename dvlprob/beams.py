@@ -37,10 +37,10 @@ def synthesize_beams(traj: Trajectory, source: BeamSource) -> tuple[np.ndarray, 
     v = traj.velocity(source.truth)
     if source.recorded:
         if traj.dvl.beams is None:
-            raise DataError(f"data.beams=recorded: trajectory {traj.number} of {source.root} records no beams (A-KIT's "
+            raise DataError(f"data.beams=recorded: trajectory {traj.label} of {source.root} records no beams (A-KIT's "
                             "DVL files do not; a log folder of import-log or export-log, or data=sim, does)")
         beams = traj.dvl.beams
     else:
-        beams = source.error.simulate(v, stream(BEAM_NOISE, source.seed, traj.number))
-    beams = source.missing.apply(beams, traj.dvl.t, stream(MISSING_BEAMS, source.seed, traj.number))
+        beams = source.error.simulate(v, stream(BEAM_NOISE, source.seed, traj.key))
+    beams = source.missing.apply(beams, traj.dvl.t, stream(MISSING_BEAMS, source.seed, traj.key))
     return beams, v, build_context(traj, beams)

@@ -18,6 +18,7 @@ from hydra.utils import instantiate
 from dvlprob.beams import BeamSource
 from dvlprob.calibration.checks import ChecksLeverArm
 from dvlprob.calibration.installation import IMUOffsetFit, InstallationFit
+from dvlprob.data.trajectory import mission_key
 from dvlprob.config import Config, DataConfig, DVLConfig, EKFConfig, LSCovariance, NavConfig, VelocityTruth
 from dvlprob.dvl import BeamError, MissingBeams, beam_matrix, mounting_dcm, relative_mounting
 from dvlprob.estimators import Estimator
@@ -111,7 +112,7 @@ def labeller(cfg: Config) -> Labeller:
     sensor = LeastSquares(covariance=LSCovariance.propagated, beam_noise_std=cfg.dvl.noise_std,
                           beam_pitch_deg=cfg.dvl.beam_pitch_deg, beam_unit_vectors=cfg.dvl.beam_unit_vectors)
     return Labeller(labels.source, mount, dvl_beam_matrix(cfg.dvl), setup, sensor, checks_lever_arm(cfg),
-                    start(cfg.data, mount), tuple(labels.include_flagged), cfg.seed)
+                    start(cfg.data, mount), tuple(mission_key(n) for n in labels.include_flagged), cfg.seed)
 
 
 def installation_fit(cfg: Config) -> InstallationFit:

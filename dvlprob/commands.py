@@ -109,10 +109,11 @@ def calibrate_command(args: list[str]) -> int:
     trajs = [installation.on_track(t, track) for t in trajs]
     cal = calibrate.cached_calibration(cfg.cache_dir, trajs, not opts["--fix-time-offsets"])
     std, tau = motion.motion_statistics(trajs)
-    print(f"DVL installation from trajectories {list(cfg.data.train)} of {resolve_root(cfg.data)} "
+    names = [t.key for t in trajs]  # the missions' names, never a log's import numbers
+    print(f"DVL installation from trajectories {names} of {resolve_root(cfg.data)} "
           f"(eq. (1) of dvlprob.calibration.calibrate):")
     print(cal.table())
-    tests = acceptance.installation_tests(cfg.cache_dir, trajs, cal, list(cfg.data.train),
+    tests = acceptance.installation_tests(cfg.cache_dir, trajs, cal, names,
                                                  not opts["--fix-time-offsets"])
     print(acceptance.table(tests))
     warnings = checks.lever_arm_warnings(cal)
@@ -122,7 +123,7 @@ def calibrate_command(args: list[str]) -> int:
         print(f"warning: {w}", file=sys.stderr)
     print(f"motion constraint (GT body velocity y, z): ekf.constraint_std_mps=[{std[0]:.3f},{std[1]:.3f}] "
           f"ekf.constraint_time_s=[{tau[0]:.1f},{tau[1]:.1f}]")
-    write_json(opts["--json"], {**cal.as_json(), "trajectories": list(cfg.data.train), "warnings": warnings,
+    write_json(opts["--json"], {**cal.as_json(), "trajectories": names, "warnings": warnings,
                                 "installation_test": {str(n): r for n, r in tests.items()},
                                 "motion_constraint": {"constraint_std_mps": std.tolist(), "constraint_time_s": tau.tolist()}})
     return 0
@@ -147,8 +148,8 @@ def check_data_command(args: list[str]) -> int:
     print(checks.dvl_table({n: r["dvl"] for n, r in results.items()}))
     if complete(train):
         mount = installation.fit(build.installation_fit(cfg), complete(train), complete(test))
-        trajs = {t.number: t for t in mount.prepared(complete(train + test))}
-        lever = build.checks_lever_arm(cfg).of([trajs[t.number] for t in complete(train)])
+        trajs = {t.key: t for t in mount.prepared(complete(train + test))}
+        lever = build.checks_lever_arm(cfg).of([trajs[t.key] for t in complete(train)])
         for n, t in trajs.items():
             results[t.label] |= checks.check_trajectory(t, lever)
             if n in mount.tests:  # data.installation=calibrated: each trajectory's test of it
@@ -187,10 +188,10 @@ def labels_command(args: list[str]) -> int:
     used, left_out = labels.select(train, how)
     beams = [synthesize_beams(t, source)[0] for t in used]
     velocity = [labels.label_velocity(t, b, how) for t, b in zip(used, beams)]
-    print(f"labels ({cfg.data.labels.source}) of trajectories {[t.number for t in used]} of {root}: "
+    print(f"labels ({cfg.data.labels.source}) of trajectories {[t.key for t in used]} of {root}: "
           f"aiding {list(cfg.data.labels.aiding)}, "
-          f"DVL states {list(cfg.data.labels.dvl_states)}; left out {sorted(left_out)}")
-    per = {t.number: labels.label_quality([t], [v], [b], how) for t, v, b in zip(used, velocity, beams)}
+          f"DVL states {list(cfg.data.labels.dvl_states)}; left out {sorted(left_out, key=label_order)}")
+    per = {t.key: labels.label_quality([t], [v], [b], how) for t, v, b in zip(used, velocity, beams)}
     pooled = labels.label_quality(used, velocity, beams, how)
     print(labels.quality_table(per | {"all": pooled}))
     write_json(opts["--json"], {"trajectories": {str(n): q for n, q in per.items()}, "all": pooled,
@@ -204,8 +205,8 @@ def export_log_command(args: list[str]) -> int:
     ``data.test`` as missions of the log folder DIR (``dvlprob.data.logfolder``), each named by
     its number (A-KIT's and the simulator's numbers are their names) and keeping it, with the beams that ``data.beams=synthesized``
     makes from this config as the recorded beams (eq. (eqn:7) on the DVL velocity; exact ones with
-    ``dvl.bias=0 dvl.noise_std=0``) at the configured geometry. A-KIT has no absolute time: its
-    missions start at 0 ns."""
+    ``dvl.bias=0 dvl.noise_std=0``) at the configured geometry. A-KIT and the simulator have no
+    absolute time: their missions start at 0 ns; a log's keep their start and ENU origin."""
     from dvlprob.beams import synthesize_beams
     from dvlprob.data import logfolder as vehicle_log
 
@@ -223,10 +224,12 @@ def export_log_command(args: list[str]) -> int:
     for traj in trajs:
         recorded = dataclasses.replace(traj.dvl, beams=synthesize_beams(traj, source)[0])
         name = traj.label
-        vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), 0,
+        o = traj.recording.origin
+        vehicle_log.write_mission(out, name, dataclasses.replace(traj, dvl=recorded), traj.recording.start_ns,
                                   f"dvlprob export-log {' '.join(overrides)}",
-                                  rates={"imu": cfg.data.imu_rate_hz, "dvl": cfg.data.dvl_rate_hz})
-        print(f"{out / vehicle_log.MISSIONS / name}: trajectory {traj.number} of {resolve_root(cfg.data)}")
+                                  rates={"imu": cfg.data.imu_rate_hz, "dvl": cfg.data.dvl_rate_hz},
+                                  origin=None if o is None else dict(zip(("lat_deg", "lon_deg", "alt_m"), o)))
+        print(f"{out / vehicle_log.MISSIONS / name}: trajectory {traj.label} of {resolve_root(cfg.data)}")
     return 0
 
 

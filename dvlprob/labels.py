@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from dvlprob.calibration.checks import ChecksLeverArm, check_trajectory
-from dvlprob.data.trajectory import Trajectory
+from dvlprob.data.trajectory import Trajectory, label_order
 from dvlprob.dvl import least_squares, velocity_at_dvl
 from dvlprob.estimators.base import Estimator
 from dvlprob.nav.measurements import DVLMount, beam_updates
@@ -53,7 +53,7 @@ class Labeller:
     sensor: Estimator
     checks: ChecksLeverArm
     start: Start = Start()
-    include_flagged: tuple[int, ...] = ()
+    include_flagged: tuple[int | str, ...] = ()
     seed: int = 0
 
 
@@ -72,25 +72,25 @@ def select(train: list[Trajectory], how: Labeller, source: str | None = None
     for traj in train:
         if traj.gt is None:  # a mission of a log without GT: nothing to check it against, labelled as it is
             if gt:
-                left_out[traj.number] = ["no GT: GT labels need GT"]
+                left_out[traj.key] = ["no GT: GT labels need GT"]
                 continue
-            log.info("trajectory %d has no GT: labelled from its own depth and fixes, unchecked", traj.number)
+            log.info("trajectory %s has no GT: labelled from its own depth and fixes, unchecked", traj.key)
             used.append(traj)
             continue
         flags = check_trajectory(traj, lever_arm, imu=not gt)["flags"]
-        if flags and traj.number not in how.include_flagged:
-            left_out[traj.number] = flags
-            log.warning("trajectory %d left out of the set with %s labels (check-data: %s)",
-                        traj.number, "GT" if gt else "smoothed", "; ".join(flags))
+        if flags and traj.key not in how.include_flagged:
+            left_out[traj.key] = flags
+            log.warning("trajectory %s left out of the set with %s labels (check-data: %s)",
+                        traj.key, "GT" if gt else "smoothed", "; ".join(flags))
             continue
         if flags:
-            log.warning("trajectory %d is flagged (check-data: %s) and labelled on purpose "
-                        "(data.labels.include_flagged)", traj.number, "; ".join(flags))
+            log.warning("trajectory %s is flagged (check-data: %s) and labelled on purpose "
+                        "(data.labels.include_flagged)", traj.key, "; ".join(flags))
         used.append(traj)
     if not used:
-        raise ValueError(f"data.truth=smoothed: check-data flags every training trajectory ({sorted(left_out)}); "
+        raise ValueError(f"data.truth=smoothed: check-data flags every training trajectory ({sorted(left_out, key=label_order)}); "
                          "list those to label anyway in data.labels.include_flagged")
-    log.info("%s labels from trajectories %s", "GT" if gt else "smoothed", [t.number for t in used])
+    log.info("%s labels from trajectories %s", "GT" if gt else "smoothed", [t.key for t in used])
     return used, left_out
 
 
@@ -117,7 +117,7 @@ def smoothed_velocity(traj: Trajectory, beams: np.ndarray, how: Labeller, sensor
     ``benchmarks/label_iteration.py``)."""
     corrected, variance = (sensor or how.sensor).predict_beams(beams)
     mount = how.mount
-    aids = simulate_aiding(traj, how.setup, stream(LABEL_AIDING, how.seed, traj.number))
+    aids = simulate_aiding(traj, how.setup, stream(LABEL_AIDING, how.seed, traj.key))
     _, sm = navigate(traj, beam_updates(corrected, variance, how.T, mount), how.setup, aids, how.start.state(traj))
     imu = np.searchsorted(traj.imu.t, sm.t, side="right") - 1  # the last IMU sample at each epoch
     v_body = np.einsum("eji,ej->ei", sm.C, sm.v_ned)

@@ -104,13 +104,17 @@ class BagSpec:
     time_scale: float = 1.0
 
 
-def stamp(ts, t: float, seq: int = 0, scale: float = 1.0):
+#: The frames a vehicle's messages name (REP-105): GT's odometry is of ``base_link`` in ``odom``.
+WORLD_FRAME, BODY_FRAME = "odom", "base_link"
+
+
+def stamp(ts, t: float, seq: int = 0, scale: float = 1.0, frame_id: str = BODY_FRAME):
     ns = START_NS + int(round(t * scale * 1e9))
     Time = ts.types["builtin_interfaces/msg/Time"]
     Header = ts.types["std_msgs/msg/Header"]
     time = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-    return Header(seq=seq, stamp=time, frame_id="base_link") if "seq" in Header.__dataclass_fields__ \
-        else Header(stamp=time, frame_id="base_link")
+    return Header(seq=seq, stamp=time, frame_id=frame_id) if "seq" in Header.__dataclass_fields__ \
+        else Header(stamp=time, frame_id=frame_id)
 
 
 def quat(C_enu_flu: np.ndarray) -> np.ndarray:
@@ -204,7 +208,8 @@ def write_bag(path: Path, traj: Trajectory, spec: BagSpec) -> Path:
                     position=P3([e[k], n[k], u[k]]), orientation=Q(quat(ENU @ C[k] @ FLU))), covariance=np.zeros(36))
                 twist = T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
                     linear=V3(v_flu[k]), angular=V3(np.zeros(3))), covariance=np.zeros(36))
-                msg = T["nav_msgs/msg/Odometry"](header=stamp(ts, t, 0, spec.time_scale), child_frame_id="base_link", pose=pose, twist=twist)
+                msg = T["nav_msgs/msg/Odometry"](header=stamp(ts, t, 0, spec.time_scale, WORLD_FRAME),
+                                                 child_frame_id=BODY_FRAME, pose=pose, twist=twist)
                 messages.append(("/odom", at(t), ser(msg, "nav_msgs/msg/Odometry")))
             if "depth" in spec.streams:
                 p = 101325.0 + 1025.0 * 9.80665 * (-g.alt[k])

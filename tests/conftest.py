@@ -25,6 +25,7 @@ import urllib.request
 from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
@@ -46,6 +47,16 @@ def akit_root() -> Path:
     if not (AKIT / "Trajectory12").is_dir():
         pytest.skip(f"A-KIT data not found at {AKIT} (set DVLPROB_DATA)")
     return AKIT
+
+
+def metric_numbers(tree) -> Iterator[tuple[str, float]]:
+    """Every numeric leaf of a metrics.json tree with its path, less those that time a step
+    (``benchmarks/reference_metrics.py``'s ``leaves``)."""
+    from benchmarks.reference_metrics import leaves
+
+    for path, value in leaves(tree):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            yield path, float(value)
 
 
 @dataclass

@@ -5,12 +5,13 @@ recorded beams at a geometry that is not dvlprob's, calibrate's clock offsets, a
 GT navigated; and every bad input an exit 2 that names it."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from tests.bags import BagSpec, other_geometry, write_bag
-from tests.conftest import SMALL_SIM, run_app
+from tests.conftest import SMALL_SIM, metric_numbers, run_app
 from dvlprob.data import importlog as bag, logfolder
 from dvlprob.data.akit import load_trajectory
 from dvlprob.dvl import least_squares
@@ -87,18 +88,7 @@ def test_a_run_on_the_exported_log_equals_akit(akit_root, tmp_path):
         assert r.returncode == 0, r.stderr
         metrics.append(json.loads((tmp_path / folder / "metrics.json").read_text()))
 
-    def numbers(tree, path=""):
-        if isinstance(tree, dict):
-            for k, v in tree.items():
-                if k not in ("train_seconds", "description", "timings", "seconds"):  # wall-clock times
-                    yield from numbers(v, f"{path}/{k}")
-        elif isinstance(tree, list):
-            for i, v in enumerate(tree):
-                yield from numbers(v, f"{path}[{i}]")
-        elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
-            yield path, float(tree)
-
-    a, b = dict(numbers(metrics[0])), dict(numbers(metrics[1]))
+    a, b = dict(metric_numbers(metrics[0])), dict(metric_numbers(metrics[1]))
     assert a.keys() == b.keys() and len(a) > 100
     worst = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-12) for k in a)
     assert worst < 1e-6, max(a, key=lambda k: abs(a[k] - b[k]) / max(abs(a[k]), 1e-12))
@@ -279,3 +269,67 @@ def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tm
     assert m["labels"]["pings"] == 2 * 59 and "no GT" in m["labels"]["reason"]  # each mission's first epoch is its start
     result = m["trajectories"]["m3"]
     assert result["velocity_rmse"]["norm"] < 0.01 and "ekf_rmse" in result
+
+
+#: A-KIT's missions as a vehicle's bags, and the split both runs use: the training missions and the
+#: test one, imported test first, so that no name is its import number.
+AKIT_SPLIT = {"train": (2, 10), "test": (12,)}
+#: How far a number of A-KIT's missions imported as bags may be from A-KIT's own: A-KIT's clocks
+#: run at 99.9975 Hz, whose stamps a bag's nanoseconds round by up to 5e-10 s; the installation
+#: test's chi2 moves most, 7.3e-9 relative (measured), the filter's metrics 2.3e-9 at most.
+STAMP_TOLERANCE = 1e-8
+#: What check-data says only of a log: its DVL's own beam geometry and reported covariance, which
+#: A-KIT's files do not hold.
+LOGS_OWN_DVL = {"beam_noise_mps", "covariance/implied_std_mps", "covariance/ratio", "covariance/reported_std_mps",
+                "geometry/azimuth_deg", "geometry/norm", "geometry/residual_mps", "geometry/tilt_deg",
+                "ls_vs_reported_mps/median", "ls_vs_reported_mps/rms"}
+
+
+@pytest.fixture(scope="session")
+def akit_bags(akit_root, tmp_path_factory):
+    """A-KIT 12, 2 and 10 as MCAP bags at A-KIT's own beam geometry (eqs. (4)-(6)) with GT, depth
+    and fixes, imported in that order as missions named 12, 2 and 10 (import numbers 1, 2, 3)."""
+    from dvlprob.dvl import janus_matrix
+
+    folder = tmp_path_factory.mktemp("akit_bags")
+    out = folder / "log"
+    for n in (*AKIT_SPLIT["test"], *AKIT_SPLIT["train"]):
+        path = write_bag(folder / f"t{n}", load_trajectory(akit_root, n), BagSpec(T=janus_matrix(), streams=("gt",)))
+        assert bag.main([str(path), "--out", str(out), "--mission", str(n), *TOPICS, "--topic", "gt=/odom",
+                         *ORIGIN]) == 0
+    return out
+
+
+@pytest.mark.slow
+@SHARED_BAGS
+def test_akits_missions_as_bags_give_akits_numbers_under_their_names(akit_bags, akit_root, tmp_path):
+    """The run, calibrate, check-data and labels on A-KIT's missions imported as bags (data=log,
+    eq. (7) beams) and on A-KIT itself (data=akit): the same keys, the missions' names, and every
+    number the same to 1e-9 relative, or as far as a ROS stamp's nanoseconds allow (A-KIT's
+    clocks run at 99.9975 Hz, which 1-ns stamps round by up to 5e-10 s)."""
+    split = [f"data.train=[{','.join(map(str, AKIT_SPLIT['train']))}]", f"data.test=[{AKIT_SPLIT['test'][0]}]"]
+    same = [*split, "data.gt_velocity=track", "data.dvl_time_offsets=gt", "data.installation=calibrated"]
+    sources = {"akit": ["data=akit", f"data.root={akit_root}"],
+               "log": ["data=log", f"data.root={akit_bags}", "data.beams=synthesized"]}
+    outputs = {}
+    for name, data in sources.items():
+        r = run_app(*data, *same, "estimator=ls_honest", *RUN, f"hydra.run.dir={tmp_path / name}")
+        assert r.returncode == 0, r.stderr
+        outputs[name] = {"run": json.loads((tmp_path / name / "metrics.json").read_text())}
+        for command in ("calibrate", "check-data", "labels"):
+            out = tmp_path / f"{name}_{command}.json"
+            r = run_app(command, *data, *same, "cache_dir=null", "--json", str(out))
+            assert r.returncode in (0, 4), r.stderr
+            outputs[name][command] = json.loads(out.read_text())
+    for what, akit in outputs["akit"].items():
+        a, b = dict(metric_numbers(akit)), dict(metric_numbers(outputs["log"][what]))
+        extra = {re.sub(r"\[\d+\]", "", k).split("/dvl/")[-1] for k in set(b) - set(a)}
+        assert set(a) <= set(b) and extra <= LOGS_OWN_DVL, (what, set(a) - set(b), extra - LOGS_OWN_DVL)
+        worst = max(a, key=lambda k: abs(a[k] - b[k]) / max(abs(a[k]), abs(b[k]), 1e-300))
+        assert abs(a[worst] - b[worst]) <= STAMP_TOLERANCE * abs(a[worst]), (what, worst, a[worst], b[worst])
+    log = outputs["log"]
+    assert set(log["check-data"]["trajectories"]) == {"2", "10", "12"}
+    for fit in ("time_offset_s", "rejected_epochs", "installation_test"):
+        assert set(log["calibrate"][fit]) == {"2", "10"}, fit
+    assert set(log["labels"]["trajectories"]) == {"2", "10"}
+    assert log["calibrate"]["trajectories"] == outputs["akit"]["calibrate"]["trajectories"] == [2, 10]

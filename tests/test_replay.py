@@ -96,3 +96,48 @@ def test_replay_with_a_delay_window_and_the_fixed_lag_smoother_gives_the_runs_sm
     np.testing.assert_allclose(got[["v_north", "v_east", "v_down"]], run[["v_north", "v_east", "v_down"]], rtol=0,
                                atol=1e-9)
     assert np.abs(got["v_north"] - whole["v_north"]).max() > 1e-6  # smoothed, not the filter's
+
+
+def test_the_replays_bag_lies_over_the_vehicles_own_and_its_progress_moves(sim_root, tmp_path):
+    """Issue 48: a vehicle's MCAP bag (absolute stamps, GT odometry of base_link in odom, ENU at its
+    origin) imported, then replayed with --bag: every solution message is stamped on the vehicle's
+    own clock (a stamp of its GT odometry at the same epoch), names the vehicle's frames (one tree:
+    odom, base_link) and lies where the vehicle's own odometry is in the same ENU frame. The
+    progress bar counts mission seconds as it goes, to the mission's end."""
+    import re
+
+    from rosbags.highlevel import AnyReader
+
+    from tests.bags import BODY_FRAME, START_NS, WORLD_FRAME, BagSpec, write_bag
+    from tests.test_vehicle_missions import TOPICS, sim
+    from dvlprob.data import importlog
+
+    log = tmp_path / "log"
+    vehicle = {}
+    for name, n in (("t", 1), ("m", 3)):
+        vehicle[name] = write_bag(tmp_path / name, sim(sim_root, n), BagSpec(storage="mcap", streams=("gt",)))
+        assert importlog.main([str(vehicle[name]), "--out", str(log), "--mission", name, *TOPICS, "--topic", "gt=/odom",
+                               "--origin", "32.86,34.92,0"]) == 0
+    r = run_app("replay", "data=log", f"data.root={log}", "data.train=[t]", "data.test=[m]", "estimator=ls_honest",
+                "tracking=off", "figures=false", "cache_dir=null", "--out", str(tmp_path / "replay"),
+                "--bag", str(tmp_path / "bag"), "--speed", "30")
+    assert r.returncode == 0, r.stderr
+    counts = [int(a) for a, b in re.findall(r"replay m:.*?\| *(\d+)/(\d+) ", r.stderr)]
+    assert counts[-1] == 60 and any(0 < c < 60 for c in counts), r.stderr[-2000:]
+
+    def messages(bag, topic):
+        with AnyReader([bag]) as reader:
+            return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == topic]
+
+    ours, theirs = messages(tmp_path / "bag", "/dvlprob/odometry"), messages(vehicle["m"], "/odom")
+    fixes = messages(tmp_path / "bag", "/dvlprob/fix")
+    ns = lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec  # noqa: E731
+    by_stamp = {ns(m): m for m in theirs}
+    assert len(ours) == len(fixes) > 50 and all(ns(m) in by_stamp for m in ours)
+    assert ns(ours[0]) > START_NS and [ns(f) for f in fixes] == [ns(m) for m in ours]
+    assert {(m.header.frame_id, m.child_frame_id) for m in ours} == {(WORLD_FRAME, BODY_FRAME)}
+    assert {f.header.frame_id for f in fixes} == {BODY_FRAME}
+    p = lambda m: np.array([m.pose.pose.position.x, m.pose.pose.position.y])  # noqa: E731
+    offset = max(np.linalg.norm(p(m) - p(by_stamp[ns(m)])) for m in ours)
+    assert offset < 2.0  # LS and the INS over 60 s, in the vehicle's own ENU frame (not metres from our first epoch)
+    assert np.linalg.norm(p(theirs[0])) > 0 or np.linalg.norm(p(ours[-1])) > 10.0

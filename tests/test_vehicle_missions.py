@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from tests.bags import BagSpec, write_bag
-from tests.conftest import SMALL_SIM, run_app
+from tests.conftest import SMALL_SIM, metric_numbers, run_app
 from dvlprob.data import importlog, logfolder
 from dvlprob.data.akit import load_trajectory
 
@@ -122,3 +122,76 @@ def test_a_dvl_only_mission_is_checked_not_navigated_and_a_version_1_folder_stil
     assert importlog.main([str(train), "--out", str(log), "--mission", "t2", *TOPICS]) == 0
     assert json.loads((log / "vehicle.json").read_text())["version"] == 2
     assert json.loads((log / "missions" / "t" / "mission.json").read_text())["rates"] == {"imu": 100.0, "dvl": 1.0}
+
+
+def test_a_mission_without_gt_starts_at_its_fix_carried_to_its_first_epoch(sim_root):
+    """Issue 48: a mission without GT whose one fix is taken 1 s before the first epoch its IMU
+    covers (the IMU starts a second late). Started at the fix as it was (the fix's position at the
+    epoch's time) it begins 1 s of travel behind the vehicle and keeps that offset; carried by the
+    DVL's velocity over the second, it starts within 0.1 m of GT there and ends within 0.5 m of the
+    same mission started from GT, with the same aiding."""
+    import dataclasses
+
+    from dvlprob.build import filter_setup
+    from dvlprob.config import EKFConfig
+    from dvlprob.data.trajectory import Depth, IMUData, PositionFixes
+    from dvlprob.dvl import janus_matrix, ls_covariance
+    from dvlprob.earth import geodetic_offset, ned_displacement
+    from dvlprob.nav import aiding
+    from dvlprob.nav.ins import NavState, first_epoch
+    from dvlprob.nav.measurements import DVLMount, velocity_updates
+    from dvlprob.nav.mission import carry, navigate, start_without_gt
+
+    full = sim(sim_root, 3)
+    g = full.gt
+    late = full.imu.t >= g.t[1]  # the IMU from GT's second epoch on: the first epoch it covers is ~1 s after the fix
+    imu = IMUData(full.imu.t[late], full.imu.acc[late], full.imu.gyro[late])
+    with_gt = dataclasses.replace(full, imu=imu)
+    i0 = first_epoch(imu, g)
+    assert i0 == 1 and 0.9 < g.t[i0] - g.t[0] < 1.1
+    speed = float(np.linalg.norm(g.v_ned[0]))
+    assert speed > 1.5  # 1 s behind is more than 1.5 m behind
+    no_gt = dataclasses.replace(
+        with_gt, gt=None, imu=dataclasses.replace(imu, euler=g.at(np.clip(imu.t, g.t[0], g.t[-1])).euler),
+        depth=Depth(g.t, -g.alt), fixes=PositionFixes(g.t[:1], g.lat[:1], g.lon[:1], g.alt[:1], np.array([2.0])))
+
+    truth = NavState.from_ground_truth(g, i0)
+    start = start_without_gt(no_gt)
+    offset = lambda a, b: ned_displacement(a[0], a[1], a[2], np.array([b[0]]), np.array([b[1]]), np.array([b[2]]))[0]  # noqa: E731
+    assert start.t == truth.t
+    assert np.linalg.norm(offset(truth.pos, start.pos)[:2]) < 0.1
+    # the fix's own position at the epoch, as before issue 48
+    as_was = start.pos - geodetic_offset(start.pos, carry(no_gt, float(g.t[0]), start.t, start.C, np.eye(3)))
+    assert np.linalg.norm(offset(truth.pos, as_was)[:2]) > 0.9 * speed * (g.t[i0] - g.t[0])
+
+    setup = filter_setup(EKFConfig(aiding=["depth", "position_fix"]))
+    R = ls_covariance(np.ones((len(full.dvl.v), 4)), janus_matrix(), 0.02)
+    measurements = velocity_updates(full.dvl.v, R, DVLMount())
+    aids = aiding.recorded(no_gt, setup.aiding)
+    finals = {}
+    for name, s in (("gt", truth), ("carried", start), ("as_was", dataclasses.replace(start, pos=as_was))):
+        res, _ = navigate(no_gt, measurements, setup, aids, s)
+        finals[name] = res.pos[-1]
+    assert np.linalg.norm(offset(finals["gt"], finals["carried"])[:2]) < 0.5
+    assert np.linalg.norm(offset(finals["gt"], finals["as_was"])[:2]) > 1.0
+
+
+def test_the_same_bags_imported_in_another_order_give_the_same_numbers_to_the_bit(sim_root, tmp_path):
+    """Missions 1, 2 and 3 as bags named by their numbers, imported 1, 2, 3 into one folder and 3,
+    1, 2 into another: with eq. (7) beams and simulated aiding drawn from each mission's name, not
+    its import number, every metric is the same to the bit, under the same names."""
+    bags = {n: write_bag(tmp_path / f"m{n}", sim(sim_root, n), BagSpec(storage="mcap")) for n in (1, 2, 3)}
+    metrics = []
+    for order in ((1, 2, 3), (3, 1, 2)):
+        log = tmp_path / "".join(map(str, order))
+        for n in order:
+            assert importlog.main([str(bags[n]), "--out", str(log), "--mission", str(n), *TOPICS, "--topic",
+                                   "gt=/odom", "--origin", "32.86,34.92,0"]) == 0
+        assert logfolder.missions(log)["3"] == order.index(3) + 1
+        out = tmp_path / f"run{log.name}"
+        r = run_app("data=log", f"data.root={log}", "data.beams=synthesized", "data.train=[1,2]", "data.test=[3]",
+                    "ekf.aiding=[depth,position_fix]", *RUN, f"hydra.run.dir={out}")
+        assert r.returncode == 0, r.stderr
+        metrics.append(json.loads((out / "metrics.json").read_text()))
+    a, b = (dict(metric_numbers(m)) for m in metrics)
+    assert a == b and len(a) > 50 and "/trajectories/3/position_rmse_m" in a

@@ -53,7 +53,7 @@ def installation_tests(cache_dir: str | None, trajectories: list[Trajectory], co
             continue
         own = cached_calibration(cache_dir, [t], time_offsets)
         d = own.theta[LEVER] - common.theta[LEVER]
-        raw[t.number] = (float(d @ np.linalg.solve(own.cov[LEVER, LEVER], d)), own)
+        raw[t.key] = (float(d @ np.linalg.solve(own.cov[LEVER, LEVER], d)), own)
     shared = [chi2 for n, (chi2, _) in raw.items() if n in train]
     phi = max(1.0, float(np.median(shared)) / float(chdtri(DOF, 0.5))) if len(shared) >= MIN_SHARED else None
     out = {}

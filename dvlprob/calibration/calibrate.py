@@ -38,8 +38,9 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from dvlprob.calibration.ar1 import identify
+from dvlprob.dvl import VELOCITY_RESOLUTION_MPS
 from dvlprob.files import array_digest, atomic_write, file_lock
-from dvlprob.data.trajectory import Trajectory
+from dvlprob.data.trajectory import Trajectory, label_order, mission_key
 from dvlprob.rotations import skew
 
 PARAMETERS = ("scale", "mount_roll_deg", "mount_pitch_deg", "mount_yaw_deg", "lever_x_m", "lever_y_m", "lever_z_m")
@@ -58,10 +59,10 @@ OFFSET_TOLERANCE_S = 1e-4
 #: and 13; a spike of 0.5 m/s on a residual scale of 0.011 m/s is 45 of them.
 REJECT_SIGMA = 10.0
 #: MAD to standard deviation for Gaussian data, and the least residual scale that rejection uses
-#: [m/s]: the Workhorse Navigator's velocity resolution, 1 mm/s (a noise-free simulated DVL's
-#: residuals are interpolation errors far below it).
+#: [m/s]: a DVL's velocity resolution (a noise-free simulated DVL's residuals are interpolation
+#: errors far below it).
 MAD_TO_STD = 1.4826
-MIN_SCALE_MPS = 0.001
+MIN_SCALE_MPS = VELOCITY_RESOLUTION_MPS
 #: Alternations of the fit before it must have converged, and the rejection passes.
 MAX_ITERATIONS = 20
 #: Central-difference step of the residual's derivative in d [s].
@@ -127,7 +128,7 @@ class Calibration:
         return "\n".join(rows)
 
     def state(self) -> dict[str, Any]:
-        """Every field as JSON (arrays as lists, trajectory numbers as strings), which
+        """Every field as JSON (arrays as lists, mission keys as strings), which
         ``from_state`` reads back exactly."""
         def encode(x: Any) -> Any:
             if isinstance(x, dict):
@@ -138,7 +139,7 @@ class Calibration:
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "Calibration":
         arrays = ("theta", "se", "cov", "rms_before", "rms_after")
-        by_trajectory = lambda d, f: {int(k): f(v) for k, v in d.items()}  # noqa: E731
+        by_trajectory = lambda d, f: {mission_key(k): f(v) for k, v in d.items()}  # noqa: E731
         return cls(**{k: np.asarray(v) for k, v in state.items() if k in arrays},
                    **{k: by_trajectory(state[k], float) for k in ("offsets", "offset_se", "offset_lever_x_corr")},
                    rejected=by_trajectory(state["rejected"], list),
@@ -183,10 +184,10 @@ def profile_offset(traj: Trajectory) -> float:
     profile over theta): where the alternation starts. From theta fitted at the stamps instead,
     trajectory 13 of A-KIT alone ends at d = 1.00 s, a local minimum (RMS 7.5/6.8/6.5 mm/s; at its
     profile's d = 1.52 s, 4.8/5.8/2.5 mm/s)."""
-    keep = {traj.number: np.ones(len(traj.dvl.t), dtype=bool)}
+    keep = {traj.key: np.ones(len(traj.dvl.t), dtype=bool)}
 
     def cost(d: float) -> float:
-        r, _ = residual(traj, fit_theta([traj], {traj.number: d}, keep), d)
+        r, _ = residual(traj, fit_theta([traj], {traj.key: d}, keep), d)
         return float(np.mean(r**2)) if len(r) else np.inf
 
     return minimise_offset(cost)
@@ -223,17 +224,17 @@ def calibrate(trajectories: list[Trajectory], time_offsets: bool = True) -> Cali
     # common theta is fitted over trajectories of different offsets (from the profiles the A-KIT
     # fit of 1-11 ends 0.023 m (1 std) away in lever z and 0.05 s in trajectory 3's offset)
     alone = time_offsets and len(trajectories) == 1
-    offsets = {t.number: profile_offset(t) if alone else float(t.dvl.time_offset) for t in trajectories}
-    keep = {t.number: np.ones(len(t.dvl.t), dtype=bool) for t in trajectories}
+    offsets = {t.key: profile_offset(t) if alone else float(t.dvl.time_offset) for t in trajectories}
+    keep = {t.key: np.ones(len(t.dvl.t), dtype=bool) for t in trajectories}
     seen: set[bytes] = set()  # the kept sets so far: a set seen before ends the alternation
     for iteration in range(MAX_ITERATIONS):
         theta = fit_theta(trajectories, offsets, keep)
         if time_offsets:  # the grid once (theta from the profiles' offsets), then about the last estimate
-            offsets = {t.number: fit_offset(t, theta, keep[t.number], None if iteration == 0 else offsets[t.number])
+            offsets = {t.key: fit_offset(t, theta, keep[t.key], None if iteration == 0 else offsets[t.key])
                        for t in trajectories}
-        seen.add(np.concatenate([keep[n] for n in sorted(keep)]).tobytes())
+        seen.add(np.concatenate([keep[n] for n in sorted(keep, key=label_order)]).tobytes())
         keep = inliers(trajectories, theta, offsets)
-        if np.concatenate([keep[n] for n in sorted(keep)]).tobytes() in seen:
+        if np.concatenate([keep[n] for n in sorted(keep, key=label_order)]).tobytes() in seen:
             break
     else:
         raise ValueError(f"calibrate: the fit did not converge in {MAX_ITERATIONS} alternations")
@@ -243,13 +244,13 @@ def calibrate(trajectories: list[Trajectory], time_offsets: bool = True) -> Cali
 
 def cached_calibration(cache_dir: str | None, trajectories: list[Trajectory], time_offsets: bool = True) -> Calibration:
     """``calibrate(trajectories, time_offsets)``, or the same read from ``cache_dir/calibration/``,
-    keyed by what eq. (1) reads of the trajectories (their numbers, DVL samples and clock offsets,
+    keyed by what eq. (1) reads of the trajectories (their keys, DVL samples and clock offsets,
     GT) and ``time_offsets``: every job, command and check of the same data shares one
     calibration, made once."""
     if not cache_dir:
         return calibrate(trajectories, time_offsets)
     key = array_digest([np.array([CALIBRATION_VERSION, time_offsets])] + [
-        a for t in trajectories for a in (np.array([t.number, t.dvl.time_offset]), t.dvl.t, t.dvl.v, t.gt.t, t.gt.lat,
+        a for t in trajectories for a in (np.frombuffer(str(t.key).encode(), np.uint8), np.array([t.dvl.time_offset]), t.dvl.t, t.dvl.v, t.gt.t, t.gt.lat,
                                           t.gt.lon, t.gt.alt, t.gt.v_ned, t.gt.euler)])
     path = Path(cache_dir) / "calibration" / f"{key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -266,8 +267,8 @@ def fit_theta(trajectories: list[Trajectory], offsets: dict[int, float], keep: d
     """Least squares of eq. (1) for theta over the kept samples, the offsets given."""
     A, y = [], []
     for t in trajectories:
-        a, b, idx = design(t, offsets[t.number])
-        ok = keep[t.number][idx]
+        a, b, idx = design(t, offsets[t.key])
+        ok = keep[t.key][idx]
         A.append(a[ok].reshape(-1, len(PARAMETERS)))
         y.append(b[ok].reshape(-1))
     theta, *_ = np.linalg.lstsq(np.concatenate(A), np.concatenate(y), rcond=None)
@@ -277,16 +278,16 @@ def fit_theta(trajectories: list[Trajectory], offsets: dict[int, float], keep: d
 def inliers(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[int, float]) -> dict[int, np.ndarray]:
     """The samples whose residual lies within ``REJECT_SIGMA`` robust standard deviations on every
     axis (the scale pooled over the trajectories); samples GT does not cover count as kept."""
-    parts = {t.number: residual(t, theta, offsets[t.number]) for t in trajectories}
+    parts = {t.key: residual(t, theta, offsets[t.key]) for t in trajectories}
     pooled = np.concatenate([r for r, _ in parts.values()])
     centre = np.median(pooled, 0)
     scale = MAD_TO_STD * np.median(np.abs(pooled - centre), 0)
     out = {}
     for t in trajectories:
-        r, idx = parts[t.number]
+        r, idx = parts[t.key]
         keep = np.ones(len(t.dvl.t), dtype=bool)
         keep[idx] = within(r, centre, scale)
-        out[t.number] = keep
+        out[t.key] = keep
     return out
 
 
@@ -295,12 +296,12 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
     """The fit's standard errors (Gauss-Newton, theta and each d), the residual RMS and the
     rejected epochs."""
     rows, residuals, before, by_traj = [], [], [], {}
-    names = [t.number for t in trajectories]
+    names = [t.key for t in trajectories]
     n_par = len(PARAMETERS) + (len(names) if time_offsets else 0)
     for j, t in enumerate(trajectories):
-        d = offsets[t.number]
+        d = offsets[t.key]
         A, y, idx = design(t, d)
-        ok = keep[t.number][idx]
+        ok = keep[t.key][idx]
         r = (y - A @ theta)[ok]
         J = np.zeros((len(r), 3, n_par))
         J[:, :, :len(PARAMETERS)] = -A[ok]
@@ -314,7 +315,7 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
             J[:, :, len(PARAMETERS) + j] = deriv
         rows.append(J.reshape(-1, n_par))
         residuals.append(r.reshape(-1))
-        by_traj[t.number] = np.sqrt(np.mean(r**2, 0))
+        by_traj[t.key] = np.sqrt(np.mean(r**2, 0))
         stamped = t.gt.covers(t.dvl.t) & np.isfinite(t.dvl.v).all(1)
         before.append(t.dvl.v[stamped] - t.gt.at(t.dvl.t[stamped]).v_body)
     J, r = np.concatenate(rows), np.concatenate(residuals)
@@ -329,7 +330,7 @@ def summarise(trajectories: list[Trajectory], theta: np.ndarray, offsets: dict[i
         k = len(PARAMETERS) + j
         offset_se[n] = float(sd[k]) if time_offsets else 0.0
         corr[n] = float(cov[k, lever_x] / (sd[k] * sd[lever_x])) if time_offsets else 0.0
-    rejected = {t.number: t.dvl.t[~keep[t.number]].tolist() for t in trajectories}
+    rejected = {t.key: t.dvl.t[~keep[t.key]].tolist() for t in trajectories}
     return Calibration(theta, sd[:len(PARAMETERS)], cov[:len(PARAMETERS), :len(PARAMETERS)], offsets, offset_se, corr, rejected,
                        np.sqrt(np.mean(np.concatenate(before) ** 2, 0)), np.sqrt(np.mean(r.reshape(-1, 3) ** 2, 0)),
                        by_traj)
@@ -341,22 +342,22 @@ def offsets_given(calibration: Calibration, trajectories: list[Trajectory]) -> d
     outliers rejected) for the others."""
     out = {}
     for t in trajectories:
-        if t.number in calibration.offsets:
-            out[t.number] = (calibration.offsets[t.number], calibration.offset_se[t.number])
+        if t.key in calibration.offsets:
+            out[t.key] = (calibration.offsets[t.key], calibration.offset_se[t.key])
             continue
         alone = calibrate_offset(t, calibration.theta)
-        out[t.number] = (alone.offsets[t.number], alone.offset_se[t.number])
+        out[t.key] = (alone.offsets[t.key], alone.offset_se[t.key])
     return out
 
 
 def calibrate_offset(traj: Trajectory, theta: np.ndarray) -> Calibration:
     """One trajectory's d (with its standard error and the rejected epochs) under a fixed theta."""
-    keep = {traj.number: np.ones(len(traj.dvl.t), dtype=bool)}
-    offset = {traj.number: traj.dvl.time_offset}
+    keep = {traj.key: np.ones(len(traj.dvl.t), dtype=bool)}
+    offset = {traj.key: traj.dvl.time_offset}
     for iteration in range(MAX_ITERATIONS):
-        offset = {traj.number: fit_offset(traj, theta, keep[traj.number], None if iteration == 0 else offset[traj.number])}
+        offset = {traj.key: fit_offset(traj, theta, keep[traj.key], None if iteration == 0 else offset[traj.key])}
         new = inliers([traj], theta, offset)
-        if (new[traj.number] == keep[traj.number]).all():
+        if (new[traj.key] == keep[traj.key]).all():
             break
         keep = new
     cal = summarise([traj], theta, offset, keep, True)

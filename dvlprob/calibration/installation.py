@@ -128,8 +128,8 @@ class Installation:
         at stamp + its offset (``Trajectory.with_gt_at_imu``, ``with_dvl_time_offset``)."""
         out = []
         for t in trajectories:
-            t = on_track(t, self.gt_velocity).with_gt_at_imu(self.gt_lever_arm_of(t.number))
-            d = self.offsets[t.number].value
+            t = on_track(t, self.gt_velocity).with_gt_at_imu(self.gt_lever_arm_of(t.key))
+            d = self.offsets[t.key].value
             out.append(t.with_dvl_time_offset(d) if d else t)
         return out
 
@@ -171,7 +171,7 @@ def fit(how: InstallationFit, train: list[Trajectory], others: list[Trajectory])
     point and each trajectory's offset, by ``how``; ``train`` are the trajectories a calibration
     against GT is fitted on. One calibration serves both."""
     mode, constant = how.offsets, float(how.constant_offset_s)
-    everyone = train + [t for t in others if t.number not in {u.number for u in train}]
+    everyone = train + [t for t in others if t.key not in {u.key for u in train}]
     track = track_factors(how.on_track, everyone)
     train, everyone = [on_track(t, track) for t in train], [on_track(t, track) for t in everyone]
     calibrated = how.calibrated
@@ -180,13 +180,13 @@ def fit(how: InstallationFit, train: list[Trajectory], others: list[Trajectory])
     cal: Calibration | None = (cached_calibration(how.cache_dir, train, mode != "none") if calibrated or mode == "gt"
                                 else None)
     gt_lever = how.dvl_lever_arm - cal.lever_arm if calibrated else how.gt_lever_arm
-    source = (f"calibrated on trajectories {[t.number for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
+    source = (f"calibrated on trajectories {[t.key for t in train]}, the DVL at dvl.lever_arm_m" if calibrated
               else "data.gt_lever_arm_m")
     tests = {}
     if calibrated:
         log.info("GT's reference point from the IMU (%s) [m]: %s", source, " ".join(f"{x:.3f}" for x in gt_lever))
         tests = installation_tests(how.cache_dir, [t for t in everyone if t.gt is not None], cal,
-                                   [t.number for t in train], mode != "none")
+                                   [t.key for t in train], mode != "none")
     at = Installation(gt_lever, source, {}, track, tests, how.gt_lever_arm)
     if at.not_moved:
         log.warning("trajectories %s reject the common installation at %g%% (their own lever arm): GT stays at "
@@ -196,13 +196,13 @@ def fit(how: InstallationFit, train: list[Trajectory], others: list[Trajectory])
         found = offsets_given(cal, [t for t in everyone if t.gt is not None])
         if no_gt:  # nothing to fit against: the IMU's offset, and said so
             log.warning("data.dvl_time_offsets=gt: trajectories %s have no GT; their DVL clock offsets are the IMU's "
-                        "(imu mode)", [t.number for t in no_gt])
-            found |= {t.number: imu_time_offset(t, how.imu_fit) for t in no_gt}
+                        "(imu mode)", [t.key for t in no_gt])
+            found |= {t.key: imu_time_offset(t, how.imu_fit) for t in no_gt}
     elif mode == "imu":
-        found = {t.number: imu_time_offset(t.with_gt_at_imu(at.gt_lever_arm_of(t.number)), how.imu_fit)
+        found = {t.key: imu_time_offset(t.with_gt_at_imu(at.gt_lever_arm_of(t.key)), how.imu_fit)
                  for t in everyone}
     else:
-        found = {t.number: (0.0, 0.0) for t in everyone}
+        found = {t.key: (0.0, 0.0) for t in everyone}
     origin = mode + (f" + dvl.time_offset_s={constant:g}" if constant else "")
     offsets = {n: TimeOffset(d + constant, sd, origin) for n, (d, sd) in found.items()}
     if mode != "none":
@@ -216,7 +216,7 @@ def track_factors(on: bool, trajectories: list[Trajectory]) -> dict[int, tuple[f
     velocity on GT's track (``GroundTruth.track_fit``, logged), else none."""
     if not on:
         return {}
-    track = {t.number: t.gt.track_fit() for t in trajectories if t.gt is not None}
+    track = {t.key: t.gt.track_fit() for t in trajectories if t.gt is not None}
     log.info("GT's velocity on its track (scale [%%], turn [deg]): %s",
              ", ".join(f"{n}: {100 * s:+.2f} {np.rad2deg(a):+.3f}" for n, (s, a) in track.items()))
     return track
@@ -225,9 +225,9 @@ def track_factors(on: bool, trajectories: list[Trajectory]) -> dict[int, tuple[f
 def on_track(traj: Trajectory, factors: dict[int, tuple[float, float]]) -> Trajectory:
     """The trajectory with GT's velocity on its track where ``factors`` (``track_factors``) has its
     factor, else as it is."""
-    if traj.number not in factors:
+    if traj.key not in factors:
         return traj
-    return dataclasses.replace(traj, gt=traj.gt.velocity_turned(*factors[traj.number]))
+    return dataclasses.replace(traj, gt=traj.gt.velocity_turned(*factors[traj.key]))
 
 
 def imu_time_offset(traj: Trajectory, how: IMUOffsetFit) -> tuple[float, float]:

@@ -47,8 +47,8 @@ class LabelsConfig:
     #: scale factor and beam biases, and the misalignment (an uncalibrated install's first error).
     dvl_states: List[str] = field(default_factory=lambda: ["scale_factor", "misalignment", "beam_bias"])
     #: Training trajectories that ``check-data`` flags are left out of the labelled set unless
-    #: listed here (on purpose).
-    include_flagged: List[int] = field(default_factory=list)
+    #: listed here (on purpose), by number or a log's mission name (typed Any, as ``data.train``).
+    include_flagged: List[Any] = field(default_factory=list)
 
 
 @dataclass

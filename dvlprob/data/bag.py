@@ -58,6 +58,10 @@ class Stream:
     reordered: int = 0
     bags: list[str] = field(default_factory=list)
     family: str = ""
+    #: The frames its first message names: its header's ``frame_id`` and, for an odometry, its
+    #: ``child_frame_id`` ("" where it has none).
+    frame_id: str = ""
+    child_frame_id: str = ""
 
 
 def open_bag(bag: Path) -> Any:
@@ -201,8 +205,12 @@ def decode_stream(reader: Any, kind: str, topic: str, msgtype: str, raw: list[by
         decoded = [dvlmsg.decode(family, m) for m in messages] if kind == "dvl" else \
             [decode_message(kind, msgtype, m) for m in messages]
         v = stacked(decoded)
+    first = deserialise(raw[0])
+    header = getattr(first, "header", None)
     return ordered(Stream(kind, topic, msgtype, t, v, record, bags=[str(bag)],
-                          family=family.name if kind == "dvl" and family else ""), raw)
+                          family=family.name if kind == "dvl" and family else "",
+                          frame_id=str(getattr(header, "frame_id", "")),
+                          child_frame_id=str(getattr(first, "child_frame_id", ""))), raw)
 
 
 def ordered(stream: Stream, raw: list[bytes]) -> Stream:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dvlprob.data.trajectory import Trajectory
+from dvlprob.random_streams import mission_id
 
 #: BeamsNetV2 sees the current ping and the 3 before it; BeamsNetV1 the 100 IMU samples (1 s)
 #: up to the ping (Cohen & Klein's BeamsNet papers).
@@ -19,7 +20,7 @@ class Context:
     """``beam_window`` (N, H + 1, 4): the H previous pings' beams and the current one, oldest
     first (the first pings repeat ping 0); ``imu_window`` (N, W, 6): accelerometer and gyro
     samples up to each ping (repeating the first sample before the IMU starts); ``trajectory``
-    (N,): the trajectory number of each ping (for splits and error statistics by trajectory)."""
+    (N,): the mission of each ping (``random_streams.mission_id`` of its key: a trajectory's number) (for splits and error statistics by trajectory)."""
 
     beam_window: np.ndarray
     imu_window: np.ndarray
@@ -41,4 +42,4 @@ def build_context(traj: Trajectory, beams: np.ndarray, history: int = BEAM_HISTO
     imu = np.concatenate([traj.imu.acc, traj.imu.gyro], axis=1)
     end = np.searchsorted(traj.imu.t, traj.dvl.t, side="right")  # samples with t <= ping time
     imu_idx = np.clip(end[:, None] + np.arange(-imu_window, 0)[None, :], 0, len(imu) - 1)
-    return Context(beam_window=beams[beam_idx], imu_window=imu[imu_idx], trajectory=np.full(n, traj.number))
+    return Context(beam_window=beams[beam_idx], imu_window=imu[imu_idx], trajectory=np.full(n, mission_id(traj.key)))

@@ -288,6 +288,7 @@ def summary(streams: dict[str, Stream]) -> dict[str, dict[str, Any]]:
                      np.isfinite(beams).any() else 0}
         if s.family:
             out[kind]["family"] = s.family
+        out[kind] |= {k: v for k, v in (("frame_id", s.frame_id), ("child_frame_id", s.child_frame_id)) if v}
     return out
 
 

@@ -37,7 +37,7 @@ import pandas as pd
 
 from dvlprob.data.akit import check_times, impossible_missing
 from dvlprob.core import DataError
-from dvlprob.data.trajectory import Depth, DVLData, GroundTruth, IMUData, PositionFixes, Trajectory
+from dvlprob.data.trajectory import Depth, DVLData, GroundTruth, IMUData, PositionFixes, Recording, Trajectory
 from dvlprob.dvl import N_BEAMS
 from dvlprob.files import atomic_write
 
@@ -239,11 +239,29 @@ def columns(df: pd.DataFrame, names: list[str]) -> np.ndarray:
     return df[names].to_numpy(dtype=float)
 
 
+def recording(info: dict) -> Recording:
+    """A mission's ``Recording`` from its ``mission.json``: its ``start_ns``, its ENU ``origin`` and
+    the frames of its messages (``streams``): the world's from its GT odometry's header, the body's
+    from that odometry's child frame or the IMU's header; REP-105's ``odom`` and ``base_link``
+    where it names none (or names one frame for both)."""
+    streams, default = info.get("streams") or {}, Recording()
+    gt, imu = streams.get("gt", {}), streams.get("imu", {})
+    world = gt.get("frame_id") or default.world_frame
+    body = gt.get("child_frame_id") or imu.get("frame_id") or default.body_frame
+    if world == body:
+        world, body = default.world_frame, body if body != default.world_frame else default.body_frame
+    origin = info.get("origin")
+    return Recording(int(info.get("start_ns", 0)),
+                     None if not origin else (float(origin["lat_deg"]), float(origin["lon_deg"]), float(origin["alt_m"])),
+                     world, body)
+
+
 def load_mission(root: Path | str, number: int, max_speed_mps: float | None = None) -> Trajectory:
     """Mission ``number`` of a log folder as a ``Trajectory`` (the containers every reader yields):
     a DVL sample faster than ``max_speed_mps`` is a missing ping, as on A-KIT."""
     folder = mission_folder(root, number)
-    rates = mission_info(root, number)["rates"]
+    info = mission_info(root, number)
+    rates = info["rates"]
     imu = read_stream(folder, "imu", rates.get("imu"))
     dvl = read_stream(folder, "dvl", rates.get("dvl"))
     gt, depth, fix = (read_stream(folder, s, None) for s in ("gt", "depth", "fix"))
@@ -266,6 +284,7 @@ def load_mission(root: Path | str, number: int, max_speed_mps: float | None = No
         depth=None if depth is None else Depth(depth["t"].to_numpy(), depth["depth_m"].to_numpy()),
         fixes=None if fix is None else PositionFixes(*(fix[c].to_numpy() for c in COLUMNS["fix"][0])),
         name=folder.name,
+        recording=recording(info),
     )
 
 

@@ -176,9 +176,32 @@ class PositionFixes:
     std: np.ndarray
 
 
-def label_order(label: str) -> tuple[bool, int, str]:
-    """A sort key for trajectory names (``Trajectory.label``): numbers in their order, then names."""
+@dataclass(frozen=True)
+class Recording:
+    """Where a vehicle's log puts a mission (``dvlprob.data.logfolder``): the absolute time of its
+    t = 0 [ns since the epoch], the geodetic origin of its local ENU frame (lat_deg, lon_deg,
+    alt_m; None: not given) and the frames its messages name, the world's (a REP-105 ``odom``
+    or ``map``) and the body's. A-KIT and the simulator have no absolute time: 0 ns."""
+
+    start_ns: int = 0
+    origin: tuple[float, float, float] | None = None
+    world_frame: str = "odom"
+    body_frame: str = "base_link"
+
+
+def label_order(label: str | int) -> tuple[bool, int, str]:
+    """A sort key for trajectory names (``Trajectory.label``, ``Trajectory.key``): numbers in their
+    order, then names."""
+    label = str(label)
     return (not label.isdigit(), int(label) if label.isdigit() else 0, label)
+
+
+def mission_key(label: str | int) -> int | str:
+    """What results call a mission named ``label``: an integer name stands for itself (A-KIT's and
+    the simulator's trajectories, a log's mission named ``12``), any other name is itself. A
+    mission's key is the same whatever number its log gave it on import."""
+    label = str(label)
+    return int(label) if label.isdigit() and str(int(label)) == label else label
 
 
 @dataclass(frozen=True)
@@ -186,7 +209,8 @@ class Trajectory:
     """One trajectory's IMU, GT and DVL, and the stamps of the DVL samples its loader found
     impossible (faster than ``dvl.max_speed_mps``: NaN, missing pings). A vehicle's own log
     (``dvlprob.data.logfolder``) may hold no GT (None: a mission to navigate, not to score), and the
-    vehicle's depth and position fixes; ``name`` is its mission's name there."""
+    vehicle's depth and position fixes; ``name`` is its mission's name there, ``recording`` its
+    clock, ENU origin and frames."""
 
     number: int
     imu: IMUData | None  # None: a DVL-only log's mission, to check, not to navigate
@@ -196,12 +220,19 @@ class Trajectory:
     depth: Depth | None = None
     fixes: PositionFixes | None = None
     name: str = ""
+    recording: Recording = Recording()
 
     @property
     def label(self) -> str:
         """What the trajectory is called in results: its mission's name, else its number (A-KIT's
         and the simulator's numbers are their names)."""
         return self.name or str(self.number)
+
+    @property
+    def key(self) -> int | str:
+        """The mission as results, caches and random streams name it (``mission_key`` of its
+        ``label``): never its import number."""
+        return mission_key(self.label)
 
     @property
     def gt_at_pings(self) -> GroundTruth:

@@ -22,6 +22,7 @@ from dvlprob.nav.navigator import AID, IMU, Navigator, stamp_order
 from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.smoother import FixedLagSmoother, smooth
 from dvlprob.nav.states import StateLayout
+from dvlprob.earth import geodetic_offset
 from dvlprob.rotations import euler_to_dcm
 from dvlprob.timings import phase
 
@@ -96,9 +97,10 @@ def start_state(traj: Trajectory, start: list[float] | None = None, heading_deg:
 def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading_deg: float | None = None,
                      C_bd: np.ndarray | None = None) -> NavState:
     """A mission without GT starts at its first DVL epoch the IMU covers (as ``ins.first_epoch``
-    for GT; sample 0 covers one interval before its stamp): at its first
-    position fix (else ``start``, [lat_deg, lon_deg, alt_m], ``data.start``), at its depth there
-    when it has a depth sensor, with the IMU's own attitude (else a static alignment over the first
+    for GT; sample 0 covers one interval before its stamp), t0: at the position fix nearest to t0
+    in time carried to t0 by the DVL's velocity over the interval between them (``carry``; else
+    at ``start``, [lat_deg, lon_deg, alt_m], ``data.start``), at its depth there when it has a
+    depth sensor, with the IMU's own attitude (else a static alignment over the first
     ``STATIC_ALIGNMENT_S``, heading ``heading_deg``, ``data.start_heading_deg``) and the velocity of
     the first DVL sample that has one, from the DVL frame (``C_bd``, C_b^d; default the body's) into
     NED (its lever-arm term, w x l, left out: the start's velocity std covers it). A ValueError
@@ -106,16 +108,10 @@ def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading
     epochs = traj.dvl.epochs
     covered = np.flatnonzero(epochs >= traj.imu.t[0] - np.median(np.diff(traj.imu.t[:100])))
     if not covered.size:
-        raise ValueError(f"trajectory {traj.number}: no DVL epoch inside the IMU's span")
+        raise ValueError(f"trajectory {traj.label}: no DVL epoch inside the IMU's span")
     t0 = float(epochs[covered[0]])
-    if traj.fixes is not None:
-        pos = np.array([traj.fixes.lat[0], traj.fixes.lon[0], traj.fixes.alt[0]])
-    elif start is not None:
-        pos = np.array([np.deg2rad(start[0]), np.deg2rad(start[1]), float(start[2])])
-    else:
-        raise ValueError(f"trajectory {traj.number} has no GT and no position fix: give data.start=[lat_deg,lon_deg,alt_m]")
-    if traj.depth is not None:
-        pos[2] = -float(np.interp(t0, traj.depth.t, traj.depth.depth))
+    if traj.fixes is None and start is None:
+        raise ValueError(f"trajectory {traj.label} has no GT and no position fix: give data.start=[lat_deg,lon_deg,alt_m]")
     k = min(int(np.searchsorted(traj.imu.t, t0)), len(traj.imu.t) - 1)
     if traj.imu.euler is not None:
         euler = traj.imu.euler[k]
@@ -123,12 +119,45 @@ def start_without_gt(traj: Trajectory, start: list[float] | None = None, heading
         f = traj.imu.acc[traj.imu.t <= traj.imu.t[0] + STATIC_ALIGNMENT_S].mean(0)  # f^b = -C_n^b g^n at rest
         euler = np.array([np.arctan2(-f[1], -f[2]), np.arctan2(f[0], np.hypot(f[1], f[2])), np.deg2rad(heading_deg)])
     else:
-        raise ValueError(f"trajectory {traj.number}: its IMU gives no orientation; give data.start_heading_deg "
+        raise ValueError(f"trajectory {traj.label}: its IMU gives no orientation; give data.start_heading_deg "
                          "(static alignment)")
     C = euler_to_dcm(euler)
+    C_bd = np.eye(3) if C_bd is None else C_bd
+    if traj.fixes is not None:
+        f = int(np.argmin(np.abs(traj.fixes.t - t0)))
+        pos = np.array([traj.fixes.lat[f], traj.fixes.lon[f], traj.fixes.alt[f]])
+        pos = pos + geodetic_offset(pos, carry(traj, float(traj.fixes.t[f]), t0, C, C_bd))
+    else:
+        pos = np.array([np.deg2rad(start[0]), np.deg2rad(start[1]), float(start[2])])
+    if traj.depth is not None:
+        pos[2] = -float(np.interp(t0, traj.depth.t, traj.depth.depth))
     finite = covered[np.isfinite(traj.dvl.v[covered]).all(1)]
-    v_body = traj.dvl.v[finite[0]] @ (np.eye(3) if C_bd is None else C_bd) if finite.size else np.zeros(3)
+    v_body = traj.dvl.v[finite[0]] @ C_bd if finite.size else np.zeros(3)
     return NavState(t0, pos, C @ v_body, C)
+
+
+def carry(traj: Trajectory, t_fix: float, t0: float, C: np.ndarray, C_bd: np.ndarray) -> np.ndarray:
+    """The vehicle's displacement (3,) [m, NED] from ``t_fix`` to ``t0`` (either order): the DVL's
+    velocity turned into NED (C_b^d ``C_bd``, then the IMU's attitude at each sample where it
+    reports one, else ``C``), linear between its finite samples and held beyond them, integrated
+    by the trapezoidal rule over the samples between the two times. A fix taken 1 s before the
+    start of a vehicle at 2 m/s is 2 m behind it; carried, it is off by the DVL's error over the
+    interval and the lever arm's w x l (left out, as at the start's velocity)."""
+    epochs, v = traj.dvl.epochs, traj.dvl.v
+    ok = np.isfinite(v).all(1)
+    if not ok.any() or t_fix == t0:
+        return np.zeros(3)
+    epochs, v_body = epochs[ok], v[ok] @ C_bd
+    if traj.imu.euler is not None:
+        k = np.clip(np.searchsorted(traj.imu.t, epochs), 0, len(traj.imu.t) - 1)
+        v_ned = np.einsum("kij,kj->ki", euler_to_dcm(traj.imu.euler[k]), v_body)
+    else:
+        v_ned = v_body @ C.T
+    lo, hi = min(t_fix, t0), max(t_fix, t0)
+    t = np.concatenate([[lo], epochs[(epochs > lo) & (epochs < hi)], [hi]])
+    at = np.column_stack([np.interp(t, epochs, v_ned[:, i]) for i in range(3)])
+    d = np.sum(0.5 * (at[1:] + at[:-1]) * np.diff(t)[:, None], axis=0)
+    return d if t0 > t_fix else -d
 
 
 #: Bytes of solutions a process keeps (``navigate``): a 400 s trajectory's filter and smoother
@@ -166,7 +195,7 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: Filt
         epochs = feed(navigator, traj.imu, traj.dvl.epochs, measurements, aids or [])
         res = EKFResult.of(epochs, navigator.filt.layout, start)
     if not len(res.t):
-        raise ValueError(f"trajectory {traj.number}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
+        raise ValueError(f"trajectory {traj.label}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")
     with phase("smoother"):
         if not setup.smoother:

@@ -47,7 +47,7 @@ def training_set(parts: JobParts, params: dict[str, Any], root: Path, train: lis
         return [synthesize_beams(t, source) for t in train], None
     used, left_out = labels.select(train, how)
     pairs = [synthesize_beams(t, source) for t in used]
-    numbers = [t.number for t in used]
+    numbers = [t.key for t in used]
     velocity = cache.cached_labels(parts.cache_dir, cache.labels_key(params, root, numbers), numbers,
                                    lambda: [labels.label_velocity(t, b, how) for t, (b, _, _) in zip(used, pairs)], data)
     info = {**labels.label_quality(used, velocity, [b for b, _, _ in pairs], how),

@@ -19,7 +19,7 @@ from dvlprob.metrics import NAV_KEYS
 from dvlprob.nav.results import EKFResult, Solution
 from dvlprob.nav.states import DVL_VECTOR, LABELS, StateLayout
 from dvlprob.rotations import wrap_angle
-from dvlprob.run.scores import Scored
+from dvlprob.run.scores import NO_ORACLE, Scored
 
 
 #: Why a metric can be undefined, by the name of the part of metrics.json it is in (the first that
@@ -170,7 +170,7 @@ def rmse_table(metrics: dict[str, Any]) -> str:
     navigated = {n: m for n, m in metrics["trajectories"].items() if m.get("scored") is False}
     scored = {n: m for n, m in metrics["trajectories"].items() if n not in navigated}
     for n, m in scored.items():
-        for label, r in ((name, m), ("oracle", m["oracle"])):
+        for label, r in ((name, m), *((("oracle", m["oracle"]),) if "oracle" in m else ())):
             v, lf = r["velocity_rmse"], r["velocity_error"]["lowfreq_rmse"]
             rows.append(f"{n:>5} {label:>13} " + " ".join(cell(x, "7.4f") for x in (v["x"], v["y"], v["z"], v["norm"], lf["x"],
                                                                                      lf["y"]))
@@ -180,11 +180,14 @@ def rmse_table(metrics: dict[str, Any]) -> str:
                     "   EKF RMSE vs GT")
         for n, m in scored.items():
             extra = (("floor, corr.", m["floor_corrected"]),) if "floor_corrected" in m else ()
-            for label, r in ((name, m), ("oracle", m["oracle"]), ("floor", m["floor"]), *extra, ("pure INS", None)):
+            oracle = (("oracle", m["oracle"]),) if "oracle" in m else ()
+            for label, r in ((name, m), *oracle, ("floor", m["floor"]), *extra, ("pure INS", None)):
                 e = m["ins_rmse"] if r is None else r["ekf_rmse"]
                 pos = "" if r is None else f" {r['position_error_final_m']:7.2f}"
                 nis = f" {cell(r['nis_mean'], '6.2f')}" if r is not None and "nis_mean" in r else ""
                 rows.append(f"{n:>5} {label:>13} " + " ".join(f"{e[k]:9.4f}" for k in NAV_KEYS) + pos + nis)
+    if scored and not any("oracle" in m for m in scored.values()):
+        rows.append(NO_ORACLE)
     for n, m in navigated.items():
         p, sd = m["final_position"], m.get("final_position_std_m")
         rows.append(f"{n:>5} {name:>13} navigated, not scored (no GT): final {p['lat_deg']:.7f} {p['lon_deg']:.7f} "

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from dvlprob.beams import synthesize_beams
 from dvlprob.build import JobParts
-from dvlprob.data.trajectory import Trajectory
+from dvlprob.data.trajectory import Recording, Trajectory
 from dvlprob.estimators import Estimator
 from dvlprob.nav.mission import simulate_aiding
 from dvlprob.nav.navigator import AID, DVL, Navigator, stamp_order
@@ -68,9 +68,11 @@ def row(e: Epoch) -> list:
 class Outputs:
     """Where a replay's epochs go as they are solved: the solution CSV (``COLUMNS``), with the
     fixed-lag smoother's epochs in ``replay_<name>_smoothed.csv`` when it runs, the track kept
-    as (lon, lat) for the GeoJSON and, with a bag path, the MCAP bag (``rosout.SolutionBag``)."""
+    as (lon, lat) for the GeoJSON and, with a bag path, the MCAP bag (``rosout.SolutionBag``) on
+    the mission's ``recording`` (its clock, ENU origin and frames)."""
 
-    def __init__(self, out: Path, label: str, smoother: FixedLagSmoother | None, bag: Path | None):
+    def __init__(self, out: Path, label: str, smoother: FixedLagSmoother | None, bag: Path | None,
+                 recording: Recording = Recording()):
         self.stack = contextlib.ExitStack()
         self.paths = {"ekf": out / f"replay_{label}.csv"}
         if smoother is not None:
@@ -84,7 +86,7 @@ class Outputs:
         if bag is not None:
             from dvlprob.run.rosout import SolutionBag
 
-            self.bag = self.stack.enter_context(SolutionBag(bag, label))
+            self.bag = self.stack.enter_context(SolutionBag(bag, recording))
 
     def epoch(self, e: Epoch) -> None:
         self.writers["ekf"].writerow(row(e))
@@ -127,13 +129,13 @@ def replay(traj: Trajectory, estimator: Estimator, parts: JobParts, out: Path, s
         log.warning("replay smooths with a fixed lag only: set nav.smoother_lag_s (ekf.smoother=rts over the whole "
                     "mission is the run's)")
     beams, _, _ = synthesize_beams(traj, sc.beams)
-    aids = simulate_aiding(traj, setup, stream(AIDING, sc.seed, traj.number)) or []
+    aids = simulate_aiding(traj, setup, stream(AIDING, sc.seed, traj.key)) or []
     imu = traj.imu
     t0, span = float(imu.t[0]), float(imu.t[-1] - imu.t[0])
     stepped: list[tuple[int, float]] = []  # each epoch's ping and the seconds of the push that stepped it
     bar = tqdm(total=round(span), desc=f"replay {traj.label}", unit="s", disable=not parts.progress)
     begin = last_flush = time.perf_counter()
-    sink = Outputs(out, traj.label, smoother, bag)
+    sink = Outputs(out, traj.label, smoother, bag, traj.recording)
 
     def push(call, *args) -> None:
         tick = time.perf_counter()
@@ -150,6 +152,7 @@ def replay(traj: Trajectory, estimator: Estimator, parts: JobParts, out: Path, s
                 continue
             if kind == DVL:
                 push(nav.push_dvl, traj.dvl.epochs[i], beams[i])
+                progress(bar, float(traj.dvl.epochs[i]) - t0, time.perf_counter() - begin)
                 continue
             for k in range(i.start, i.stop):
                 push(nav.push_imu, imu.t[k], imu.acc[k], imu.gyro[k])
@@ -159,9 +162,8 @@ def replay(traj: Trajectory, estimator: Estimator, parts: JobParts, out: Path, s
                 if now - last_flush > FLUSH_S:
                     sink.flush()
                     last_flush = now
-                    bar.update(round(elapsed) - bar.n)
-                    bar.set_postfix_str(f"{elapsed / (now - begin):.0f}x real time")
         push(nav.finish)
+        progress(bar, float(bar.total), time.perf_counter() - begin)  # the mission is done
     finally:
         bar.close()
         sink.close(out / f"replay_{traj.label}.geojson")
@@ -170,6 +172,16 @@ def replay(traj: Trajectory, estimator: Estimator, parts: JobParts, out: Path, s
             "latency_ms": latency_ms(pings.latency_s, stepped), "counts": nav.counts.as_json(),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             "solution": str(sink.paths["ekf"])}
+
+
+def progress(bar: tqdm, mission_s: float, wall_s: float) -> None:
+    """The progress bar at ``mission_s`` seconds of the mission (whole seconds, as ``load`` counts
+    its trajectories), with the real-time factor so far; tqdm draws it at most every
+    ``mininterval``."""
+    done = min(int(mission_s), bar.total)
+    if done > bar.n:
+        bar.set_postfix_str(f"{mission_s / max(wall_s, 1e-9):.0f}x real time", refresh=False)
+        bar.update(done - bar.n)
 
 
 def write_geojson(path: Path, track: array) -> None:

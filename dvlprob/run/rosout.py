@@ -1,10 +1,13 @@
 """A navigation solution as a ROS 2 MCAP bag (``replay --bag``), to open in Foxglove or PlotJuggler
-beside the vehicle's own topics: ``/dvlprob/odometry`` (``nav_msgs/Odometry``: position in the local
-ENU frame ``odom`` at the first epoch, REP-105; orientation of ``base_link``, FLU, in it, REP-103;
-NED velocity turned into ENU, in the world frame as a robot_localization odometry gives it with
-``child_frame_id`` the same; covariance from the filter's P where it has the states, else -1 on its
-diagonal) and ``/dvlprob/fix`` (``sensor_msgs/NavSatFix``: the track). Stamps are the epochs' on the
-mission's clock."""
+over the vehicle's own bag: ``/dvlprob/odometry`` (``nav_msgs/Odometry``: position in the vehicle's
+local ENU world frame, REP-105, at the mission's ENU origin where its log has one, else at the
+first epoch; orientation of its body frame, FLU, in it, REP-103; NED velocity turned into ENU, in
+the world frame as a robot_localization odometry gives it; covariance from the filter's P where it
+has the states, else -1 on its diagonal) and ``/dvlprob/fix`` (``sensor_msgs/NavSatFix`` of the
+body frame: the track). The frames are the vehicle's own (``Trajectory.recording``: its GT
+odometry's world and child frames, else the IMU's; REP-105's ``odom`` and ``base_link`` where its
+log names none), so that one frame tree holds the two bags; the stamps are the log's own clock,
+its ``start_ns`` plus the epoch's time, so that they share one time axis."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dvlprob.data.trajectory import Recording
 from dvlprob.earth import ned_displacement
 from dvlprob.nav.results import Epoch
 
@@ -39,15 +43,17 @@ def quaternion(C: np.ndarray) -> np.ndarray:
 
 class SolutionBag:
     """An MCAP bag folder at ``path`` written one epoch at a time (``write``), as the navigator
-    solves them: a context manager that closes the bag. The ENU origin is the first epoch's
-    position."""
+    solves them: a context manager that closes the bag. Its clock, ENU origin and frames are the
+    mission's ``recording`` (module docstring)."""
 
-    def __init__(self, path: Path, mission: str):
+    def __init__(self, path: Path, recording: Recording):
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
         self.ts = get_typestore(Stores.ROS2_HUMBLE)
-        self.mission, self.origin = mission, None
+        self.recording = recording
+        o = recording.origin
+        self.origin = None if o is None else np.array([np.deg2rad(o[0]), np.deg2rad(o[1]), o[2]])
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
 
     def __enter__(self) -> "SolutionBag":
@@ -61,13 +67,13 @@ class SolutionBag:
 
     def write(self, e: Epoch) -> None:
         """One epoch as an ``Odometry`` and a ``NavSatFix`` at its stamp."""
-        T, ts = self.ts.types, self.ts
+        T, ts, rec = self.ts.types, self.ts, self.recording
         if self.origin is None:
             self.origin = e.pos.copy()
         origin = self.origin
-        ns = int(round(e.t * NS_PER_S))
+        ns = rec.start_ns + int(round(e.t * NS_PER_S))
         header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // NS_PER_S, nanosec=ns % NS_PER_S),
-                                          frame_id="odom")
+                                          frame_id=rec.world_frame)
         ned = ned_displacement(origin[0], origin[1], origin[2], e.pos[0], e.pos[1], e.pos[2])
         p, v = NED_TO_ENU @ ned, NED_TO_ENU @ e.v_ned
         q = quaternion(NED_TO_ENU @ e.C @ FRD_TO_FLU)
@@ -81,7 +87,7 @@ class SolutionBag:
         twist_cov.reshape(6, 6)[:3, :3] = NED_TO_ENU @ e.P[0:3, 0:3] @ NED_TO_ENU.T
         V3 = T["geometry_msgs/msg/Vector3"]
         odom = T["nav_msgs/msg/Odometry"](
-            header=header, child_frame_id="base_link",
+            header=header, child_frame_id=rec.body_frame,
             pose=T["geometry_msgs/msg/PoseWithCovariance"](
                 pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
                                                  orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])),
@@ -91,7 +97,7 @@ class SolutionBag:
                 covariance=twist_cov))
         self.writer.write(self.conn["/dvlprob/odometry"], ns, ts.serialize_cdr(odom, TOPICS["/dvlprob/odometry"]))
         fix = T["sensor_msgs/msg/NavSatFix"](
-            header=T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=f"{self.mission}/base_link"),
+            header=T["std_msgs/msg/Header"](stamp=header.stamp, frame_id=rec.body_frame),
             status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=0),
             latitude=float(np.rad2deg(e.pos[0])), longitude=float(np.rad2deg(e.pos[1])), altitude=float(e.pos[2]),
             position_covariance=np.zeros(9), position_covariance_type=0)

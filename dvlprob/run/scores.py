@@ -35,6 +35,9 @@ log = logging.getLogger(__name__)
 #: R std of perfect aiding [m/s]: the EKF fed the target velocity itself (issue 8; the
 #: perfect-aiding column of A-KIT's PROVENANCE.md uses the same value).
 FLOOR_R_STD = 0.01
+#: Why a run on the DVL's own beams has no oracle row (the table's line).
+NO_ORACLE = ("no oracle: the beams are the DVL's own (data.beams=recorded), whose true error is unknown, so there is "
+             "no error to remove")
 #: The scores of a navigation solution that a smoothed one and the floor keep, and those the
 #: oracle's filter keeps.
 SOLUTION_SCORES = ("ekf_rmse", "position_rmse_m", "position_error_final_m")
@@ -108,7 +111,7 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, scoring: Scoring,
     the floor aided by the DVL it corrects, ``corrected_dvl``)."""
     beams, v, context = synthesize_beams(traj, scoring.beams)
     if not np.isfinite(beams).any():
-        raise ValueError(f"test trajectory {traj.number}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
+        raise ValueError(f"test trajectory {traj.label}: no ping holds a beam (dvl.outages, dvl.missing_beam_prob, "
                          "dvl.dead_beams, or every DVL sample missing): nothing to score")
     with phase("predict"):
         v_hat, cov = estimator.predict(beams, context)
@@ -116,10 +119,10 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, scoring: Scoring,
     result = score_velocity(traj, v_hat, cov, reference)
     flags = check_trajectory(traj, scoring.checks_lever_arm)["flags"]
     if flags:
-        log.warning("test trajectory %d fails the data checks (dvlprob check-data): %s", traj.number, "; ".join(flags))
+        log.warning("test trajectory %s fails the data checks (dvlprob check-data): %s", traj.key, "; ".join(flags))
     result["data_check_flags"] = len(flags)
     setup = scoring.setup
-    aids = simulate_aiding(traj, setup, stream(AIDING, scoring.seed, traj.number))
+    aids = simulate_aiding(traj, setup, stream(AIDING, scoring.seed, traj.key))
     scored = Scored(result, v_hat, cov, reference)
     if scoring.navigate:
         with phase("predict"):
@@ -134,7 +137,7 @@ def score_trajectory(traj: Trajectory, estimator: Estimator, scoring: Scoring,
         told = traj.with_dvl_time_offset(scoring.true_time_offset_s)
         same = np.isin(traj.dvl.t, told.dvl.t)
         beams, v, reference, context = beams[same], v[same], reference[same], context[same]
-        aids = simulate_aiding(told, setup, stream(AIDING, scoring.seed, traj.number))
+        aids = simulate_aiding(told, setup, stream(AIDING, scoring.seed, traj.key))
         traj = told
     result.update(references(traj, beams, context, v, reference, scoring, aids, correction))
     return scored
@@ -153,7 +156,7 @@ def navigate_mission(traj: Trajectory, estimator: Estimator, scoring: Scoring) -
     with phase("predict"):
         v_hat, cov = estimator.predict(beams, context)
         measurements = measurements_for(estimator, beams, context, v_hat, cov, scoring)
-    aids = simulate_aiding(traj, scoring.setup, stream(AIDING, scoring.seed, traj.number))
+    aids = simulate_aiding(traj, scoring.setup, stream(AIDING, scoring.seed, traj.key))
     filtered, smoothed = navigate(traj, measurements, scoring.setup, aids, scoring.start.state(traj))
     final = smoothed if smoothed is not None else filtered
     result: dict[str, Any] = {"scored": False, "reason": NO_GT, "pings": int(len(traj.dvl.t)),
@@ -282,19 +285,23 @@ def references(traj: Trajectory, beams: np.ndarray, context: Context, v: np.ndar
     with the run's update type and aiding, and the perfect-aiding ``floor`` (the EKF fed the
     target velocity v with R = FLOOR_R_STD^2 I, the same aiding); with ``correction``, also the
     ``floor_corrected`` (the same, v corrected by it). They know the DVL's errors (the floor: those
-    of its velocity), so their filter estimates no DVL state."""
-    with phase("oracle", absorb=True):
-        oracle_model = OracleLS(scoring.beams.error)
-        oracle_v, oracle_cov = oracle_model.predict(beams)
-        oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
-        out: dict[str, Any] = {"oracle": oracle, "floor": {}}
-        if not scoring.navigate:
-            return out
-        ekf = scoring.yardstick
-        res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov, scoring),
-                                 ekf, aids)
-        nav = filter_scores(traj, res, smoothed)
-        oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
+    of its velocity), so their filter estimates no DVL state. On the DVL's own beams
+    (``data.beams=recorded``) the beams' true error is unknown: there is no oracle (``NO_ORACLE``)."""
+    out: dict[str, Any] = {}
+    ekf = scoring.yardstick
+    if not scoring.beams.recorded:
+        with phase("oracle", absorb=True):
+            oracle_model = OracleLS(scoring.beams.error)
+            oracle_v, oracle_cov = oracle_model.predict(beams)
+            out["oracle"] = oracle = score_velocity(traj, oracle_v, oracle_cov, reference)
+            if scoring.navigate:
+                res, smoothed = navigate(traj, measurements_for(oracle_model, beams, context, oracle_v, oracle_cov,
+                                                                scoring), ekf, aids)
+                nav = filter_scores(traj, res, smoothed)
+                oracle.update({k: nav[k] for k in ORACLE_SCORES if k in nav})
+    out["floor"] = {}
+    if not scoring.navigate:
+        return out
     with phase("floor", absorb=True):
         floors = {"floor": v, **({"floor_corrected": correction.correct(v)} if correction is not None else {})}
         floor_R = np.broadcast_to(FLOOR_R_STD**2 * np.eye(3), (len(v), 3, 3))
