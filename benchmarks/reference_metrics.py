@@ -7,7 +7,8 @@ The configurations (``CONFIGS``) cover each path a refactor of the job can move:
 real-DVL setup (clock offsets fitted against GT, the calibrated installation, GT's velocity on its
 track) with LS and with MOGPRSensor on GT labels, and the paper's setup; on the simulator the
 clock-offset state with every DVL state, depth, fixes, the beam update and the smoother, missing
-beams, and MOGPRSensor with the offset state. REV is checked out into a temporary worktree; both
+beams, and MOGPRSensor with the offset state. REV and this checkout (its HEAD with its uncommitted
+changes and new files) are checked out into temporary worktrees at paths of one length; both
 trees run with this checkout's virtual environment, one thread, no tracking, fresh caches, and
 address-space randomisation off (``setarch -R`` where it works): numpy's and BLAS's kernels take
 paths that depend on an array's alignment, so with it on, a run's last bits change from one process
@@ -102,6 +103,26 @@ def run(tree: Path, name: str, out: Path, prefix: list[str]) -> dict:
     return json.loads((out / name / "metrics.json").read_text())
 
 
+def worktree(path: Path, rev: str) -> None:
+    """A detached worktree of ``rev`` at ``path``."""
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), rev], check=True,
+                   capture_output=True)
+
+
+def checkout_copy(tree: Path) -> None:
+    """This checkout's uncommitted changes and new files brought into the worktree ``tree`` of its
+    HEAD: both revisions then run from trees at paths of one length, which the last bits of a GP
+    fit depend on (docs/benchmarks.md)."""
+    diff = subprocess.run(["git", "-C", str(ROOT), "diff", "HEAD", "--binary"], check=True, capture_output=True).stdout
+    if diff:
+        subprocess.run(["git", "-C", str(tree), "apply", "--whitespace=nowarn"], input=diff, check=True)
+    new = subprocess.run(["git", "-C", str(ROOT), "ls-files", "--others", "--exclude-standard", "-z"], check=True,
+                         capture_output=True, text=True).stdout.split("\0")
+    for name in filter(None, new):
+        (tree / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, tree / name)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", required=True, help="the revision to compare with (a commit, a branch)")
@@ -113,13 +134,14 @@ def main() -> None:
         sys.exit(f"A-KIT is not at {AKIT}: --only {','.join(n for n in CONFIGS if n.startswith('sim'))}")
     failed, prefix = False, fixed_addresses()
     with tempfile.TemporaryDirectory() as tmp:
-        other = Path(tmp) / "tree"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(other), args.against], check=True,
-                       capture_output=True)
+        before, after = Path(tmp) / "a" / "tree", Path(tmp) / "b" / "tree"
         try:
+            worktree(before, args.against)
+            worktree(after, "HEAD")
+            checkout_copy(after)
             for name in names:
-                a = run(other, name, Path(tmp) / "before", prefix)
-                b = run(ROOT, name, Path(tmp) / "after", prefix)
+                a = run(before, name, Path(tmp) / "before", prefix)
+                b = run(after, name, Path(tmp) / "after", prefix)
                 n, worst, bad = differences(a, b, args.tolerance)
                 failed |= bool(bad)
                 print(f"{name:>9}: {n} leaves, worst relative difference {worst:.1e}, {len(bad)} beyond "
@@ -127,7 +149,8 @@ def main() -> None:
                 for line in bad[:10]:
                     print(f"           {line}")
         finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(other)], capture_output=True)
+            for tree in (before, after):
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     sys.exit(1 if failed else 0)
 
 
