@@ -5,6 +5,7 @@ defaults:
   - data: sim       # after dvl: a log folder's data=log sets the DVL's geometry and installation
   - ekf: default
   - nav: default
+  - imu: navigation_grade
   - estimator: ls
   - error_model: white
   - tracking: mlflow

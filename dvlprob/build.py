@@ -19,18 +19,19 @@ from dvlprob.beams import BeamSource
 from dvlprob.calibration.checks import ChecksLeverArm
 from dvlprob.calibration.installation import IMUOffsetFit, InstallationFit
 from dvlprob.data.trajectory import mission_key
-from dvlprob.config import Config, DataConfig, DVLConfig, EKFConfig, LSCovariance, NavConfig, VelocityTruth
+from dvlprob.config import Config, DataConfig, DVLConfig, EKFConfig, IMUConfig, LSCovariance, NavConfig, VelocityTruth
 from dvlprob.dvl import BeamError, MissingBeams, beam_matrix, mounting_dcm, relative_mounting
 from dvlprob.estimators import Estimator
 from dvlprob.estimators.gauss_markov import GaussMarkovR
 from dvlprob.estimators.ls import LeastSquares
 from dvlprob.labels import Labeller
 from dvlprob.nav.aiding import AidingSensors
+from dvlprob.nav.checks import SampleLimits
 from dvlprob.nav.measurements import DVLMount
 from dvlprob.nav.mission import FilterSetup, Start
 from dvlprob.nav.states import SIZES, StateLayout, block
 from dvlprob.run.scores import Scoring
-from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, UG
+from dvlprob.units import DEG_PER_HOUR, DEG_PER_SQRT_HOUR, G0, UG
 
 
 def state_layout(ekf: EKFConfig) -> StateLayout:
@@ -50,15 +51,24 @@ def state_layout(ekf: EKFConfig) -> StateLayout:
     return StateLayout(tuple(blocks))
 
 
-def filter_setup(ekf: EKFConfig, nav: NavConfig | None = None, **variant: Any) -> FilterSetup:
-    """The navigation run of the ``ekf`` group (the smoother's lag from ``nav``), with the keys
-    of ``variant`` (``EKFConfig``'s fields) changed: ``filter_setup(cfg.ekf, dvl_states=[])``."""
+def sample_limits(imu: IMUConfig, dvl: DVLConfig) -> SampleLimits:
+    """The sensors' ranges at the navigator's door: the ``imu`` group's full scale and
+    ``dvl.max_speed_mps``."""
+    return SampleLimits(imu.accel_range_g * G0, float(np.deg2rad(imu.gyro_range_dps)), dvl.max_speed_mps)
+
+
+def filter_setup(ekf: EKFConfig, nav: NavConfig | None = None, limits: SampleLimits | None = None,
+                 **variant: Any) -> FilterSetup:
+    """The navigation run of the ``ekf`` group (the smoother's lag from ``nav``; the sensors'
+    ranges ``limits``, default ``SampleLimits()``), with the keys of ``variant`` (``EKFConfig``'s
+    fields) changed: ``filter_setup(cfg.ekf, dvl_states=[])``."""
     ekf = dataclasses.replace(ekf, **variant) if variant else ekf
     constraint = ((tuple(ekf.constraint_std_mps), tuple(ekf.constraint_time_s)) if ekf.motion_constraint else None)
     return FilterSetup(layout=state_layout(ekf), covariance_interval_s=ekf.covariance_interval_s,
                        gate_probability=ekf.gate_probability, constraint=constraint,
                        aiding=AidingSensors(tuple(ekf.aiding), ekf.depth_std_m, ekf.fix_std_m, ekf.fix_interval_s),
-                       smoother=ekf.smoother == "rts", smoother_lag_s=None if nav is None else nav.smoother_lag_s)
+                       smoother=ekf.smoother == "rts", smoother_lag_s=None if nav is None else nav.smoother_lag_s,
+                       limits=SampleLimits() if limits is None else limits)
 
 
 def dvl_mount(dvl: DVLConfig) -> DVLMount:
@@ -132,8 +142,9 @@ def scoring(cfg: Config) -> Scoring:
     """How a run scores its test trajectories: its beams, filter (``ekf``, ``nav``) and yardsticks'
     filter (no DVL state), ``data.reference``, the simulator's truth of the DVL's clock."""
     mount = dvl_mount(cfg.dvl)
-    return Scoring(beam_source(cfg), mount, dvl_beam_matrix(cfg.dvl), filter_setup(cfg.ekf, cfg.nav),
-                   filter_setup(cfg.ekf, cfg.nav, dvl_states=[]), labeller(cfg),
+    limits = sample_limits(cfg.imu, cfg.dvl)
+    return Scoring(beam_source(cfg), mount, dvl_beam_matrix(cfg.dvl), filter_setup(cfg.ekf, cfg.nav, limits),
+                   filter_setup(cfg.ekf, cfg.nav, limits, dvl_states=[]), labeller(cfg),
                    np.asarray(cfg.dvl.lever_arm_m, dtype=float), cfg.ekf.enabled, cfg.ekf.update,
                    cfg.data.reference == "gt", start(cfg.data, mount), float(cfg.dvl.true_time_offset_s),
                    cfg.data.sim is not None, cfg.seed)

@@ -18,7 +18,7 @@ DEFAULT_BEAM_PITCH_DEG = 20.0
 N_BEAMS, MIN_BEAMS = 4, 3
 #: A DVL's velocity resolution [m/s]: 1 mm/s, the Teledyne RDI Workhorse Navigator's. No DVL
 #: velocity is known better; a measurement noise below it is the floor of the filter's R
-#: (``dvlprob.nav.ekf.floored_covariance``) and of the calibration's residual scale.
+#: (``dvlprob.nav.update.floored_covariance``) and of the calibration's residual scale.
 VELOCITY_RESOLUTION_MPS = 0.001
 
 

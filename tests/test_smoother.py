@@ -4,7 +4,8 @@ then over the INS/DVL filter on simulated missions."""
 
 import numpy as np
 
-from dvlprob.nav.ekf import INSDVLFilter, joseph_update
+from dvlprob.nav.ekf import INSDVLFilter
+from dvlprob.nav.update import joseph_update
 from dvlprob.nav.smoother import rts
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
 from dvlprob.config.rules import at_least, check_beam_pitch
+from dvlprob.core import DVL_RANGE_MPS
 from dvlprob.dvl import DEFAULT_BEAM_PITCH_DEG, N_BEAMS, beam_matrix
 
 
@@ -37,9 +38,9 @@ class DVLConfig:
     #: ``drop_beams`` checks each outage)
     outages: List[Any] = field(default_factory=list)
     #: A DVL sample faster than this [m/s] is a missing ping: the Workhorse Navigator's velocity
-    #: range is +-10 m/s (Teledyne RDI data sheet), and its bad-velocity marker, -32.768 m/s, lies
+    #: range (``dvlprob.core.DVL_RANGE_MPS``), and its bad-velocity marker, -32.768 m/s, lies
     #: beyond it.
-    max_speed_mps: float = 10.0
+    max_speed_mps: float = DVL_RANGE_MPS
     #: A clock offset [s] added to every trajectory's (``data.dvl_time_offsets``): a vehicle's
     #: installation value, as a DVL's latency is in its manual.
     time_offset_s: float = 0.0

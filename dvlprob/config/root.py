@@ -8,12 +8,13 @@ from typing import Any, Optional
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from dvlprob.config import data, dvl, ekf, error_model, estimator, nav, tracking
+from dvlprob.config import data, dvl, ekf, error_model, estimator, imu, nav, tracking
 from dvlprob.config.data import DataConfig
 from dvlprob.data.sim import SimBeamsConfig
 from dvlprob.config.dvl import DVLConfig
 from dvlprob.config.ekf import EKFConfig
 from dvlprob.config.error_model import ErrorModelConfig
+from dvlprob.config.imu import IMUConfig
 from dvlprob.config.nav import NavConfig
 from dvlprob.config.tracking import TrackingConfig
 
@@ -28,6 +29,7 @@ class Config:
     error_model: ErrorModelConfig = field(default_factory=ErrorModelConfig)
     ekf: EKFConfig = field(default_factory=EKFConfig)
     nav: NavConfig = field(default_factory=NavConfig)
+    imu: IMUConfig = field(default_factory=IMUConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     #: Seed of the beam noise and missing beams (a stream per trajectory) and of training.
     seed: int = 0
@@ -49,6 +51,7 @@ def check(cfg: Config, test_set: bool = True) -> None:
     error_model.check(cfg.error_model, list(cfg.data.train))
     ekf.check(cfg.ekf)
     nav.check(cfg.nav)
+    imu.check(cfg.imu)
     tracking.check(cfg.tracking)
     if cfg.dvl.true_time_offset_s and cfg.data.sim is None:
         raise ValueError("dvl.true_time_offset_s simulates a DVL clock offset: a simulator setting (data=sim); "

@@ -47,7 +47,7 @@ class AidingSensors:
     fix_interval_s: float = 10.0
 
 
-#: The least noise std of an aiding sensor's R [m] (``dvlprob.nav.ekf.floored_covariance``): a
+#: The least noise std of an aiding sensor's R [m] (``dvlprob.nav.update.floored_covariance``): a
 #: millimetre for a depth, far below any pressure sensor's noise (the simulated aiding's is
 #: 0.05 m, ``ekf.depth_std_m``); a centimetre for a position fix, an RTK GNSS fix's noise, the best
 #: a fix has (a USBL's is metres).

@@ -53,6 +53,7 @@ from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.ins import NavState, Window, mechanize, window_steps
 from dvlprob.nav.results import EKFResult, Epoch
 from dvlprob.nav.states import FilterState, IMUSample, StateLayout
+from dvlprob.nav.update import floored_covariance, joseph_update
 from dvlprob.rotations import skew
 
 #: Span [s] over which the INS's body acceleration at an epoch is taken (``IMUSample.a``,
@@ -70,9 +71,6 @@ from dvlprob.rotations import skew
 #: not on others, and at a 1 mm/s DVL's noise left the offset's NEES at 6.0 against 1 over 48
 #: simulated missions (2.4 without it; at 0.02 m/s 1.07 and 1.00; ``docs/navigation.md``).
 ACCELERATION_SPAN_S = 0.2
-#: Relative asymmetry above which a measurement covariance R is rejected, and the relative size
-#: of a negative eigenvalue that makes it indefinite (rejected) rather than round-off (floored).
-SYMMETRY_TOLERANCE = 1e-9
 
 #: Seconds of DVL updates refused by the innovation gate in a row after which the filter fuses
 #: them at the gate's bound (``INSDVLFilter.step``): PX4 EKF2's default limit of inertial dead
@@ -81,6 +79,16 @@ SYMMETRY_TOLERANCE = 1e-9
 #: one floored) would otherwise leave the INS alone for the rest of the mission: on A-KIT's T12 with
 #: R of 1 mm/s, 397 of 398 pings gated and 1.8 km off.
 GATE_TIMEOUT_S = 5.0
+#: What an IMU gap leaves unknown (``INSDVLFilter.coast``): how the vehicle may have changed its
+#: velocity and attitude while nothing measured them, as random walks of the vehicle's
+#: acceleration and angular rate, white over ``COAST_CORRELATION_S``: the std added over a gap of
+#: T seconds is ``rate * sqrt(COAST_CORRELATION_S * T)``. The rates are A-KIT's on its
+#: manoeuvring missions 2, 3 and 10: GT's acceleration at the 99th percentile (0.31-0.37 m/s^2)
+#: and the gyro's RMS rate (3.3-3.8 deg/s). A worst-case growth (16 deg/s, linear in T) made P's
+#: attitude so wide that the first updates after a 30 s gap moved the velocity by 11 m/s.
+COAST_ACCEL_MPS2 = 0.3
+COAST_RATE_RPS = float(np.deg2rad(3.0))
+COAST_CORRELATION_S = 1.0
 
 log = logging.getLogger(__name__)
 
@@ -133,35 +141,6 @@ def transition(F: np.ndarray, Qc: np.ndarray, tau: np.ndarray) -> tuple[np.ndarr
     return Phi, Qd
 
 
-def floored_covariance(R: np.ndarray, floor_std: float) -> tuple[np.ndarray | None, bool]:
-    """A measurement covariance R (k, k) as the filter uses it, and whether it was floored: None
-    for one that is not finite, not symmetric or indefinite (an eigenvalue below
-    ``-SYMMETRY_TOLERANCE`` of the largest: an estimator's error, the measurement is rejected);
-    a positive semi-definite R with an eigenvalue below ``floor_std**2`` (a zero R, a singular
-    one: a noise no sensor has, with which every update would be refused or the filter trust the
-    measurement exactly) with those eigenvalues raised to it, ``V max(lambda, floor) V^T``; else R
-    itself."""
-    scale = np.abs(R).max() if R.size else 0.0
-    if not np.isfinite(R).all() or np.abs(R - R.T).max() > SYMMETRY_TOLERANCE * scale:
-        return None, False
-    lam, V = np.linalg.eigh(R)
-    if lam.min() >= floor_std**2:
-        return R, False
-    if lam.min() < -SYMMETRY_TOLERANCE * max(scale, floor_std**2):
-        return None, False
-    return (V * np.maximum(lam, floor_std**2)) @ V.T, True
-
-
-def joseph_update(P: np.ndarray, H: np.ndarray, R: np.ndarray, dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eqs. (gain), (postriori): ``K = P H^T S^-1``, ``dx = K dz``, P in Joseph form
-    ``(I - K H) P (I - K H)^T + K R K^T``. Returns the new P (symmetrised) and dx."""
-    S = H @ P @ H.T + R
-    K = np.linalg.solve(S, H @ P).T
-    I_KH = np.eye(len(P)) - K @ H
-    P = I_KH @ P @ I_KH.T + K @ R @ K.T
-    return 0.5 * (P + P.T), K @ dz
-
-
 class INSDVLFilter:
     """Closed-loop INS/DVL EKF over the error state ``layout``, with P propagated in intervals of
     about ``covariance_interval_s`` and the chi-square innovation gate of ``gate_probability``
@@ -187,6 +166,9 @@ class INSDVLFilter:
         self.floored = 0
         self.softened = 0
         self.gated_since: float | None = None
+        #: Across an IMU gap (``coast``): the transition since the last epoch that the next
+        #: epoch's Phi takes in (None: no gap since the last ``predict``).
+        self.Phi_carried: np.ndarray | None = None
 
     @property
     def with_offset(self) -> bool:
@@ -198,7 +180,7 @@ class INSDVLFilter:
         """x at ``state`` with no bias or DVL calibration estimate, P = P0."""
         self.x, self.P = FilterState(copy.deepcopy(state), self.layout), self.layout.P0
         self.floored = self.softened = 0
-        self.gated_since = None
+        self.gated_since = self.Phi_carried = None
 
     def state_dict(self) -> dict:
         """x, P and the last predict's products (a copy): what ``load_state_dict`` resumes from."""
@@ -263,6 +245,8 @@ class INSDVLFilter:
         run_on = mechanize(x.nav, t, imu.acc[sample] - b[:3], imu.gyro[sample] - b[3:])
         w = run_on.until(k)
         self.P, self.Phi = self.propagate(self.P, *self.discretize(x.nav, w))
+        if self.Phi_carried is not None:  # an IMU gap since the last epoch (``coast``)
+            self.Phi, self.Phi_carried = self.Phi @ self.Phi_carried, None
         x.nav, self.P_prior = w.state(), self.P
         a_body = run_on.body_acceleration(k, ACCELERATION_SPAN_S / 2) if self.with_offset else None
         self.epoch_imu = (imu.gyro[sample[k]], a_body)
@@ -299,12 +283,54 @@ class INSDVLFilter:
         x.correct(dx)
         return ("updated" if m.beams >= 3 else "partial" if m.beams else "constraint"), nis, dx
 
+    def coast(self, imu: IMUData, t: float) -> None:
+        """Carry x and P from x's time to t [s] across an IMU gap: mechanize through the IMU up
+        to its last sample before the gap (``imu``), then hold the velocity and attitude and move
+        the position with the velocity; P grows by the IMU's noise and the biases' and DVL states'
+        random walks over the gap (``transition`` with position driven by velocity alone), and by
+        the manoeuvre the gap hides, random walks of ``COAST_ACCEL_MPS2`` and ``COAST_RATE_RPS``
+        in the velocity and the attitude. The next epoch's Phi takes in the
+        transition (``Phi_carried``), so the smoother sees one transition per epoch."""
+        x = self.x
+        Phi_carried = np.eye(self.layout.n) if self.Phi_carried is None else self.Phi_carried
+        if len(imu.t) and imu.t[-1] > x.nav.t:
+            self.predict(imu, float(imu.t[-1]))
+            Phi_carried = self.Phi
+        t0 = x.nav.t
+        F = np.zeros((1, self.layout.n, self.layout.n))
+        if "p" in self.layout:
+            F[0, self.layout["p"], self.layout["v"]] = np.eye(3)
+        Phi, Qd = transition(F, self.Qc, np.array([t - t0]))
+        Q = Qd[0]
+        for name, rate in (("v", COAST_ACCEL_MPS2), ("psi", COAST_RATE_RPS)):
+            i = self.layout[name]
+            Q[i, i] += rate**2 * COAST_CORRELATION_S * (t - t0) * np.eye(3)
+        self.P = Phi[0] @ self.P @ Phi[0].T + Q
+        self.P, self.P_prior = 0.5 * (self.P + self.P.T), None
+        self.Phi_carried = Phi[0] @ Phi_carried
+        x.nav.pos = x.nav.pos + earth.position_rate(x.nav.pos[0], x.nav.pos[2], x.nav.v) * (t - t0)
+        x.nav.t = float(t)
+
+    def coast_step(self, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
+        """One DVL epoch inside an IMU gap: ``coast`` to it (the IMU before the gap already
+        consumed), then the updates of ``step``; the IMU at the epoch is the last gyro sample,
+        and no body acceleration (zero)."""
+        gyro = self.epoch_imu[0] if self.epoch_imu is not None else np.zeros(3)
+        self.coast(IMUData(np.empty(0), np.empty((0, 3)), np.empty((0, 3))), epoch)
+        self.Phi, self.Phi_carried, self.P_prior = self.Phi_carried, None, self.P
+        self.epoch_imu = (gyro, np.zeros(3) if self.with_offset else None)
+        return self.fuse(epoch, ping, m, aiding)
+
     def step(self, imu: IMUData, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
-        """One DVL epoch: ``predict`` to it, ``update`` with the DVL model m, then with each aiding
-        measurement. ``imu`` covers the epoch (``imu_needed``, or its end). Once the gate has
-        refused the DVL for ``GATE_TIMEOUT_S``, its updates are fused at the gate's bound
-        (``update``'s ``soften``) until one passes the gate."""
+        """One DVL epoch: ``predict`` to it, then ``fuse`` its measurements. ``imu`` covers the
+        epoch (``imu_needed``, or its end)."""
         self.predict(imu, epoch)
+        return self.fuse(epoch, ping, m, aiding)
+
+    def fuse(self, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
+        """The updates of one DVL epoch, predicted to: ``update`` with the DVL model m, then with
+        each aiding measurement. Once the gate has refused the DVL for ``GATE_TIMEOUT_S``, its
+        updates are fused at the gate's bound (``update``'s ``soften``) until one passes the gate."""
         floored, softened = self.floored, self.softened
         timed_out = self.gated_since is not None and epoch - self.gated_since >= GATE_TIMEOUT_S
         status, nis, dx = self.update(m, soften=timed_out)
@@ -345,7 +371,7 @@ class INSDVLFilter:
 
 
 #: What ``INSDVLFilter.state_dict`` holds.
-STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu", "floored", "softened", "gated_since")
+STEP_STATE = ("x", "P", "Phi", "P_prior", "epoch_imu", "floored", "softened", "gated_since", "Phi_carried")
 
 
 def check_imu(imu: IMUData) -> None:

@@ -99,7 +99,7 @@ class VelocityUpdate:
     R: np.ndarray
     mount: DVLMount
     beams: int = 4
-    #: The least noise std of R [m/s] (``dvlprob.nav.ekf.floored_covariance``).
+    #: The least noise std of R [m/s] (``dvlprob.nav.update.floored_covariance``).
     R_floor_std = VELOCITY_RESOLUTION_MPS
 
     def usable(self) -> bool:

@@ -15,7 +15,8 @@ from dvlprob import memo
 from dvlprob.data.trajectory import Trajectory
 from dvlprob.nav import aiding
 from dvlprob.nav.aiding import AidingSensors
-from dvlprob.nav.ekf import INSDVLFilter, Measurement, check_imu
+from dvlprob.nav.checks import SampleLimits
+from dvlprob.nav.ekf import INSDVLFilter, Measurement
 from dvlprob.nav.ins import NavState, first_epoch
 from dvlprob.nav.measurements import DVLMeasurement, MotionConstraint, constrain
 from dvlprob.nav.navigator import AID, IMU, Navigator, stamp_order
@@ -34,7 +35,7 @@ class FilterSetup:
     innovation gate's probability (None: off) of ``INSDVLFilter``; the motion constraint's body
     y, z std [m/s] and correlation time [s] (``MotionConstraint.from_statistics``; None: off); the
     aiding sensors; whether the RTS smoother runs, over the whole mission or with a fixed lag [s]
-    (``smoother_lag_s``, ``FixedLagSmoother``)."""
+    (``smoother_lag_s``, ``FixedLagSmoother``); the sensors' ranges (``limits``)."""
 
     layout: StateLayout
     covariance_interval_s: float = 1.0
@@ -43,6 +44,8 @@ class FilterSetup:
     aiding: AidingSensors = field(default_factory=AidingSensors)
     smoother: bool = False
     smoother_lag_s: float | None = None
+    #: What a sample may be at the navigator's door (``dvlprob.nav.checks``).
+    limits: SampleLimits = field(default_factory=SampleLimits)
 
     def filter(self) -> INSDVLFilter:
         """A new filter of this setup."""
@@ -190,10 +193,11 @@ def run_filter(traj: Trajectory, measurements: list[DVLMeasurement], setup: Filt
     with phase("filter"):
         # not past GT, where nothing would judge the epoch (as ``Trajectory.with_dvl_time_offset``
         # drops a sample whose known offset puts it there): a clock-offset state moves the epochs
-        check_imu(traj.imu)
-        navigator = Navigator(setup.filter(), start, aiding=setup.aiding, end=traj.gt.t[-1] if traj.gt is not None else None)
+        navigator = Navigator(setup.filter(), start, aiding=setup.aiding, end=traj.gt.t[-1] if traj.gt is not None else None,
+                              limits=setup.limits)
         epochs = feed(navigator, traj.imu, traj.dvl.epochs, measurements, aids or [])
         res = EKFResult.of(epochs, navigator.filt.layout, start)
+        res.counts.update(navigator.counts.faults())
     if not len(res.t):
         raise ValueError(f"trajectory {traj.label}: no DVL epoch ({traj.dvl.epochs[0]:.1f}-{traj.dvl.epochs[-1]:.1f} s) "
                          f"lies inside the IMU's span ({traj.imu.t[0]:.1f}-{traj.imu.t[-1]:.1f} s): nothing to filter")

@@ -33,6 +33,7 @@ import numpy as np
 
 from dvlprob.data.trajectory import IMUData
 from dvlprob.nav.aiding import AidingSensors, DepthMeasurement, PositionFix
+from dvlprob.nav.checks import KINDS, Cadence, SampleChecks, SampleLimits
 from dvlprob.nav.ekf import INSDVLFilter, Measurement
 from dvlprob.nav.results import Epoch
 from dvlprob.nav.ins import NavState
@@ -53,8 +54,12 @@ class Counts:
     """What the navigator did with its input: samples released in stamp order (``imu``,
     ``dvl``, ``aid``), DVL epochs stepped (``epochs``), samples dropped for being older than what
     was released (``late``), DVL samples dropped because their epoch was not after the last one or
-    past ``end`` or the IMU (``skipped``), clock resets (``resets``) and samples put back in order
-    (``reordered``)."""
+    past ``end`` or the IMU (``skipped``), clock resets back or forward (``resets``), samples put
+    back in order (``reordered``); samples dropped at the door (``dvlprob.nav.checks``) for a
+    value or stamp that is not finite (``nonfinite``), beyond the sensor's range
+    (``out_of_range``) or a repeated stamp (``repeated``); IMU gaps bridged (``gaps``), DVL gaps
+    (``dvl_gaps``), DVL updates refused by the innovation gate (``gated``) and aiding measurements
+    not applied (``refused``: gated, or not usable)."""
 
     imu: int = 0
     dvl: int = 0
@@ -64,6 +69,17 @@ class Counts:
     skipped: int = 0
     resets: int = 0
     reordered: int = 0
+    nonfinite: int = 0
+    out_of_range: int = 0
+    repeated: int = 0
+    gaps: int = 0
+    dvl_gaps: int = 0
+    gated: int = 0
+    refused: int = 0
+
+    def faults(self) -> dict[str, int]:
+        """The counts of what was wrong with the input, where any was (for metrics.json)."""
+        return {k: v for k, v in vars(self).items() if k in FAULTS and v}
 
     def as_json(self) -> dict[str, int]:
         return dict(vars(self))
@@ -94,10 +110,13 @@ class Navigator:
     aiding: AidingSensors = field(default_factory=AidingSensors)
     max_delay_s: float = 0.0
     end: float | None = None
+    limits: SampleLimits = field(default_factory=SampleLimits)
 
     def __post_init__(self) -> None:
         self.filt.start(self.start)
         self.counts = Counts()
+        self.checks = SampleChecks(self.counts, self.limits)
+        self.imu_cadence, self.dvl_cadence = Cadence(), Cadence()  # of the released samples
         self.newest = -np.inf  # the newest stamp pushed
         self.released = -np.inf  # the newest stamp released
         self.queue: list[tuple[float, int, int, tuple]] = []  # (stamp, order, sequence, sample)
@@ -114,10 +133,11 @@ class Navigator:
         the epochs this completes."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         acc, gyro = np.atleast_2d(np.asarray(acc, dtype=float)), np.atleast_2d(np.asarray(gyro, dtype=float))
-        bad = ~np.isfinite(np.column_stack([t, acc, gyro])).all(1)
-        if bad.any():
-            raise ValueError(f"IMU sample at t = {t[np.flatnonzero(bad)[0]]} s is not finite")
-        if self.max_delay_s == 0.0 and not self.queue and len(t) and t[0] >= self.released and (np.diff(t) >= 0).all():
+        keep = self.checks.imu(t, acc, gyro)
+        if not keep.all():
+            t, acc, gyro = t[keep], acc[keep], gyro[keep]
+        if self.max_delay_s == 0.0 and not self.queue and len(t) and t[0] >= self.released and (np.diff(t) >= 0).all() \
+                and (t[-1] <= self.newest + CLOCK_RESET_S or not np.isfinite(self.newest)) and (np.diff(t) <= CLOCK_RESET_S).all():
             self.newest = max(self.newest, float(t[-1]))  # in order already: released as a block
             return self._release_imu(t, acc, gyro)
         out: list[Epoch] = []
@@ -129,12 +149,20 @@ class Navigator:
                  covariance: np.ndarray | None = None) -> list[Epoch]:
         """One DVL sample stamped t [s] (when it measures, on the mission's clock): its beams (4,)
         [m/s] (NaN: not received), and the velocity (3,) and covariance (3, 3) the DVL reports where
-        it does; ``dvl_model`` makes its measurement when it is released."""
-        return self._push(float(t), DVL, ("raw", beams, velocity, covariance))
+        it does; ``dvl_model`` makes its measurement when it is released. A beam or velocity
+        beyond the DVL's range is not received (``SampleChecks.dvl``)."""
+        t = float(t)
+        if not self.checks.stamp("dvl", t):
+            return []
+        beams, velocity = self.checks.dvl(t, beams, velocity)
+        return self._push(t, DVL, ("raw", beams, velocity, covariance))
 
     def push_measurement(self, t: float, m: Measurement) -> list[Epoch]:
         """A DVL sample stamped t [s] as a measurement model already made (``dvlprob.nav.measurements``)."""
-        return self._push(float(t), DVL, ("model", m))
+        t = float(t)
+        if not (self.checks.stamp("dvl", t) and self.checks.measurement("DVL", t, m)):
+            return []
+        return self._push(t, DVL, ("model", m))
 
     def push_depth(self, t: float, depth_m: float, std_m: float | None = None) -> list[Epoch]:
         """A depth [m] below the surface taken at t [s], std ``std_m`` (default the sensors')."""
@@ -149,7 +177,10 @@ class Navigator:
 
     def push_aid(self, t: float, m: Measurement) -> list[Epoch]:
         """An aiding measurement model (``dvlprob.nav.aiding``) stamped t [s]."""
-        return self._push(float(t), AID, (m,))
+        t, stream = float(t), type(m).__name__
+        if not (self.checks.stamp(stream, t) and self.checks.measurement(stream, t, m, aid=True)):
+            return []
+        return self._push(t, AID, (m,))
 
     def finish(self) -> list[Epoch]:
         """The end of the mission: everything queued released and every DVL epoch the IMU covers
@@ -184,7 +215,11 @@ class Navigator:
 
     # --- the queue ------------------------------------------------------------------------
     def _push(self, t: float, order: int, sample: tuple) -> list[Epoch]:
+        out: list[Epoch] = []
         if t < self.newest - CLOCK_RESET_S:
+            self._reset(t)
+        elif t > self.newest + CLOCK_RESET_S and np.isfinite(self.newest):  # a clock set forward
+            out = self._release_until(np.inf) + self._advance(final=True)
             self._reset(t)
         if t < self.released:
             self.counts.late += 1
@@ -194,7 +229,7 @@ class Navigator:
         self.newest = max(self.newest, t)
         heapq.heappush(self.queue, (t, order, self.sequence, sample))
         self.sequence += 1
-        return self._release_until(self.newest - self.max_delay_s)
+        return out + self._release_until(self.newest - self.max_delay_s)
 
     def _release_until(self, horizon: float) -> list[Epoch]:
         out: list[Epoch] = []
@@ -210,23 +245,43 @@ class Navigator:
         return out
 
     def _reset(self, t: float) -> None:
-        """A clock reset at stamp t: the queues are emptied (their samples counted late) and the
-        filter's state kept, its time moved to t."""
-        log.warning("navigator: stamp %.3f s is %.1f s behind the newest one (%.3f s): a clock reset; the state is "
-                    "kept from %.3f s, %d queued samples dropped", t, self.newest - t, self.newest, self.filt.x.nav.t,
+        """A clock reset at stamp t, back or forward: the IMU released so far integrated, the
+        queues emptied (their samples counted late) and the filter's state kept, its time moved to
+        one nominal IMU interval before t."""
+        log.warning("navigator: stamp %.3f s is %.1f s %s the newest one (%.3f s): a clock reset; the state is "
+                    "kept from %.3f s, %d queued samples dropped", t, abs(self.newest - t),
+                    "behind" if t < self.newest else "ahead of", self.newest, self.filt.x.nav.t,
                     len(self.queue) + len(self.pending))
+        if len(self.imu_t) and self.imu_t[-1] > self.filt.x.nav.t:  # the IMU released before the reset
+            self.filt.coast(IMUData(self.imu_t, self.imu_acc, self.imu_gyro), float(self.imu_t[-1]))
         self.counts.resets += 1
         self.counts.late += len(self.queue) + len(self.pending)
         self.queue.clear()
         self.pending.clear()
         self.depth, self.fixes = None, []
         self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
-        self.filt.x.nav.t = t
+        self.filt.x.nav.t = t - (self.imu_cadence.dt or 0.0)  # the next sample integrates one interval
         self.newest = self.released = t
+        self.imu_cadence.last = self.dvl_cadence.last = -np.inf
 
     # --- released in stamp order -----------------------------------------------------------
     def _release_imu(self, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> list[Epoch]:
+        """IMU samples in stamp order into the buffer, the epochs they complete stepped; at an
+        interval over ``GAP_INTERVALS`` nominal ones the gap is bridged first (``_bridge``)."""
+        if not len(t):
+            return []
         self.released = max(self.released, float(t[-1]))
+        last = self.imu_cadence.last
+        gaps = self.imu_cadence.gaps(t)
+        out: list[Epoch] = []
+        starts = sorted({0, *gaps})
+        for lo, hi in zip(starts, [*starts[1:], len(t)]):
+            if lo in gaps:
+                out += self._bridge(float(t[lo - 1]) if lo else last, float(t[lo]))
+            out += self._append_imu(t[lo:hi], acc[lo:hi], gyro[lo:hi])
+        return out
+
+    def _append_imu(self, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> list[Epoch]:
         self.counts.imu += len(t)
         self.imu_t = np.concatenate([self.imu_t, t])
         self.imu_acc = np.concatenate([self.imu_acc, acc])
@@ -234,6 +289,35 @@ class Navigator:
         if not self.pending:  # nothing reads the samples up to the filter's time (``window_steps``)
             self._trim()
         return self._advance()
+
+    def _bridge(self, t_last: float, t_next: float) -> list[Epoch]:
+        """An IMU gap from the last sample ``t_last`` to ``t_next``: the epochs the IMU before it covers
+        stepped, those inside it coasted to and updated (``INSDVLFilter.coast_step``: the DVL's
+        velocity and aiding on the held attitude), and the filter coasted on to one nominal
+        interval before ``t_next``, where the IMU takes it up again."""
+        filt, target = self.filt, t_next - self.imu_cadence.dt
+        if not self.counts.gaps:
+            log.warning("navigator: no IMU from %.3f to %.3f s: the gap is bridged on the DVL and the aiding, P grown "
+                        "(INSDVLFilter.coast); further gaps are counted, not logged", t_last, t_next)
+        self.counts.gaps += 1
+        out: list[Epoch] = []
+        imu = IMUData(self.imu_t, self.imu_acc, self.imu_gyro)
+        while self.pending and filt.epoch(self.pending[0].t) <= target:
+            p = self.pending.popleft()
+            epoch = filt.epoch(p.t)
+            if not filt.x.nav.t < epoch or (self.end is not None and epoch > self.end):
+                self.counts.skipped += 1
+                continue
+            if epoch <= t_last:
+                out.append(self._stepped(p, filt.step(imu, epoch, p.ping, p.m, p.aids)))
+            else:
+                if filt.x.nav.t < t_last:
+                    filt.coast(imu, t_last)
+                out.append(self._stepped(p, filt.coast_step(epoch, p.ping, p.m, p.aids)))
+        if filt.x.nav.t < target:
+            filt.coast(imu if filt.x.nav.t < t_last else IMUData(np.empty(0), np.empty((0, 3)), np.empty((0, 3))), target)
+        self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+        return out
 
     def _release_aid(self, m: Measurement) -> None:
         self.counts.aid += 1
@@ -243,6 +327,11 @@ class Navigator:
             self.fixes.append(m)
 
     def _release_dvl(self, t: float, sample: tuple) -> list[Epoch]:
+        last = self.dvl_cadence.last
+        if len(self.dvl_cadence.gaps(np.array([t]))):
+            if not self.counts.dvl_gaps:
+                log.warning("navigator: no DVL from %.3f to %.3f s; further DVL gaps are counted, not logged", last, t)
+            self.counts.dvl_gaps += 1
         m = sample[1] if sample[0] == "model" else self.dvl_model(*sample[1:])
         aids = ([self.depth] if self.depth is not None else []) + self.fixes
         self.depth, self.fixes = None, []
@@ -265,10 +354,18 @@ class Navigator:
             if not final and last < filt.imu_needed(epoch):
                 break
             self.pending.popleft()
-            out.append(filt.step(IMUData(self.imu_t, self.imu_acc, self.imu_gyro), epoch, p.ping, p.m, p.aids))
-            self.counts.epochs += 1
+            out.append(self._stepped(p, filt.step(IMUData(self.imu_t, self.imu_acc, self.imu_gyro), epoch, p.ping, p.m,
+                                                  p.aids)))
             self._trim()
         return out
+
+    def _stepped(self, p: Pending, e: Epoch) -> Epoch:
+        """Count a stepped epoch: its DVL update refused by the gate (``gated``), its aids not
+        applied (``refused``: gated, or not usable)."""
+        self.counts.epochs += 1
+        self.counts.gated += e.status == "gated"
+        self.counts.refused += len(p.aids) - len(e.aids)
+        return e
 
     def _trim(self) -> None:
         """Keep the IMU after the filter's time: what its next window reads (``window_steps``)."""
@@ -294,4 +391,6 @@ def stamp_order(imu_t: np.ndarray, t_dvl: np.ndarray, aids: list[Measurement]) -
 
 
 #: The navigator's parts that a checkpoint does not hold (it is resumed by one built from them).
-COMPONENTS = ("filt", "start", "dvl_model", "aiding", "max_delay_s", "end")
+COMPONENTS = ("filt", "start", "dvl_model", "aiding", "max_delay_s", "end", "limits")
+#: ``Counts`` of what was wrong with the input.
+FAULTS = (*KINDS, "gaps", "dvl_gaps", "resets", "late")

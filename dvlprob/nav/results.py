@@ -81,7 +81,7 @@ class Epoch:
     Phi: np.ndarray
     dx: np.ndarray
     aids: tuple[str, ...] = ()
-    #: This epoch's measurements whose R the filter floored (``dvlprob.nav.ekf.floored_covariance``),
+    #: This epoch's measurements whose R the filter floored (``dvlprob.nav.update.floored_covariance``),
     #: and DVL updates it fused at the gate's bound after the gate's timeout (``INSDVLFilter.step``).
     floored: int = 0
     softened: int = 0

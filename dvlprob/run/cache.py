@@ -56,7 +56,9 @@ NEUTRAL = {("dvl", "error"): "eqn7", ("dvl", "true_mounting_deg"): None, ("dvl",
            # ... and a cold L-BFGS fit's start on a subset (Adam ignores it; L-BFGS stops on the same criterion)
            ("estimator", "start_pings"): 1100,
            # issue 42: the navigator's fixed-lag smoother (null: the whole mission, as before)
-           ("nav", "smoother_lag_s"): None}
+           ("nav", "smoother_lag_s"): None,
+           # issue 49: the IMU's full scale at the navigator's door (no sample of any data before it beyond it)
+           ("imu", "accel_range_g"): 30.0, ("imu", "gyro_range_dps"): 800.0}
 #: The version of the filter's clock-offset state (issue 30: the epoch moves with its estimate, H
 #: from the INS's body acceleration): in the key of every result, model and label made with it, so
 #: that those of the earlier model are not taken for its own.

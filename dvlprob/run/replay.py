@@ -121,7 +121,7 @@ def replay(traj: Trajectory, estimator: Estimator, parts: JobParts, out: Path, s
                            setup.motion_constraint(float(np.median(np.diff(traj.dvl.t)))))
     start = sc.start.state(traj)
     nav = Navigator(setup.filter(), start, dvl_model=pings, aiding=setup.aiding, max_delay_s=parts.nav.max_delay_s,
-                    end=traj.gt.t[-1] if traj.gt is not None else None)
+                    end=traj.gt.t[-1] if traj.gt is not None else None, limits=setup.limits)
     smoother = None
     if setup.smoother and setup.smoother_lag_s is not None:
         smoother = FixedLagSmoother(setup.smoother_lag_s, setup.layout, start)

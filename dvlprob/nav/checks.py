@@ -1,0 +1,142 @@
+"""Every sample checked at the navigator's door, apart from fusion (as PX4's EKF2 checks each
+sensor's samples where they enter its buffers): a stamp or value that is not finite, an IMU
+sample beyond its sensor's full scale, a DVL velocity beyond the DVL's range, a stamp that
+repeats the one before it on its stream, a DVL model whose z is not finite where it would be
+used. What fails is dropped, counted by kind and logged once per kind with its first stamp; the
+navigator (``dvlprob.nav.navigator``) takes what passes. The batch run pushes its arrays through
+the same navigator, so batch and stream share these checks.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dvlprob.core import ACCEL_RANGE_G, DVL_RANGE_MPS, GYRO_RANGE_DPS
+from dvlprob.nav.ekf import Measurement
+from dvlprob.units import G0
+
+log = logging.getLogger(__name__)
+
+#: The kinds of sample the door drops (``Counts`` has one field per kind).
+KINDS = ("nonfinite", "out_of_range", "repeated")
+#: An interval longer than this many of a stream's nominal ones is a gap: for the IMU, bridged
+#: (``Navigator._bridge``) instead of integrated with the rate of the sample after it; 50 ms at
+#: 100 Hz, a few dropped samples, over which one sample's rate is still the motion's (a 16 deg/s
+#: turn moves 0.8 deg).
+GAP_INTERVALS = 5.0
+#: Intervals from which a stream's nominal interval is taken (their median), at its start.
+NOMINAL_INTERVALS = 100
+
+
+@dataclass
+class Cadence:
+    """A stream's nominal interval, the median of its first ``NOMINAL_INTERVALS`` (None before
+    the first), and its gaps: intervals over ``GAP_INTERVALS`` of it."""
+
+    last: float = -np.inf
+    intervals: list = field(default_factory=list)
+    dt: float | None = None
+
+    def gaps(self, t: np.ndarray) -> np.ndarray:
+        """The indices of the stamps t (K,), in order, that end a gap; t becomes the stream's."""
+        intervals = np.diff(np.concatenate([[self.last], t]))
+        finite = intervals[np.isfinite(intervals)]
+        if len(self.intervals) < NOMINAL_INTERVALS and len(finite):
+            self.intervals += finite[:NOMINAL_INTERVALS - len(self.intervals)].tolist()
+            self.dt = float(np.median(self.intervals))
+        self.last = float(t[-1])
+        if self.dt is None:
+            return np.empty(0, dtype=int)
+        return np.flatnonzero(np.isfinite(intervals) & (intervals > GAP_INTERVALS * self.dt))
+
+
+@dataclass(frozen=True)
+class SampleLimits:
+    """What a sample may be: the accelerometer's and gyro's full scale [m/s^2], [rad/s] (the
+    ``imu`` group; beyond it a sensor clips, so a sample there is not a measurement) and the DVL's
+    velocity range [m/s] (``dvl.max_speed_mps``)."""
+
+    accel_range_mps2: float = ACCEL_RANGE_G * G0
+    gyro_range_rps: float = float(np.deg2rad(GYRO_RANGE_DPS))
+    dvl_range_mps: float = DVL_RANGE_MPS
+
+
+@dataclass
+class SampleChecks:
+    """The door of one navigator: ``limits`` applied, what was dropped counted by kind in
+    ``counts`` (an object with one int attribute per kind of ``KINDS``, the navigator's
+    ``Counts``), the last stamp of each stream (a repeat of it is dropped)."""
+
+    counts: Any
+    limits: SampleLimits = field(default_factory=SampleLimits)
+
+    def __post_init__(self) -> None:
+        self.last: dict[str, float] = {}
+
+    def drop(self, kind: str, stream: str, t: float, n: int = 1, why: str = "") -> None:
+        """Count n samples of ``stream`` dropped for ``kind``; the first of a kind is logged."""
+        if not getattr(self.counts, kind):
+            log.warning("navigator: %s sample at t = %s s dropped (%s%s); further %s samples are counted, not logged",
+                        stream, f"{t:.3f}" if np.isfinite(t) else t, kind, f": {why}" if why else "", kind)
+        setattr(self.counts, kind, getattr(self.counts, kind) + n)
+
+    def imu(self, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> np.ndarray:
+        """Which IMU samples at stamps t (K,) with acc, gyro (K, 3) pass: finite, inside the full
+        scale, and not at the stamp of the sample before (K,) bool."""
+        finite = np.isfinite(t) & np.isfinite(acc).all(1) & np.isfinite(gyro).all(1)
+        inside = finite & (np.abs(acc).max(1) <= self.limits.accel_range_mps2) & \
+            (np.abs(gyro).max(1) <= self.limits.gyro_range_rps)
+        keep = inside.copy()
+        if keep.any():
+            kept = np.flatnonzero(keep)
+            before = np.concatenate([[self.last.get("imu", np.nan)], t[kept[:-1]]])
+            repeat = t[kept] == before
+            keep[kept[repeat]] = False
+            self.last["imu"] = float(t[kept[-1]])
+        for kind, bad in (("nonfinite", ~finite), ("out_of_range", finite & ~inside), ("repeated", inside & ~keep)):
+            if bad.any():
+                self.drop(kind, "IMU", float(t[np.flatnonzero(bad)[0]]), int(bad.sum()),
+                          "beyond the full scale" if kind == "out_of_range" else "")
+        return keep
+
+    def stamp(self, stream: str, t: float) -> bool:
+        """Whether a sample of ``stream`` stamped t passes: finite and not the last one's stamp."""
+        if not np.isfinite(t):
+            self.drop("nonfinite", stream, t, why="its stamp")
+            return False
+        if self.last.get(stream) == t:
+            self.drop("repeated", stream, t)
+            return False
+        self.last[stream] = t
+        return True
+
+    def dvl(self, t: float, beams: np.ndarray | None, velocity: np.ndarray | None
+            ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """A DVL sample's beams (4,) and velocity (3,) with what lies beyond the DVL's range marked
+        not received (NaN, as a DVL's own invalid flag), counted ``out_of_range``."""
+        out = []
+        for what, x in (("beam", beams), ("velocity", velocity)):
+            if x is not None:
+                x = np.array(x, dtype=float)
+                bad = np.abs(np.nan_to_num(x, nan=0.0, posinf=np.inf, neginf=np.inf)) > self.limits.dvl_range_mps
+                if bad.any():
+                    self.drop("out_of_range", "DVL", t, why=f"a {what} beyond {self.limits.dvl_range_mps:g} m/s")
+                    x[bad if what == "beam" else slice(None)] = np.nan
+            out.append(x)
+        return out[0], out[1]
+
+    def measurement(self, stream: str, t: float, m: Measurement, aid: bool = False) -> bool:
+        """Whether a prepared measurement model passes: a usable one has a finite z (a DVL model
+        that is not usable, a ping without beams, is the filter's to count) and a DVL's inside
+        its range; an aid must be usable."""
+        if (m.usable() and not np.isfinite(m.z).all()) or (aid and not m.usable()):
+            self.drop("nonfinite", stream, t, why="its value")
+            return False
+        if not aid and m.usable() and np.abs(m.z).max(initial=0.0) > self.limits.dvl_range_mps:
+            self.drop("out_of_range", stream, t, why=f"beyond {self.limits.dvl_range_mps:g} m/s")
+            return False
+        return True
