@@ -40,6 +40,7 @@ from scipy.optimize import minimize_scalar
 from dvlprob.calibration.ar1 import identify
 from dvlprob.dvl import VELOCITY_RESOLUTION_MPS
 from dvlprob.files import array_digest, atomic_write, file_lock
+from dvlprob.random_streams import mission_id
 from dvlprob.data.trajectory import Trajectory, label_order, mission_key
 from dvlprob.rotations import skew
 
@@ -250,8 +251,8 @@ def cached_calibration(cache_dir: str | None, trajectories: list[Trajectory], ti
     if not cache_dir:
         return calibrate(trajectories, time_offsets)
     key = array_digest([np.array([CALIBRATION_VERSION, time_offsets])] + [
-        a for t in trajectories for a in (np.frombuffer(str(t.key).encode(), np.uint8), np.array([t.dvl.time_offset]), t.dvl.t, t.dvl.v, t.gt.t, t.gt.lat,
-                                          t.gt.lon, t.gt.alt, t.gt.v_ned, t.gt.euler)])
+        a for t in trajectories for a in (np.array([mission_id(t.key), t.dvl.time_offset]), t.dvl.t, t.dvl.v, t.gt.t,
+                                          t.gt.lat, t.gt.lon, t.gt.alt, t.gt.v_ned, t.gt.euler)])
     path = Path(cache_dir) / "calibration" / f"{key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     with file_lock(path.with_suffix(".lock")):

@@ -24,6 +24,6 @@ from dvlprob.config.root import Config, check, load
 from dvlprob.config.tracking import TrackingConfig
 
 __all__ = ["AIDS", "DVL_STATES", "PAPER_TEST", "PAPER_TRAIN", "BeamsNetConfig", "Config", "DVLConfig", "DataConfig",
-           "EKFConfig", "ErrorModelConfig", "EstimatorConfig", "GPConfig", "IMUConfig", "IMUErrorConfig", "LSConfig", "LSCovariance",
-           "LabelsConfig", "MOGPRConfig", "NavConfig", "MOGPRSensorConfig", "SimConfig", "TrackingConfig", "TrainerConfig",
-           "VelocityTruth", "check", "load"]
+           "EKFConfig", "ErrorModelConfig", "EstimatorConfig", "GPConfig", "IMUConfig", "IMUErrorConfig", "LSConfig",
+           "LSCovariance", "LabelsConfig", "MOGPRConfig", "NavConfig", "MOGPRSensorConfig", "SimConfig",
+           "TrackingConfig", "TrainerConfig", "VelocityTruth", "check", "load"]

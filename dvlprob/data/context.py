@@ -20,7 +20,8 @@ class Context:
     """``beam_window`` (N, H + 1, 4): the H previous pings' beams and the current one, oldest
     first (the first pings repeat ping 0); ``imu_window`` (N, W, 6): accelerometer and gyro
     samples up to each ping (repeating the first sample before the IMU starts); ``trajectory``
-    (N,): the mission of each ping (``random_streams.mission_id`` of its key: a trajectory's number) (for splits and error statistics by trajectory)."""
+    (N,): the mission of each ping, ``random_streams.mission_id`` of its key (a trajectory's
+    number), for splits and error statistics by trajectory."""
 
     beam_window: np.ndarray
     imu_window: np.ndarray

@@ -38,20 +38,26 @@ class Cadence:
     the first), and its gaps: intervals over ``GAP_INTERVALS`` of it."""
 
     last: float = -np.inf
-    intervals: list = field(default_factory=list)
+    intervals: list[float] = field(default_factory=list)
     dt: float | None = None
 
-    def gaps(self, t: np.ndarray) -> np.ndarray:
-        """The indices of the stamps t (K,), in order, that end a gap; t becomes the stream's."""
-        intervals = np.diff(np.concatenate([[self.last], t]))
-        finite = intervals[np.isfinite(intervals)]
-        if len(self.intervals) < NOMINAL_INTERVALS and len(finite):
-            self.intervals += finite[:NOMINAL_INTERVALS - len(self.intervals)].tolist()
-            self.dt = float(np.median(self.intervals))
+    def gaps(self, t: np.ndarray) -> list[int]:
+        """The indices of the stamps t (K,), finite and in order, that end a gap; t becomes the
+        stream's. The stream's first stamp ends none. (The interval from the stream's last stamp
+        is a float, the rest an array only for a block: one sample, as a vehicle pushes it, costs
+        no array operation.)"""
+        first = float(t[0]) - self.last  # inf at the stream's start
+        rest = t[1:] - t[:-1] if len(t) > 1 else None
+        if len(self.intervals) < NOMINAL_INTERVALS:
+            self.intervals += ([first] if np.isfinite(first) else []) + ([] if rest is None else rest.tolist())
+            del self.intervals[NOMINAL_INTERVALS:]
+            self.dt = float(np.median(self.intervals)) if self.intervals else None
         self.last = float(t[-1])
         if self.dt is None:
-            return np.empty(0, dtype=int)
-        return np.flatnonzero(np.isfinite(intervals) & (intervals > GAP_INTERVALS * self.dt))
+            return []
+        bound = GAP_INTERVALS * self.dt
+        return ([0] if np.isfinite(first) and first > bound else []) + \
+            ([] if rest is None else (np.flatnonzero(rest > bound) + 1).tolist())
 
 
 @dataclass(frozen=True)
@@ -86,22 +92,31 @@ class SampleChecks:
 
     def imu(self, t: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> np.ndarray:
         """Which IMU samples at stamps t (K,) with acc, gyro (K, 3) pass: finite, inside the full
-        scale, and not at the stamp of the sample before (K,) bool."""
-        finite = np.isfinite(t) & np.isfinite(acc).all(1) & np.isfinite(gyro).all(1)
-        inside = finite & (np.abs(acc).max(1) <= self.limits.accel_range_mps2) & \
+        scale, and not at the stamp of the sample before (K,) bool. One test covers the first
+        two (a NaN is inside no range); why a sample failed is worked out only when one did."""
+        keep = np.isfinite(t) & (np.abs(acc).max(1) <= self.limits.accel_range_mps2) & \
             (np.abs(gyro).max(1) <= self.limits.gyro_range_rps)
-        keep = inside.copy()
-        if keep.any():
+        kept = slice(None)
+        if not keep.all():
+            finite = np.isfinite(t) & np.isfinite(acc).all(1) & np.isfinite(gyro).all(1)
+            self.drop_all("nonfinite", "IMU", t, ~finite)
+            self.drop_all("out_of_range", "IMU", t, finite & ~keep, "beyond the full scale")
             kept = np.flatnonzero(keep)
-            before = np.concatenate([[self.last.get("imu", np.nan)], t[kept[:-1]]])
-            repeat = t[kept] == before
-            keep[kept[repeat]] = False
-            self.last["imu"] = float(t[kept[-1]])
-        for kind, bad in (("nonfinite", ~finite), ("out_of_range", finite & ~inside), ("repeated", inside & ~keep)):
-            if bad.any():
-                self.drop(kind, "IMU", float(t[np.flatnonzero(bad)[0]]), int(bad.sum()),
-                          "beyond the full scale" if kind == "out_of_range" else "")
+        stamps = t[kept]
+        if len(stamps):
+            repeat = stamps[1:] == stamps[:-1] if len(stamps) > 1 else np.zeros(0, dtype=bool)
+            repeat = np.concatenate([[float(stamps[0]) == self.last.get("imu")], repeat])
+            if repeat.any():
+                index = np.arange(len(t))[kept][repeat]
+                keep[index] = False
+                self.drop("repeated", "IMU", float(t[index[0]]), len(index))
+            self.last["imu"] = float(stamps[-1])
         return keep
+
+    def drop_all(self, kind: str, stream: str, t: np.ndarray, bad: np.ndarray, why: str = "") -> None:
+        """``drop`` the samples of ``stream`` at stamps t (K,) where ``bad`` (K,) holds, if any."""
+        if bad.any():
+            self.drop(kind, stream, float(t[np.flatnonzero(bad)[0]]), int(bad.sum()), why)
 
     def stamp(self, stream: str, t: float) -> bool:
         """Whether a sample of ``stream`` stamped t passes: finite and not the last one's stamp."""
@@ -122,7 +137,7 @@ class SampleChecks:
         for what, x in (("beam", beams), ("velocity", velocity)):
             if x is not None:
                 x = np.array(x, dtype=float)
-                bad = np.abs(np.nan_to_num(x, nan=0.0, posinf=np.inf, neginf=np.inf)) > self.limits.dvl_range_mps
+                bad = np.abs(x) > self.limits.dvl_range_mps  # NaN (not received) is not beyond it
                 if bad.any():
                     self.drop("out_of_range", "DVL", t, why=f"a {what} beyond {self.limits.dvl_range_mps:g} m/s")
                     x[bad if what == "beam" else slice(None)] = np.nan

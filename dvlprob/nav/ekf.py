@@ -305,19 +305,19 @@ class INSDVLFilter:
         for name, rate in (("v", COAST_ACCEL_MPS2), ("psi", COAST_RATE_RPS)):
             i = self.layout[name]
             Q[i, i] += rate**2 * COAST_CORRELATION_S * (t - t0) * np.eye(3)
-        self.P = Phi[0] @ self.P @ Phi[0].T + Q
-        self.P, self.P_prior = 0.5 * (self.P + self.P.T), None
+        P = Phi[0] @ self.P @ Phi[0].T + Q
+        self.P = 0.5 * (P + P.T)
         self.Phi_carried = Phi[0] @ Phi_carried
         x.nav.pos = x.nav.pos + earth.position_rate(x.nav.pos[0], x.nav.pos[2], x.nav.v) * (t - t0)
         x.nav.t = float(t)
 
-    def coast_step(self, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
-        """One DVL epoch inside an IMU gap: ``coast`` to it (the IMU before the gap already
-        consumed), then the updates of ``step``; the IMU at the epoch is the last gyro sample,
-        and no body acceleration (zero)."""
-        gyro = self.epoch_imu[0] if self.epoch_imu is not None else np.zeros(3)
-        self.coast(IMUData(np.empty(0), np.empty((0, 3)), np.empty((0, 3))), epoch)
+    def coast_step(self, imu: IMUData, epoch: float, ping: int, m: Measurement, aiding: list[Measurement]) -> Epoch:
+        """One DVL epoch inside an IMU gap: ``coast`` to it through ``imu``, the IMU before the gap,
+        then the updates of ``step``; the IMU at the epoch is the last gyro sample, and no body
+        acceleration (zero)."""
+        self.coast(imu, epoch)
         self.Phi, self.Phi_carried, self.P_prior = self.Phi_carried, None, self.P
+        gyro = self.epoch_imu[0] if self.epoch_imu is not None else np.zeros(3)
         self.epoch_imu = (gyro, np.zeros(3) if self.with_offset else None)
         return self.fuse(epoch, ping, m, aiding)
 

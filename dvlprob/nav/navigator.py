@@ -121,7 +121,7 @@ class Navigator:
         self.released = -np.inf  # the newest stamp released
         self.queue: list[tuple[float, int, int, tuple]] = []  # (stamp, order, sequence, sample)
         self.sequence = 0
-        self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+        self._clear_imu()
         self.pending: deque[Pending] = deque()
         self.depth: Measurement | None = None  # the newest depth released since the last DVL sample
         self.fixes: list[Measurement] = []
@@ -136,8 +136,9 @@ class Navigator:
         keep = self.checks.imu(t, acc, gyro)
         if not keep.all():
             t, acc, gyro = t[keep], acc[keep], gyro[keep]
-        if self.max_delay_s == 0.0 and not self.queue and len(t) and t[0] >= self.released and (np.diff(t) >= 0).all() \
-                and (t[-1] <= self.newest + CLOCK_RESET_S or not np.isfinite(self.newest)) and (np.diff(t) <= CLOCK_RESET_S).all():
+        dt = np.diff(t)
+        if self.max_delay_s == 0.0 and not self.queue and len(t) and t[0] >= self.released and (dt >= 0).all() \
+                and (t[-1] <= self.newest + CLOCK_RESET_S or not np.isfinite(self.newest)) and (dt <= CLOCK_RESET_S).all():
             self.newest = max(self.newest, float(t[-1]))  # in order already: released as a block
             return self._release_imu(t, acc, gyro)
         out: list[Epoch] = []
@@ -259,7 +260,7 @@ class Navigator:
         self.queue.clear()
         self.pending.clear()
         self.depth, self.fixes = None, []
-        self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+        self._clear_imu()
         self.filt.x.nav.t = t - (self.imu_cadence.dt or 0.0)  # the next sample integrates one interval
         self.newest = self.released = t
         self.imu_cadence.last = self.dvl_cadence.last = -np.inf
@@ -308,15 +309,11 @@ class Navigator:
             if not filt.x.nav.t < epoch or (self.end is not None and epoch > self.end):
                 self.counts.skipped += 1
                 continue
-            if epoch <= t_last:
-                out.append(self._stepped(p, filt.step(imu, epoch, p.ping, p.m, p.aids)))
-            else:
-                if filt.x.nav.t < t_last:
-                    filt.coast(imu, t_last)
-                out.append(self._stepped(p, filt.coast_step(epoch, p.ping, p.m, p.aids)))
+            step = filt.step if epoch <= t_last else filt.coast_step
+            out.append(self._stepped(p, step(imu, epoch, p.ping, p.m, p.aids)))
         if filt.x.nav.t < target:
-            filt.coast(imu if filt.x.nav.t < t_last else IMUData(np.empty(0), np.empty((0, 3)), np.empty((0, 3))), target)
-        self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+            filt.coast(imu, target)
+        self._clear_imu()
         return out
 
     def _release_aid(self, m: Measurement) -> None:
@@ -328,7 +325,7 @@ class Navigator:
 
     def _release_dvl(self, t: float, sample: tuple) -> list[Epoch]:
         last = self.dvl_cadence.last
-        if len(self.dvl_cadence.gaps(np.array([t]))):
+        if self.dvl_cadence.gaps(np.array([t])):
             if not self.counts.dvl_gaps:
                 log.warning("navigator: no DVL from %.3f to %.3f s; further DVL gaps are counted, not logged", last, t)
             self.counts.dvl_gaps += 1
@@ -366,6 +363,10 @@ class Navigator:
         self.counts.gated += e.status == "gated"
         self.counts.refused += len(p.aids) - len(e.aids)
         return e
+
+    def _clear_imu(self) -> None:
+        """An empty IMU buffer."""
+        self.imu_t, self.imu_acc, self.imu_gyro = np.empty(0), np.empty((0, 3)), np.empty((0, 3))
 
     def _trim(self) -> None:
         """Keep the IMU after the filter's time: what its next window reads (``window_steps``)."""
