@@ -5,6 +5,7 @@ clean run's; the IMU gap within what the DVL and the aids over the gap allow, wi
 the error."""
 
 import copy
+import itertools
 
 import numpy as np
 import pytest
@@ -40,15 +41,23 @@ def mission():
     return traj, setup, start, events
 
 
-def navigate(setup, start, events):
-    """The navigator over the events; its epochs, counts and last state."""
+def navigate(setup, start, events, blocks=False):
+    """The navigator over the events, one at a time, or with ``blocks`` each run of IMU samples
+    between two other events pushed as one block (the batch run's way, and the door's vectorized
+    path); its epochs and counts."""
     nav = Navigator(setup.filter(), start, aiding=setup.aiding)
     epochs = []
-    for t, kind, sample in events:
-        if kind == IMU:
-            epochs += nav.push_imu(t, *sample)
-        else:
-            epochs += nav.push_aid(t, sample) if kind == AID else nav.push_measurement(t, sample)
+    for kind, run in itertools.groupby(events, key=lambda e: e[1]):
+        run = list(run)
+        if kind == IMU and blocks:
+            epochs += nav.push_imu(np.array([e[0] for e in run]), np.array([e[2][0] for e in run]),
+                                   np.array([e[2][1] for e in run]))
+            continue
+        for t, _, sample in run:
+            if kind == IMU:
+                epochs += nav.push_imu(t, *sample)
+            else:
+                epochs += nav.push_aid(t, sample) if kind == AID else nav.push_measurement(t, sample)
     epochs += nav.finish()
     return epochs, nav.counts
 

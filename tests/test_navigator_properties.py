@@ -6,6 +6,7 @@ positive definite, every pushed sample is used or counted, and 60 s after the la
 final position error is within 1.2x of the clean run's (and 1 m). The fast tier draws a few
 schedules, the slow tier many."""
 
+import bisect
 import copy
 import os
 
@@ -22,10 +23,13 @@ SCHEDULE = st.lists(FAULT, min_size=1, max_size=3)
 
 
 def inject(events, schedule):
-    """The events with each fault (kind, at [s], size in [0, 1]) of the schedule applied."""
-    events = copy.deepcopy(events)
-    for kind, at, size in schedule:
-        first = next(i for i, e in enumerate(events) if e[0] >= at and np.isfinite(e[0]))
+    """The events with each fault (kind, at [s] of the clean mission's clock, size in [0, 1]) of
+    the schedule applied. Every fault is placed by the clean stamps (a clock jump moves those
+    after it) and applied from the last to the first, so that what one removes, inserts or
+    shifts leaves the places of those before it as they were."""
+    events, stamps = copy.deepcopy(events), [e[0] for e in events]
+    for kind, at, size in sorted(schedule, key=lambda f: f[1], reverse=True):
+        first = bisect.bisect_left(stamps, at)
         if kind in ("imu_nan", "imu_inf", "acc_spike", "gyro_spike", "stamp_nan", "imu_twice"):
             i = next(i for i in range(first, len(events)) if events[i][1] == IMU)
             t, _, (a, g) = events[i]
@@ -41,13 +45,13 @@ def inject(events, schedule):
             events[i] = (np.nan if kind == "stamp_nan" else t, IMU, (a, g))
             if kind == "imu_twice":
                 events.insert(i, events[i])
-        elif kind == "imu_gap":
-            events = [e for e in events if not (e[1] == IMU and at <= e[0] < at + 1 + 4 * size)]
+        elif kind in ("imu_gap", "dvl_outage"):
+            stream, seconds = (IMU, 1 + 4 * size) if kind == "imu_gap" else (DVL, 20 * size)
+            end = bisect.bisect_left(stamps, at + seconds)
+            events = events[:first] + [e for e in events[first:end] if e[1] != stream] + events[end:]
         elif kind in ("jump_forward", "jump_back"):
             shift = (1 if kind == "jump_forward" else -1) * (20.0 + 3600.0 * size)
             events = events[:first] + [shifted(e, shift) for e in events[first:]]
-        elif kind == "dvl_outage":
-            events = [e for e in events if not (e[1] == DVL and at <= e[0] < at + 20 * size)]
         else:
             for i in range(first, len(events)):
                 t, k, m = events[i]
@@ -67,10 +71,10 @@ def inject(events, schedule):
     return events
 
 
-def check(mission, clean, schedule):
+def check(mission, clean, schedule, blocks=False):
     traj, setup, start, events = mission
     faulted = inject(events, schedule)
-    epochs, counts = navigate(setup, start, faulted)  # raises nothing
+    epochs, counts = navigate(setup, start, faulted, blocks)  # raises nothing
     last = epochs[-1]
     assert np.isfinite(last.pos).all() and np.isfinite(last.v_ned).all() and np.isfinite(last.P).all()
     assert np.allclose(last.P, last.P.T, rtol=0, atol=1e-12 * np.abs(last.P).max())
@@ -93,7 +97,14 @@ def test_a_few_fault_schedules(mission, clean, schedule):
 
 
 @pytest.mark.slow
-@settings(max_examples=int(os.environ.get("FAULT_EXAMPLES", 10)), deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=int(os.environ.get("FAULT_EXAMPLES", 20)), deadline=None, suppress_health_check=list(HealthCheck))
 @given(schedule=SCHEDULE)
 def test_many_fault_schedules(mission, clean, schedule):
-    check(mission, clean, schedule)
+    """As the fast tier's, each run of IMU samples pushed as one block (the door's vectorized path)."""
+    check(mission, clean, schedule, blocks=True)
+
+
+def test_a_clock_set_an_hour_back_then_a_nan_at_the_same_time(mission, clean):
+    """Shrunk from the slow tier's schedules (it found the injector placing a fault on a clock an
+    earlier jump had moved): the clock 3620 s back at 5 s, and a NaN in the IMU sample there."""
+    check(mission, clean, [("jump_back", 5.0, 1.0), ("imu_nan", 5.0, 0.0)])

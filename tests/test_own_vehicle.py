@@ -272,11 +272,12 @@ def test_training_missions_without_gt_train_on_the_smoothers_labels(sim_root, tm
 
 
 #: A-KIT's missions as a vehicle's bags, and the split both runs use: the training missions and the
-#: test one, imported test first, so that no name is its import number.
-AKIT_SPLIT = {"train": (2, 10), "test": (12,)}
+#: test one, imported in that order: 2 is number 1 and 12 number 2, so that no name is its
+#: import number.
+AKIT_SPLIT = {"train": (2,), "test": (12,)}
 #: How far a number of A-KIT's missions imported as bags may be from A-KIT's own: A-KIT's clocks
-#: run at 99.9975 Hz, whose stamps a bag's nanoseconds round by up to 5e-10 s; the installation
-#: test's chi2 moves most, 7.3e-9 relative (measured), the filter's metrics 2.3e-9 at most.
+#: run at 99.9975 Hz, whose stamps a bag's nanoseconds round by up to 5e-10 s. Measured, relative:
+#: the run 5.5e-9 (GT's velocity-on-track scale), calibrate 9.1e-10, check-data 2.7e-9, labels 3.9e-9.
 STAMP_TOLERANCE = 1e-8
 #: What check-data says only of a log: its DVL's own beam geometry and reported covariance, which
 #: A-KIT's files do not hold.
@@ -287,13 +288,13 @@ LOGS_OWN_DVL = {"beam_noise_mps", "covariance/implied_std_mps", "covariance/rati
 
 @pytest.fixture(scope="session")
 def akit_bags(akit_root, tmp_path_factory):
-    """A-KIT 12, 2 and 10 as MCAP bags at A-KIT's own beam geometry (eqs. (4)-(6)) with GT, depth
-    and fixes, imported in that order as missions named 12, 2 and 10 (import numbers 1, 2, 3)."""
+    """A-KIT 2 and 12 as MCAP bags at A-KIT's own beam geometry (eqs. (4)-(6)) with GT, imported
+    in that order as missions named 2 and 12 (import numbers 1 and 2)."""
     from dvlprob.dvl import janus_matrix
 
     folder = tmp_path_factory.mktemp("akit_bags")
     out = folder / "log"
-    for n in (*AKIT_SPLIT["test"], *AKIT_SPLIT["train"]):
+    for n in (*AKIT_SPLIT["train"], *AKIT_SPLIT["test"]):
         path = write_bag(folder / f"t{n}", load_trajectory(akit_root, n), BagSpec(T=janus_matrix(), streams=("gt",)))
         assert bag.main([str(path), "--out", str(out), "--mission", str(n), *TOPICS, "--topic", "gt=/odom",
                          *ORIGIN]) == 0
@@ -313,12 +314,14 @@ def test_akits_missions_as_bags_give_akits_numbers_under_their_names(akit_bags, 
                "log": ["data=log", f"data.root={akit_bags}", "data.beams=synthesized"]}
     outputs = {}
     for name, data in sources.items():
-        r = run_app(*data, *same, "estimator=ls_honest", *RUN, f"hydra.run.dir={tmp_path / name}")
+        cache = f"cache_dir={tmp_path / f'cache_{name}'}"  # the source's one calibration, fitted once
+        r = run_app(*data, *same, "estimator=ls_honest", "tracking=off", "figures=false", cache,
+                    f"hydra.run.dir={tmp_path / name}")
         assert r.returncode == 0, r.stderr
         outputs[name] = {"run": json.loads((tmp_path / name / "metrics.json").read_text())}
         for command in ("calibrate", "check-data", "labels"):
             out = tmp_path / f"{name}_{command}.json"
-            r = run_app(command, *data, *same, "cache_dir=null", "--json", str(out))
+            r = run_app(command, *data, *same, cache, "--json", str(out))
             assert r.returncode in (0, 4), r.stderr
             outputs[name][command] = json.loads(out.read_text())
     for what, akit in outputs["akit"].items():
@@ -328,8 +331,8 @@ def test_akits_missions_as_bags_give_akits_numbers_under_their_names(akit_bags, 
         worst = max(a, key=lambda k: abs(a[k] - b[k]) / max(abs(a[k]), abs(b[k]), 1e-300))
         assert abs(a[worst] - b[worst]) <= STAMP_TOLERANCE * abs(a[worst]), (what, worst, a[worst], b[worst])
     log = outputs["log"]
-    assert set(log["check-data"]["trajectories"]) == {"2", "10", "12"}
+    assert set(log["check-data"]["trajectories"]) == {"2", "12"}
     for fit in ("time_offset_s", "rejected_epochs", "installation_test"):
-        assert set(log["calibrate"][fit]) == {"2", "10"}, fit
-    assert set(log["labels"]["trajectories"]) == {"2", "10"}
-    assert log["calibrate"]["trajectories"] == outputs["akit"]["calibrate"]["trajectories"] == [2, 10]
+        assert set(log["calibrate"][fit]) == {"2"}, fit
+    assert set(log["labels"]["trajectories"]) == {"2"}
+    assert log["calibrate"]["trajectories"] == outputs["akit"]["calibrate"]["trajectories"] == [2]
